@@ -1,0 +1,1 @@
+"""Benchmarks (SPEC §I): each writes benchmarks/results/<name>.json and prints a table."""

@@ -1,0 +1,106 @@
+"""Shared benchmark helpers: device name, versions, timing, SPEC §I result files and tables.
+
+Result file format (read by outside tooling, keep the keys):
+`{"device": str, "versions": {...}, "rows": [{"name", "batch", "value", "unit"}, ...],
+"ratios": {name: value}}`, written to benchmarks/results/<name>.json.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import platform
+import statistics
+import time
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import jax
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def device_name() -> str:
+    """The accelerator's name (e.g. "NVIDIA H100 80GB HBM3"), or "cpu" on CPU."""
+    dev = jax.devices()[0]
+    if dev.platform == "cpu":
+        return "cpu"
+    return str(getattr(dev, "device_kind", dev.platform))
+
+
+def versions(extra: Iterable[str] = ()) -> dict[str, str]:
+    """Versions of python, jax, jaxlib, numpy, flax (and any `extra` distributions)."""
+    out = {"python": platform.python_version()}
+    for dist in ("jax", "jaxlib", "numpy", "flax", *extra):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def time_fn(fn: Callable[..., Any], *args: Any, repeats: int = 5, warmup: int = 1) -> float:
+    """Median wall-clock seconds of `fn(*args)` (outputs blocked on), after `warmup` calls."""
+    if repeats < 1:
+        raise ValueError(f"time_fn: repeats must be >= 1, got {repeats}")
+    for _ in range(warmup):
+        jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def row(name: str, batch: int, value: float, unit: str) -> dict[str, Any]:
+    """One result row."""
+    return {"name": name, "batch": int(batch), "value": float(value), "unit": unit}
+
+
+def print_table(
+    rows: Iterable[Mapping[str, Any]], ratios: Mapping[str, float] | None = None
+) -> str:
+    """Print rows (and ratios) as an aligned table; returns the text."""
+    rows = list(rows)
+    header = ("name", "batch", "value", "unit")
+    cells = [header] + [
+        (str(r["name"]), str(r["batch"]), f"{r['value']:.6g}", str(r["unit"])) for r in rows
+    ]
+    widths = [max(len(c[k]) for c in cells) for k in range(4)]
+    lines = ["  ".join(c[k].ljust(widths[k]) for k in range(4)).rstrip() for c in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    for name, value in (ratios or {}).items():
+        lines.append(f"ratio {name} = {value:.4g}")
+    text = "\n".join(lines)
+    print(text)
+    return text
+
+
+def write_results(
+    name: str,
+    rows: Iterable[Mapping[str, Any]],
+    ratios: Mapping[str, float] | None = None,
+    *,
+    extra_versions: Iterable[str] = (),
+    results_dir: str | Path | None = None,
+    print_it: bool = True,
+) -> Path:
+    """Write benchmarks/results/<name>.json in the SPEC §I format (and print the table)."""
+    rows = [row(r["name"], r["batch"], r["value"], r["unit"]) for r in rows]
+    ratios = {k: float(v) for k, v in (ratios or {}).items()}
+    out_dir = Path(results_dir) if results_dir is not None else RESULTS_DIR
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{name}.json"
+    payload = {
+        "device": device_name(),
+        "versions": versions(extra_versions),
+        "rows": rows,
+        "ratios": ratios,
+    }
+    path.write_text(json.dumps(payload, indent=2) + "\n")
+    if print_it:
+        print_table(rows, ratios)
+        print(f"wrote {path}")
+    return path

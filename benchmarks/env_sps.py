@@ -1,0 +1,117 @@
+"""Point Maze environment steps/s (SPEC §I): MJX and the kinematic twin by batch, MuJoCo C.
+
+    python -m benchmarks.env_sps [--batches 1,1024,16384] [--steps 200] [--c-steps 20000]
+
+Each batch runs ``--steps`` control steps of random actions in one jit: ``lax.scan`` over
+``vmap(env.step)`` (actions drawn inside the scan), timed after compilation (median of
+``--repeats``). Every step includes the 8 proximity rays, clearance and metrics. ``mujoco_c`` is
+the same control law on the same generated model stepped by ``mujoco.mj_step`` from Python, one
+env, single thread, with the rangefinder readings (``reference.CPointMaze``). Ratios
+``mjx_vs_mujoco_c`` and ``kinematic_vs_mujoco_c`` = best batch rate / C rate, same run.
+Batches that run out of memory are reported and skipped. Writes benchmarks/results/env_sps.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks._common import device_name, time_fn, write_results
+from ebt_jax.envs import PointMaze
+from ebt_jax.envs.reference import CPointMaze
+
+CPU_BATCHES = "1,1024,16384"
+ACCEL_BATCHES = "1,1024,16384,65536,262144"
+
+
+def make_run(env: PointMaze, steps: int):
+    """jit((states [B], key) → states): ``steps`` random-action steps under lax.scan."""
+    vstep = jax.vmap(env.step)
+
+    def run(states, key):
+        def body(carry, _):
+            s, k = carry
+            k, ka = jax.random.split(k)
+            a = jax.random.uniform(ka, s.obs.shape[:-1] + (2,), minval=-1.0, maxval=1.0)
+            return (vstep(s, a), k), None
+
+        (s, _), _ = jax.lax.scan(body, (states, key), None, length=steps)
+        return s
+
+    return jax.jit(run)
+
+
+def env_rate(env: PointMaze, batch: int, steps: int, repeats: int) -> float:
+    """Env steps/s of ``env`` at ``batch`` parallel envs."""
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
+    states = jax.jit(jax.vmap(env.reset))(keys)
+    run = make_run(env, steps)
+    seconds = time_fn(run, states, jax.random.PRNGKey(1), repeats=repeats, warmup=1)
+    return batch * steps / seconds
+
+
+def mujoco_c_rate(env: PointMaze, n: int) -> float:
+    """Single-thread MuJoCo C steps/s (Python loop, same control law and readings)."""
+    c = CPointMaze(env)
+    c.set_pose([0.0, 0.0, 0.0])
+    acts = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+    for a in acts[:100]:  # warm up
+        c.step(a)
+        c.readings()
+    start = time.perf_counter()
+    for a in acts:
+        c.step(a)
+        c.readings()
+    return n / (time.perf_counter() - start)
+
+
+def _is_oom(err: Exception) -> bool:
+    text = str(err).lower()
+    return "resource_exhausted" in text or "out of memory" in text or "oom" in text
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    on_cpu = jax.devices()[0].platform == "cpu"
+    p.add_argument("--batches", default=CPU_BATCHES if on_cpu else ACCEL_BATCHES)
+    p.add_argument("--steps", type=int, default=100 if on_cpu else 500)
+    p.add_argument("--c-steps", type=int, default=20000)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--backends", default="mjx,kinematic")
+    p.add_argument("--layout", default="u_maze")
+    args = p.parse_args(argv)
+    batches = [int(b) for b in args.batches.split(",") if b]
+    backends = [b for b in args.backends.split(",") if b]
+    if not batches or min(batches) < 1 or args.steps < 1:
+        raise SystemExit("--batches must be positive ints and --steps ≥ 1")
+
+    rows, best = [], {}
+    for backend in backends:
+        env = PointMaze(layout=args.layout, backend=backend, sensors=True)
+        for b in batches:
+            try:
+                rate = env_rate(env, b, args.steps, args.repeats)
+            except Exception as err:  # noqa: BLE001 - only memory exhaustion is tolerated
+                if not _is_oom(err):
+                    raise
+                print(f"{backend} batch {b}: out of memory, skipped")
+                continue
+            print(f"{backend:9s} batch {b:7d}: {rate:,.0f} env steps/s", flush=True)
+            rows.append({"name": backend, "batch": b, "value": rate, "unit": "env_steps/s"})
+            best[backend] = max(best.get(backend, 0.0), rate)
+    c_env = PointMaze(layout=args.layout, backend="kinematic", sensors=True)
+    c_rate = mujoco_c_rate(c_env, args.c_steps)
+    print(f"mujoco_c  batch       1: {c_rate:,.0f} env steps/s")
+    rows.append({"name": "mujoco_c", "batch": 1, "value": c_rate, "unit": "env_steps/s"})
+    ratios = {f"{k}_vs_mujoco_c": v / c_rate for k, v in best.items()}
+    write_results("env_sps", rows, ratios, extra_versions=("mujoco", "mujoco-mjx"))
+    print(f"device: {device_name()}")
+    return {"rows": rows, "ratios": ratios}
+
+
+if __name__ == "__main__":
+    main()

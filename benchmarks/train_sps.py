@@ -1,0 +1,80 @@
+"""Training throughput: env steps/s and learner updates/s vs seeds and parallel envs per seed.
+
+Times one steady-state chunk of the ``paper`` preset (HIGL's schedule, MJX physics by default):
+``chunk_steps`` env steps per seed with all episode-end updates and one evaluation, at a point of
+the schedule where the planner is on (so each manager update plans over 40 landmarks + 128 goals).
+Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
+``benchmarks/results/train_sps.json`` (SPEC §I format).
+
+    python benchmarks/train_sps.py                                   # GPU defaults
+    python benchmarks/train_sps.py --seeds 1 2 --envs 1 --chunk-steps 1000 --backend kinematic  # CPU
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks._common import row, write_results  # noqa: E402
+from ebt_jax.train import Trainer, preset  # noqa: E402
+
+
+def measure(seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, name: str) -> list[dict]:
+    cfg = preset("paper", agent, num_seeds=seeds, num_envs=envs, checkpoint=False, out_dir="/tmp/train_sps")
+    cfg = dataclasses.replace(
+        cfg,
+        env=dataclasses.replace(cfg.env, backend=backend),
+        eval_every_steps=chunk_steps,
+        total_steps=chunk_steps * 100,
+    )
+    t = Trainer(cfg, log=lambda s: None)
+    # a chunk index past planner_start_step and not crossing an adjacency retraining boundary
+    chunk = jnp.int32(cfg.agent.planner_start_step // chunk_steps + 1)
+    t0 = time.perf_counter()
+    state = t.init_state()
+    state, m = t._run_chunk(state, chunk)
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, m = t._run_chunk(state, chunk + 1)
+    jax.block_until_ready(state)
+    dt = time.perf_counter() - t0
+    ep = cfg.chunk_episodes
+    n_low = round(cfg.low_updates_per_step * cfg.steps_per_episode) * ep
+    n_high = -(-cfg.steps_per_episode // cfg.agent.k) * ep
+    tag = f"{name}/envs{envs}"
+    print(f"seeds {seeds:3d} envs {envs:3d}: {seeds * chunk_steps / dt:10.0f} env-steps/s  "
+          f"{seeds * (n_low + n_high) / dt:10.0f} updates/s  (chunk {dt:.2f}s, first call {compile_s:.1f}s)", flush=True)  # fmt: skip
+    return [
+        row(f"{tag}/env_steps_per_s", seeds, seeds * chunk_steps / dt, "env steps/s (all seeds)"),
+        row(f"{tag}/updates_per_s", seeds, seeds * (n_low + n_high) / dt, "TD3 updates/s (both levels, all seeds)"),
+        row(f"{tag}/chunk_seconds", seeds, dt, f"s per {chunk_steps}-step chunk"),
+        row(f"{tag}/first_call_seconds", seeds, compile_s, "s (compile + first chunk)"),
+    ]
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 4, 16, 64])
+    p.add_argument("--envs", type=int, nargs="+", default=[1, 10])
+    p.add_argument("--backend", default="mjx", choices=["mjx", "kinematic"])
+    p.add_argument("--chunk-steps", type=int, default=5000)
+    p.add_argument("--agent", default="higl", choices=["higl", "higl_safe", "ebt"])
+    args = p.parse_args(argv)
+    rows = []
+    for envs in args.envs:
+        for seeds in args.seeds:
+            rows += measure(seeds, envs, args.backend, args.chunk_steps, args.agent, f"train_{args.agent}_{args.backend}")
+    write_results("train_sps", rows, {}, extra_versions=("mujoco", "mujoco-mjx", "optax"))
+
+
+if __name__ == "__main__":
+    main()

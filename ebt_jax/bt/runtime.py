@@ -1,0 +1,597 @@
+"""One tick of a compiled tree as a pure function (py_trees 2.x semantics, node for node).
+
+The tick walks the program's fixed schedule of (node, enter/close) steps: every node is entered
+once in pre-order (inactive nodes as masked no-ops) and every non-leaf is closed once its subtree
+is done, innermost first. py_trees ticks nodes in pre-order and each at most once per tick, so
+this fixed walk visits every tick that can happen, in order; a leaf's fn is evaluated exactly
+once per tick and sees the blackboard writes of the leaves ticked before it. Halting (py_trees'
+`stop(INVALID)` down a subtree) is an interval mask over pre-order ranges `[i, end[i])`.
+
+Two specialisations of the same step logic:
+- the program is concrete (closed over, e.g. `jax.jit(lambda s, b: bt.tick(program, s, b))`):
+  the schedule is unrolled in Python, every node index is static, control flow is plain selects
+  (the fast path; structure is baked into the compiled code);
+- the program is traced (a jit argument, or vmapped over a stacked population): a
+  `lax.fori_loop` over the schedule, node kinds and leaf choice selected from the arrays
+  (one compilation serves every structure of the same leaf table and `max_nodes`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax import lax
+
+from ebt_jax.bt import compiler as c
+from ebt_jax.bt.compiler import Kind, Program
+from ebt_jax.bt.nodes import Condition, OneShotPolicy, Status
+
+_INV, _RUN, _SUC, _FAIL = (int(s) for s in Status)
+_COUNTED = (Kind.REPEAT, Kind.RETRY, Kind.REPEAT_UNTIL_N, Kind.TIMEOUT)
+
+
+@struct.dataclass
+class TreeState:
+    """Persistent tree state, arrays of shape [max_nodes] (pre-order).
+
+    status: int8 last status of every node (py_trees keeps terminal statuses); cursor: index
+    of a composite's current child (int8 up to 127 nodes, else int16: small state is cheap to
+    carry) (py_trees' current_child); count: int32 decorator
+    counter (Repeat/RepeatUntilNSuccesses successes, Retry failures, Timeout ticks since entry,
+    OneShot latched status, 0 = not yet).
+    """
+
+    status: jax.Array
+    cursor: jax.Array
+    count: jax.Array
+
+
+@struct.dataclass
+class Trace:
+    """What one tick did: status int8 [max_nodes] after the tick (pre-order, aligned with
+    `program.node_names`, padding INVALID), ticked bool [max_nodes] (nodes ticked this tick),
+    acted int32 [] (pre-order index of the last Action ticked this tick, -1 if none).
+    Stacks along a leading time axis under `lax.scan`."""
+
+    status: jax.Array
+    ticked: jax.Array
+    acted: jax.Array
+
+
+def init(program: Program, example_blackboard: Any = None) -> TreeState:
+    """Fresh tree state (all INVALID), shape [..., max_nodes] like `program.kind`.
+
+    With `example_blackboard`, first checks every leaf fn's output shapes and dtypes
+    (`bt.validate_leaves`), so that errors name the leaf before any tick is traced.
+    """
+    if example_blackboard is not None:
+        c.validate_leaves(program.leaves, example_blackboard)
+    shape = np.shape(program.kind)
+    return TreeState(
+        status=jnp.zeros(shape, jnp.int8),
+        cursor=jnp.zeros(shape, cursor_dtype(shape[-1])),
+        count=jnp.zeros(shape, jnp.int32),
+    )
+
+
+def cursor_dtype(max_nodes: int) -> Any:
+    """Smallest signed integer dtype holding node indices < max_nodes."""
+    if max_nodes <= 127:
+        return jnp.int8
+    if max_nodes <= 32767:
+        return jnp.int16
+    return jnp.int32
+
+
+# Rebuilding per-node vectors in the specialised path: "stack" (one fused row per node) or
+# "pack" (rows packed into uint32 words: fewer, larger fusions). "auto": pack on accelerators,
+# stack on CPU, where it measured faster.
+JOIN_MODE = "auto"
+
+
+def _join_mode() -> str:
+    if JOIN_MODE != "auto":
+        return JOIN_MODE
+    return "stack" if jax.default_backend() == "cpu" else "pack"
+
+
+# ---------------------------------------------------------------------------------------------
+# Boolean helpers that fold Python bools (static path) and trace arrays (dynamic path).
+
+
+def _is_static(x: Any) -> bool:
+    return isinstance(x, bool | np.bool_)
+
+
+def _and(*xs: Any) -> Any:
+    out: Any = True
+    for x in xs:
+        if _is_static(x):
+            if not x:
+                return False
+            continue
+        out = x if out is True else jnp.logical_and(out, x)
+    return out
+
+
+def _or(a: Any, b: Any) -> Any:
+    if _is_static(a):
+        return True if a else b
+    if _is_static(b):
+        return True if b else a
+    return jnp.logical_or(a, b)
+
+
+def _not(x: Any) -> Any:
+    return (not x) if _is_static(x) else jnp.logical_not(x)
+
+
+def _where(cond: Any, a: Any, b: Any) -> Any:
+    if _is_static(cond):
+        return a if cond else b
+    return jnp.where(cond, a, b)
+
+
+def _eq(a: Any, b: Any) -> Any:
+    out = a == b
+    return bool(out) if isinstance(out, bool | np.bool_) else out
+
+
+# ---------------------------------------------------------------------------------------------
+# Vector stores: Python lists of scalars with static indices, or arrays with traced indices.
+
+
+class _Static:
+    """Concrete program: node indices are ints, vectors are lists of per-node scalars."""
+
+    def __init__(self, program: Program):
+        self.kind = [int(x) for x in np.asarray(program.kind)]
+        self.parent = [int(x) for x in np.asarray(program.parent)]
+        self.parent_kind = [int(x) for x in np.asarray(program.parent_kind)]
+        self.end = [int(x) for x in np.asarray(program.end)]
+        self.param = [int(x) for x in np.asarray(program.param)]
+        self.leaf = [int(x) for x in np.asarray(program.leaf)]
+        self.size = len(self.kind)
+        self.kids = [[] for _ in range(self.size)]
+        for i, p in enumerate(self.parent):
+            if p >= 0 and self.kind[i] != Kind.NOP:
+                self.kids[p].append(i)
+
+    @staticmethod
+    def split(x: jax.Array) -> list[jax.Array]:
+        return [x[i] for i in range(x.shape[0])]
+
+    @classmethod
+    def join(
+        cls, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
+    ) -> jax.Array:
+        """Rebuild an array; entries never written are taken from `base` untouched."""
+        changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
+        if not changed:
+            return base.astype(dtype)
+        if bits and _join_mode() == "pack":
+            return _pack_unpack(xs, bits, dtype)
+        return jnp.stack([jnp.asarray(x, dtype) for x in xs])
+
+    @staticmethod
+    def get(vec: list, i: int) -> Any:
+        return vec[i]
+
+    @staticmethod
+    def put(vec: list, i: int, value: Any, mask: Any) -> list:
+        if mask is False or value is vec[i]:
+            return vec
+        out = list(vec)
+        out[i] = _where(mask, value, vec[i])
+        return out
+
+    @staticmethod
+    def halt(status: list, lo: Any, hi: Any, mask: Any, within: tuple[int, int]) -> list:
+        if mask is False:
+            return status
+        out = list(status)
+        for q in range(*within):
+            m = _and(mask, q >= lo, q < hi)
+            if m is not False:
+                out[q] = _where(m, jnp.int8(_INV), status[q])
+        return out
+
+    @staticmethod
+    def flags(size: int) -> list:
+        return [False] * size
+
+
+def _pack_unpack(xs: list[Any], bits: int, dtype: Any) -> jax.Array:
+    """Stack scalars of `bits` bits each through packed uint32 words.
+
+    XLA fuses each output row of a stack separately and recomputes the shared control logic in
+    every row; packing makes one fused computation per 32-bit word instead.
+    """
+    per = 32 // bits
+    words = []
+    for w in range(0, len(xs), per):
+        word = jnp.uint32(0)
+        for k, v in enumerate(xs[w : w + per]):
+            word = word | (jnp.asarray(v).astype(jnp.uint32) << jnp.uint32(bits * k))
+        words.append(word)
+    mask = jnp.uint32((1 << bits) - 1)
+    parts = []
+    for w, word in enumerate(words):
+        count = min(per, len(xs) - w * per)
+        shifts = jnp.asarray(np.arange(count) * bits, jnp.uint32)
+        parts.append((word >> shifts) & mask)
+    return jnp.concatenate(parts).astype(dtype)
+
+
+class _Traced:
+    """Traced program: node indices are traced scalars, vectors are [max_nodes] arrays."""
+
+    def __init__(self, program: Program):
+        self.kind = program.kind
+        self.parent = program.parent
+        self.parent_kind = program.parent_kind
+        self.end = program.end
+        self.param = program.param
+        self.leaf = program.leaf
+        self.size = program.kind.shape[-1]
+        self.idx = jnp.arange(self.size, dtype=jnp.int32)
+
+    @staticmethod
+    def split(x: jax.Array) -> jax.Array:
+        return x
+
+    @staticmethod
+    def flags(size: int) -> jax.Array:
+        return jnp.zeros(size, bool)
+
+    @staticmethod
+    def join(x: jax.Array, dtype: Any, base: Any = None, base_items: Any = None, bits: int = 0) -> jax.Array:
+        return x.astype(dtype)
+
+    @staticmethod
+    def get(vec: jax.Array, i: Any) -> Any:
+        return vec[i]
+
+    @staticmethod
+    def put(vec: jax.Array, i: Any, value: Any, mask: Any) -> jax.Array:
+        if mask is False:
+            return vec
+        return vec.at[i].set(_where(mask, value, vec[i]).astype(vec.dtype))
+
+    def halt(self, status: jax.Array, lo: Any, hi: Any, mask: Any, within: Any = None) -> jax.Array:
+        if mask is False:
+            return status
+        m = _and(mask, self.idx >= lo, self.idx < hi)
+        return jnp.where(m, jnp.int8(_INV), status)
+
+
+@struct.dataclass
+class _Ctx:
+    status: Any
+    cursor: Any
+    count: Any
+    active: Any
+    resolved: Any
+    blackboard: Any
+    acted: Any
+
+
+class _Ticker:
+    """The step logic, written once for both stores (see module docstring)."""
+
+    def __init__(self, program: Program, store: _Static | _Traced):
+        self.leaves = program.leaves.leaves
+        self.m = store
+
+    # -- control flow -------------------------------------------------------------------------
+
+    def entry_active(self, x: _Ctx, i: Any) -> Any:
+        """Whether node i is ticked, decided when the walk reaches it (parent already entered)."""
+        m = self.m
+        p = m.get(m.parent, i)
+        pk = m.get(m.parent_kind, i)
+        if isinstance(p, int) and p < 0:
+            return True
+        ps = jnp.maximum(p, 0) if not isinstance(p, int) else p
+        base = _and(m.get(x.active, ps), _not(m.get(x.resolved, ps)))
+        pparam = m.get(m.param, ps)
+        conds = {
+            # Only a memory Sequence resumes past its first child (a memoryless one keeps no cursor).
+            Kind.SEQUENCE: lambda: _or(_not(_eq(pparam, 1)), i >= m.get(x.cursor, ps)),
+            Kind.SELECTOR: lambda: _or(_not(_eq(pparam, 1)), i >= m.get(x.cursor, ps)),
+            Kind.PARALLEL: lambda: _not(
+                _and(_eq(pparam, c.PAR_SUCCESS_ON_ALL_SYNC), _eq(m.get(x.status, i), _SUC))
+            ),
+            Kind.ONESHOT: lambda: _eq(m.get(x.count, ps), 0),
+        }
+        if isinstance(pk, int):
+            cond = conds[pk]() if pk in conds else True
+            return _and(base, cond)
+        cond = True
+        for k, fn in conds.items():
+            cond = jnp.where(pk == k, fn(), cond)
+        return jnp.where(p < 0, True, _and(base, cond))
+
+    def halt(self, x: _Ctx, lo: Any, hi: Any, mask: Any, within: tuple[Any, Any]) -> _Ctx:
+        return x.replace(status=self.m.halt(x.status, lo, hi, mask, within))
+
+    def return_to_parent(self, x: _Ctx, i: Any, s: Any, mask: Any) -> _Ctx:
+        """py_trees' composite reaction to child i returning status s (masked)."""
+        m = self.m
+        p = m.get(m.parent, i)
+        pk = m.get(m.parent_kind, i)
+        if isinstance(p, int) and p < 0:
+            return x
+        if not isinstance(p, int):
+            mask = _and(mask, p >= 0)
+        ps = jnp.maximum(p, 0) if not isinstance(p, int) else p
+        is_seq = _eq(pk, Kind.SEQUENCE)
+        is_sel = _eq(pk, Kind.SELECTOR)
+        if is_seq is False and is_sel is False:
+            return x
+        end_i, end_p = m.get(m.end, i), m.get(m.end, ps)
+        within = (end_i, end_p) if isinstance(p, int) else None
+        memory = _eq(m.get(m.param, ps), 1)
+        # Sequence: a child that did not succeed stops it; memoryless halts the later children.
+        seq_stop = _and(mask, is_seq, _not(_eq(s, _SUC)))
+        # Selector: a child that runs or succeeds stops it; later children are halted when the
+        # chosen child differs from the previous current child.
+        sel_stop = _and(mask, is_sel, _or(_eq(s, _RUN), _eq(s, _SUC)))
+        stop = _or(seq_stop, sel_stop)
+        if stop is False:
+            return x
+        prev = m.get(x.cursor, ps)
+        halt_later = _or(_and(seq_stop, _not(memory)), _and(sel_stop, _not(_eq(prev, i))))
+        x = self.halt(x, end_i, end_p, halt_later, within)
+        # The cursor matters only while RUNNING: a memory Sequence resumes at a running child,
+        # a Selector remembers its chosen child.
+        set_cursor = _or(sel_stop, _and(seq_stop, memory, _eq(s, _RUN)))
+        return x.replace(
+            resolved=m.put(x.resolved, ps, True, stop),
+            status=m.put(x.status, ps, jnp.asarray(s, jnp.int8), stop),
+            cursor=m.put(x.cursor, ps, i, set_cursor),
+        )
+
+    def enter(self, x: _Ctx, i: Any, kind: Any, mask: Any) -> _Ctx:
+        """Enter node i (a leaf is also evaluated and returns)."""
+        m = self.m
+        act = _and(mask, self.entry_active(x, i))
+        x = x.replace(
+            active=m.put(x.active, i, act, mask), resolved=m.put(x.resolved, i, False, mask)
+        )
+        end_i = m.get(m.end, i)
+        within = (i + 1, end_i) if isinstance(i, int) else None
+        fresh = _and(act, _not(_eq(m.get(x.status, i), _RUN)))
+        memory = _eq(m.get(m.param, i), 1)
+        is_seq, is_sel = _eq(kind, Kind.SEQUENCE), _eq(kind, Kind.SELECTOR)
+        is_par = _eq(kind, Kind.PARALLEL)
+        # Sequence and Parallel halt their children when entered while not RUNNING.
+        x = self.halt(x, i + 1, end_i, _and(fresh, _or(is_seq, is_par)), within)
+        # A memory Sequence and a Selector keep their current child only while RUNNING.
+        restart = _and(fresh, _or(_and(is_seq, memory), is_sel))
+        x = x.replace(cursor=m.put(x.cursor, i, i + 1, _and(act, restart)))
+        # A memory Selector halts the children before the one it resumes.
+        x = self.halt(x, i + 1, m.get(x.cursor, i), _and(act, is_sel, memory), within)
+        counted = False
+        for k in _COUNTED:
+            counted = _or(counted, _eq(kind, k))
+        x = x.replace(count=m.put(x.count, i, 0, _and(fresh, counted)))
+        is_cond, is_act = _eq(kind, Kind.CONDITION), _eq(kind, Kind.ACTION)
+        is_leaf = _or(is_cond, is_act)
+        if is_leaf is False:
+            return x
+        s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
+        ticked = _and(act, is_leaf)
+        bb = jax.tree.map(lambda new, old: _where(ticked, new, old), bb, x.blackboard)
+        x = x.replace(
+            blackboard=bb,
+            status=m.put(x.status, i, s, ticked),
+            acted=_where(_and(act, is_act), jnp.int32(i), x.acted),
+        )
+        return self.return_to_parent(x, i, s, ticked)
+
+    def eval_leaf(self, bb: Any, leaf: Any, is_leaf: Any) -> tuple[Any, Any]:
+        """(status int8, blackboard) of leaf-table entry `leaf`."""
+
+        def run(j: int):
+            node = self.leaves[j]
+
+            def fn(b):
+                if isinstance(node, Condition):
+                    out = jnp.asarray(node.fn(b))
+                    return jnp.where(out, jnp.int8(_SUC), jnp.int8(_FAIL)), b
+                st, nb = node.fn(b)
+                st = jnp.asarray(st).astype(jnp.int8)
+                ok = (st == _RUN) | (st == _SUC) | (st == _FAIL)
+                return jnp.where(ok, st, jnp.int8(_FAIL)), nb
+
+            return fn
+
+        if isinstance(leaf, int):
+            return run(leaf)(bb)
+        branches = [lambda b: (jnp.int8(_FAIL), b)] + [run(j) for j in range(len(self.leaves))]
+        index = jnp.where(is_leaf, leaf + 1, 0)
+        return lax.switch(index, branches, bb)
+
+    def close(self, x: _Ctx, i: Any, kind: Any, mask: Any) -> _Ctx:
+        """Close non-leaf i: compute its status from its children, stop, return to the parent."""
+        m = self.m
+        a = _and(mask, m.get(x.active, i))
+        if a is False:
+            return x
+        end_i = m.get(m.end, i)
+        within = (i + 1, end_i) if isinstance(i, int) else None
+        param = m.get(m.param, i)
+        own = m.get(x.status, i)
+        count = m.get(x.count, i)
+        child = i + 1
+        cs = m.get(x.status, child) if not (isinstance(i, int) and child >= m.size) else _INV
+        cands: list[tuple[Any, Any]] = []  # (is this kind, status)
+        new_count = count
+        resolved = m.get(x.resolved, i)
+        cands.append((_eq(kind, Kind.SEQUENCE), _where(resolved, own, jnp.int8(_SUC))))
+        cands.append((_eq(kind, Kind.SELECTOR), _where(resolved, own, jnp.int8(_FAIL))))
+        is_par = _eq(kind, Kind.PARALLEL)
+        if is_par is not False:
+            par_s = self.parallel_status(x, i, param)
+            cands.append((is_par, par_s))
+        for k, table in c.STATUS_MAPS.items():
+            is_k = _eq(kind, k)
+            if is_k is not False:
+                cands.append((is_k, jnp.asarray(table, jnp.int8)[cs]))
+        succ, fail, run = _eq(cs, _SUC), _eq(cs, _FAIL), _eq(cs, _RUN)
+        is_rep = _eq(kind, Kind.REPEAT)
+        if is_rep is not False:
+            rep_s = _where(fail, _FAIL, _where(succ, _where(count + 1 >= param, _SUC, _RUN), _RUN))
+            cands.append((is_rep, rep_s))
+            new_count = _where(_and(is_rep, succ), count + 1, new_count)
+        is_repn = _eq(kind, Kind.REPEAT_UNTIL_N)
+        if is_repn is not False:
+            repn_s = _where(_and(succ, count + 1 >= param), _SUC, _RUN)
+            cands.append((is_repn, repn_s))
+            new_count = _where(_and(is_repn, succ), count + 1, new_count)
+        is_retry = _eq(kind, Kind.RETRY)
+        if is_retry is not False:
+            retry_s = _where(fail, _where(count + 1 < param, _RUN, _FAIL), cs)
+            cands.append((is_retry, retry_s))
+            new_count = _where(_and(is_retry, fail), count + 1, new_count)
+        is_timeout = _eq(kind, Kind.TIMEOUT)
+        if is_timeout is not False:
+            timed_out = _and(run, count > param)
+            cands.append((is_timeout, _where(timed_out, _FAIL, cs)))
+            new_count = _where(is_timeout, count + 1, new_count)
+        is_oneshot = _eq(kind, Kind.ONESHOT)
+        if is_oneshot is not False:
+            latched = _not(_eq(count, 0))
+            wanted = _where(_eq(param, int(OneShotPolicy.ON_COMPLETION)), _or(succ, fail), succ)
+            latch_now = _and(_not(latched), wanted)
+            cands.append((is_oneshot, _where(latched, count, cs)))
+            new_count = _where(_and(is_oneshot, latch_now), cs, new_count)
+        s: Any = jnp.int8(_INV)
+        for is_k, st in cands:
+            s = _where(is_k, st, s)
+        s = jnp.asarray(s).astype(jnp.int8)
+        if new_count is not count:
+            x = x.replace(count=m.put(x.count, i, new_count, a))
+        # py_trees Decorator.stop: a decorator that finishes halts a still-RUNNING child.
+        is_dec = _not(_or(_or(_eq(kind, Kind.SEQUENCE), _eq(kind, Kind.SELECTOR)), is_par))
+        done = _and(a, _not(_eq(s, _RUN)))
+        if is_dec is not False:
+            x = self.halt(
+                x, child, end_i, _and(done, is_dec, run), (child, end_i) if within else None
+            )
+        if is_par is not False:
+            x = self.parallel_stop(x, i, _and(done, is_par))
+        x = x.replace(status=m.put(x.status, i, s, a))
+        return self.return_to_parent(x, i, s, a)
+
+    def parallel_status(self, x: _Ctx, i: Any, param: Any) -> Any:
+        m = self.m
+        if isinstance(m, _Static):
+            kids = [m.get(x.status, k) for k in m.kids[i]]
+            any_fail = jnp.any(jnp.stack([k == _FAIL for k in kids]))
+            all_succ = jnp.all(jnp.stack([k == _SUC for k in kids]))
+            any_succ = jnp.any(jnp.stack([k == _SUC for k in kids]))
+        else:
+            is_kid = m.parent == i
+            st = x.status
+            any_fail = jnp.any(is_kid & (st == _FAIL))
+            all_succ = jnp.all(~is_kid | (st == _SUC))
+            any_succ = jnp.any(is_kid & (st == _SUC))
+        ok = _where(_eq(param, c.PAR_SUCCESS_ON_ONE), any_succ, all_succ)
+        return jnp.where(any_fail, jnp.int8(_FAIL), jnp.where(ok, jnp.int8(_SUC), jnp.int8(_RUN)))
+
+    def parallel_stop(self, x: _Ctx, i: Any, mask: Any) -> _Ctx:
+        """py_trees Parallel.stop: halt the subtrees of its RUNNING children."""
+        m = self.m
+        if isinstance(m, _Static):
+            st = x.status
+            for k in m.kids[i]:
+                x = self.halt(x, k, m.end[k], _and(mask, st[k] == _RUN), (k, m.end[k]))
+            return x
+        is_kid = m.parent == i
+        branch = lax.cummax(jnp.where(is_kid, m.idx, -1))  # the child of i above each node
+        in_sub = (m.idx > i) & (m.idx < m.end[i])
+        running = x.status[jnp.maximum(branch, 0)] == _RUN
+        halt = mask & in_sub & running
+        return x.replace(status=jnp.where(halt, jnp.int8(_INV), x.status))
+
+
+def _concrete(program: Program) -> bool:
+    return not any(isinstance(getattr(program, f), jax.core.Tracer) for f in ("kind", "step_node"))
+
+
+def tick(
+    program: Program, state: TreeState, blackboard: Any
+) -> tuple[jax.Array, TreeState, Any, Trace]:
+    """Tick the tree once: `(root_status int8[], state, blackboard, trace)`.
+
+    Pure and jit/vmap/scan-able. Arrays of `state` are [max_nodes]; vmap over leading axes of
+    any of (program, state, blackboard).
+    """
+    if _concrete(program):
+        if np.ndim(program.kind) != 1:
+            raise ValueError(
+                "tick: this program is stacked (shape "
+                f"{np.shape(program.kind)}); jax.vmap over its leading axis"
+            )
+        store: _Static | _Traced = _Static(program)
+    else:
+        store = _Traced(program)
+    if state.status.shape != (store.size,):
+        raise ValueError(
+            f"tick: state.status has shape {state.status.shape}, expected ({store.size},) "
+            f"for max_nodes={store.size}; use bt.init(program)"
+        )
+    t = _Ticker(program, store)
+    status0 = state.status.astype(jnp.int8)
+    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
+    x = _Ctx(
+        status=base[0],
+        cursor=base[1],
+        count=base[2],
+        active=store.flags(store.size),
+        resolved=store.flags(store.size),
+        blackboard=blackboard,
+        acted=jnp.int32(-1),
+    )
+    if isinstance(store, _Static):
+        branches = np.asarray(program.step_branch)
+        step_nodes = np.asarray(program.step_node)
+        for s in range(2 * store.size):
+            branch = int(branches[s])
+            if branch == 0:
+                continue
+            i = int(step_nodes[s])
+            kind = branch % c.NUM_KINDS
+            if branch < c.NUM_KINDS:
+                x = t.enter(x, i, kind, True)
+            else:
+                x = t.close(x, i, kind, True)
+    else:
+
+        def body(s, x):
+            branch = program.step_branch[s]
+            i = program.step_node[s]
+            kind = store.kind[i]
+            x = t.enter(x, i, kind, (branch > 0) & (branch < c.NUM_KINDS))
+            return t.close(x, i, kind, branch > c.NUM_KINDS)
+
+        x = lax.fori_loop(0, 2 * store.size, body, x)
+    cursor_bits = max(1, int(store.size).bit_length())
+    status = store.join(x.status, jnp.int8, status0, base[0], bits=2)
+    new_state = TreeState(
+        status=status,
+        cursor=store.join(
+            x.cursor, state.cursor.dtype, state.cursor, base[1], bits=cursor_bits
+        ),
+        count=store.join(x.count, jnp.int32, state.count, base[2]),
+    )
+    no_flags = store.flags(store.size)
+    ticked = store.join(x.active, bool, jnp.zeros(store.size, bool), no_flags, bits=1)
+    trace = Trace(status=status, ticked=ticked, acted=x.acted)
+    return status[0], new_state, x.blackboard, trace

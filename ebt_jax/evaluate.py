@@ -1,0 +1,94 @@
+"""Batched evaluation of trained agents on the paper's goals (SPEC §G), with Table I statistics."""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Fig. 4 of the paper: the five execution goals; goal 2, (0, 8), is the training evaluation goal.
+PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
+
+
+def evaluate_trainer(trainer, state, goals=PAPER_GOALS, episodes: int = 20, seed: int = 1234) -> dict:
+    """Evaluate every seed of ``state`` on each goal: ``episodes`` deterministic episodes per goal and seed.
+
+    Returns ``{"goals": [G, 2], "success"|"violations"|"steps": [G, S, E] numpy}``. A goal inside a wall
+    or outside the maze raises ``ValueError`` before anything is compiled.
+    """
+    goals = np.asarray(goals, np.float32)
+    trainer.env.check_goals(goals)
+
+    def one(agent, key, goal):
+        stats, _ = trainer.evaluate(agent, key, goal=goal, num_episodes=episodes)
+        return stats
+
+    per_goal = jax.vmap(one, in_axes=(None, None, 0))  # goals
+    per_seed = jax.jit(jax.vmap(per_goal, in_axes=(0, 0, None)))  # seeds
+    S = jax.tree.leaves(state.agent)[0].shape[0]
+    keys = jax.random.split(jax.random.PRNGKey(seed), S)
+    stats = jax.device_get(per_seed(state.agent, keys, jnp.asarray(goals)))  # [S, G, E]
+    out = {n: np.swapaxes(np.asarray(v), 0, 1) for n, v in stats.items()}  # [G, S, E]
+    out["goals"] = goals
+    return out
+
+
+def summarize(report: dict) -> dict:
+    """Table I statistics over all goals, seeds and episodes (timesteps over successful episodes)."""
+    viol = report["violations"].reshape(-1)
+    succ = report["success"].reshape(-1) > 0
+    steps = report["steps"].reshape(-1)[succ]
+
+    def stats(x):
+        if x.size == 0:
+            return {"mean": float("nan"), "median": float("nan"), "std": float("nan")}
+        return {"mean": float(np.mean(x)), "median": float(np.median(x)), "std": float(np.std(x))}
+
+    return {"violations": stats(viol), "timesteps": stats(steps), "success_rate": float(np.mean(succ))}
+
+
+def format_report(report: dict) -> str:
+    """A plain-text table: per goal success rate, violations and steps to goal."""
+    lines = [f"{'goal':>14} {'success':>8} {'viol mean':>10} {'viol med':>9} {'steps mean':>11} {'steps med':>10}"]
+    for g, goal in enumerate(report["goals"]):
+        sub = {n: report[n][g : g + 1] for n in ("success", "violations", "steps")}
+        sub["goals"] = report["goals"][g : g + 1]
+        s = summarize(sub)
+        lines.append(
+            f"{str(tuple(np.round(goal, 2).tolist())):>14} {s['success_rate']:8.2f} {s['violations']['mean']:10.2f} "
+            f"{s['violations']['median']:9.1f} {s['timesteps']['mean']:11.1f} {s['timesteps']['median']:10.1f}"
+        )
+    s = summarize(report)
+    lines.append(
+        f"{'all':>14} {s['success_rate']:8.2f} {s['violations']['mean']:10.2f} {s['violations']['median']:9.1f} "
+        f"{s['timesteps']['mean']:11.1f} {s['timesteps']['median']:10.1f}"
+    )
+    return "\n".join(lines)
+
+
+def plot_eval_trajectory(trainer, state, path: str, goal=(0.0, 8.0), seed_index: int = 0, key: int = 0) -> str:
+    """PNG of one deterministic evaluation episode of seed ``seed_index``: path, subgoals, start, goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ebt_jax.envs.render import plot_maze
+
+    trainer.env.check_goals(np.asarray([goal], np.float32))
+    agent = jax.tree.map(lambda x: x[seed_index], state.agent)
+    _, traj = jax.jit(lambda ag, kk: trainer.evaluate(ag, kk, goal=jnp.asarray(goal, jnp.float32), num_episodes=1))(
+        agent, jax.random.PRNGKey(key)
+    )
+    traj = jax.device_get(traj)
+    n = int(traj["active"][0].sum())
+    xy = traj["xy"][0][: n + 1]
+    fig, ax = plt.subplots(figsize=(5, 5))
+    plot_maze(ax, trainer.env.maze, trajectory=xy, start=xy[0], goal=np.asarray(goal), subgoals=traj["subgoal"][0][:n : trainer.cfg.agent.k])
+    ax.set_title(f"{trainer.cfg.agent.name}: {n} steps to goal {tuple(goal)}")
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,138 @@
+"""On-device circular replay buffers over any pytree item, with uniform sampling.
+
+One buffer holds the transitions of all parallel environments: ``add`` writes the ``N`` items
+of one vectorised step in order at ``position .. position + N - 1`` (wrapping), so item ``i``
+of consecutive calls stays env ``i``'s trajectory, and the oldest items are overwritten once
+``capacity`` is reached (HIGL's ``ReplayBuffer(maxsize=2e5)`` for each level).
+
+The high-level buffer is the same structure with :class:`Segment` items that carry the
+``k``-step low-level sequences HIRO's off-policy correction needs.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from ebt_jax.rl.td3 import Transition
+
+Array = jax.Array
+
+
+@flax.struct.dataclass
+class ReplayBuffer:
+    """Fixed-capacity circular storage: every leaf of ``data`` is ``[capacity, ...]``."""
+
+    data: Any  # pytree like the example item, each leaf with a leading [capacity]
+    position: Array  # int32 [] next write index
+    size: Array  # int32 [] number of valid items (<= capacity)
+    capacity: int = flax.struct.field(pytree_node=False)  # static number of slots
+
+
+class Segment(NamedTuple):
+    """One high-level transition spanning ``k`` low-level steps (HIGL's manager buffer row).
+
+    Batches carry a leading ``[B]``. ``ag_seq[0]`` / ``ag_seq[-1]`` are the achieved goals at
+    the start / end of the segment (HIGL ``ag`` / ``ag_next``).
+    """
+
+    obs: Array  # [O] high-level observation at the segment start (HIGL x)
+    goal: Array  # [G] final goal (HIGL g)
+    subgoal: Array  # [S] relative subgoal proposed at the start (HIGL sgorig, S = 2)
+    reward: Array  # [] summed (scaled) env reward over the k steps
+    next_obs: Array  # [O] observation after the k steps (HIGL y)
+    done: Array  # [] float, 1 = episode terminated inside the segment
+    obs_seq: Array  # [k, O_low] low-level observations at which action_seq was taken
+    action_seq: Array  # [k, A] low-level actions taken
+    ag_seq: Array  # [k + 1, S] achieved goals, start to end
+
+    @property
+    def ag(self) -> Array:
+        """Achieved goal at the segment start: ``[..., S]``."""
+        return self.ag_seq[..., 0, :]
+
+    @property
+    def next_ag(self) -> Array:
+        """Achieved goal at the segment end: ``[..., S]``."""
+        return self.ag_seq[..., -1, :]
+
+    def to_transition(self, subgoal: Array | None = None) -> Transition:
+        """High-level TD3 transition: action = ``subgoal`` (relabelled) or the stored one.
+
+        The goal does not change within a segment, so ``next_goal = goal`` (as in HIGL).
+        """
+        return Transition(
+            obs=self.obs,
+            goal=self.goal,
+            action=self.subgoal if subgoal is None else subgoal,
+            reward=self.reward,
+            next_obs=self.next_obs,
+            next_goal=self.goal,
+            done=self.done,
+        )
+
+
+def _leading_dim(items: Any) -> int:
+    leaves = jax.tree.leaves(items)
+    if not leaves:
+        raise ValueError("items has no array leaves")
+    dims = {jnp.shape(leaf)[0] if jnp.ndim(leaf) > 0 else None for leaf in leaves}
+    if len(dims) != 1 or None in dims:
+        raise ValueError(
+            f"every leaf of items needs the same leading [N], got {sorted(map(str, dims))}"
+        )
+    return int(dims.pop())
+
+
+def init(example_item: Any, capacity: int) -> ReplayBuffer:
+    """Empty buffer for items shaped like ``example_item`` (one item, no batch axis)."""
+    if not isinstance(capacity, int) or isinstance(capacity, bool) or capacity <= 0:
+        raise ValueError(f"capacity must be a positive int, got {capacity!r}")
+    leaves = jax.tree.leaves(example_item)
+    if not leaves:
+        raise ValueError("example_item has no array leaves")
+    data = jax.tree.map(
+        lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_item
+    )
+    zero = jnp.zeros((), jnp.int32)
+    return ReplayBuffer(data=data, position=zero, size=zero, capacity=capacity)
+
+
+def add(buffer: ReplayBuffer, items: Any) -> ReplayBuffer:
+    """Write ``N`` items (leading [N], N static, N <= capacity) in order, wrapping around."""
+    n = _leading_dim(items)
+    if n > buffer.capacity:
+        raise ValueError(f"cannot add {n} items to a buffer of capacity {buffer.capacity}")
+    if jax.tree.structure(items) != jax.tree.structure(buffer.data):
+        raise TypeError("items do not have the buffer's pytree structure")
+    index = (buffer.position + jnp.arange(n, dtype=jnp.int32)) % buffer.capacity
+
+    def write(store: Array, new: Array) -> Array:
+        if new.shape[1:] != store.shape[1:]:
+            raise ValueError(f"item shape {new.shape[1:]} != stored shape {store.shape[1:]}")
+        return store.at[index].set(new.astype(store.dtype), unique_indices=True)
+
+    return buffer.replace(
+        data=jax.tree.map(write, buffer.data, items),
+        position=(buffer.position + n) % buffer.capacity,
+        size=jnp.minimum(buffer.size + n, buffer.capacity),
+    )
+
+
+def sample_indices(buffer: ReplayBuffer, key: Array, batch_size: int) -> Array:
+    """Uniform slot indices over the ``size`` stored items (with replacement): int32 [B].
+
+    ``size`` must be > 0 (an empty buffer cannot be checked under jit; it yields slot 0).
+    """
+    if not isinstance(batch_size, int) or batch_size <= 0:
+        raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
+    return jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1), jnp.int32)
+
+
+def sample(buffer: ReplayBuffer, key: Array, batch_size: int) -> Any:
+    """Uniformly sampled items (with replacement): every leaf ``[batch_size, ...]``."""
+    index = sample_indices(buffer, key, batch_size)
+    return jax.tree.map(lambda x: x[index], buffer.data)

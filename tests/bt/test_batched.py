@@ -1,0 +1,174 @@
+"""Compiled, batched and structure-as-data ticks give the same results as unbatched ticks."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import lax
+
+from ebt_jax import bt
+from ebt_jax.bt.demo import fig3_tree, stub_blackboard, stub_leaves
+
+TICKS = 8
+
+
+@pytest.fixture(scope="module")
+def fig3():
+    return bt.compile(fig3_tree(stub_leaves()), example_blackboard=stub_blackboard())
+
+
+def _assert_tree_equal(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def _loop(step, state, bb, ticks=TICKS):
+    out = []
+    for _ in range(ticks):
+        root, state, bb, trace = step(state, bb)
+        out.append((root, trace, bb))
+    return out
+
+
+def test_jit_and_eager_ticks_agree(fig3):
+    bb = stub_blackboard()
+    eager = _loop(lambda s, b: bt.tick(fig3, s, b), bt.init(fig3), bb, ticks=4)
+    closed = _loop(jax.jit(lambda s, b: bt.tick(fig3, s, b)), bt.init(fig3), bb, ticks=4)
+    traced_fn = jax.jit(bt.tick)
+    traced = _loop(lambda s, b: traced_fn(fig3, s, b), bt.init(fig3), bb, ticks=4)
+    _assert_tree_equal(eager, closed)
+    _assert_tree_equal(eager, traced)
+    statuses = {tuple(np.asarray(t.status)) for _, t, _ in eager}
+    assert len(statuses) > 1  # the statuses do change over ticks
+
+
+@pytest.mark.parametrize("batch", [1, 7, 4096])
+def test_vmap_over_blackboards_matches_unbatched(fig3, batch):
+    offsets = jnp.linspace(0.0, 3.0, batch)
+    bbs = jax.vmap(stub_blackboard)(offsets)
+    states = jax.vmap(lambda _: bt.init(fig3))(jnp.arange(batch))
+    batched = _loop(jax.jit(jax.vmap(lambda s, b: bt.tick(fig3, s, b))), states, bbs)
+    single = jax.jit(lambda s, b: bt.tick(fig3, s, b))
+    for env in sorted({0, batch // 2, batch - 1}):
+        alone = _loop(single, bt.init(fig3), stub_blackboard(float(offsets[env])))
+        _assert_tree_equal(jax.tree.map(lambda x: x[env], batched), alone)
+
+
+def test_scan_stacks_traces(fig3):
+    step = jax.jit(lambda s, b: bt.tick(fig3, s, b))
+
+    def body(carry, _):
+        root, state, bb, trace = bt.tick(fig3, *carry)
+        return (state, bb), (root, trace)
+
+    _, (roots, traces) = jax.jit(lambda s, b: lax.scan(body, (s, b), None, length=TICKS))(
+        bt.init(fig3), stub_blackboard()
+    )
+    assert traces.status.shape == (TICKS, fig3.max_nodes) and traces.status.dtype == jnp.int8
+    assert traces.ticked.shape == (TICKS, fig3.max_nodes) and traces.acted.shape == (TICKS,)
+    looped = _loop(step, bt.init(fig3), stub_blackboard())
+    for t, (root, trace, _) in enumerate(looped):
+        np.testing.assert_array_equal(traces.status[t], trace.status)
+        np.testing.assert_array_equal(traces.ticked[t], trace.ticked)
+        assert int(traces.acted[t]) == int(trace.acted) and int(roots[t]) == int(root)
+    names = [fig3.node_names[int(a)] for a in traces.acted if int(a) >= 0]
+    assert "SafeMoveTo" in names and "GetLk" in names
+
+
+def _variants():
+    """Different structures over the Fig. 3 leaf table."""
+    lv = stub_leaves()
+    c = {n: bt.Condition(n, lv[n]) for n in ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")}
+    a = {n: bt.Action(n, lv[n]) for n in ("CompLkGraph", "GetLk", "SafeGetSG", "SafeMoveTo")}
+    table = bt.LeafTable([*c.values(), *a.values()])
+    fig3 = fig3_tree(lv)
+    flat = bt.Sequence(
+        "flat",
+        [
+            bt.Fallback("g", [c["LkGraph?"], a["CompLkGraph"]]),
+            bt.Fallback("sg", [c["NotReadyForSG?"], a["SafeGetSG"]]),
+            bt.Retry("retry", a["SafeMoveTo"], 2),
+        ],
+        memory=True,
+    )
+    par = bt.Parallel(
+        "par",
+        [
+            bt.Inverter("inv", c["Done?"]),
+            bt.Sequence("lk", [c["LkClose?"], a["GetLk"]], memory=False),
+            bt.Sequence("mv", [a["SafeGetSG"], bt.Repeat("rep", a["SafeMoveTo"], 3)], memory=True),
+        ],
+        bt.SuccessOnOne(),
+    )
+    single = bt.Timeout("t", a["SafeMoveTo"], 2)
+    return table, [fig3, flat, par, single]
+
+
+def test_stacked_programs_vmap_matches_each_alone():
+    table, trees = _variants()
+    programs = [bt.compile(t, max_nodes=20, leaves=table) for t in trees]
+    stacked = bt.stack(programs)
+    assert stacked.kind.shape == (len(trees), 20)
+    bbs = jax.vmap(stub_blackboard)(jnp.linspace(0.0, 1.0, len(trees)))
+    states = jax.vmap(bt.init)(stacked)
+    step = jax.jit(jax.vmap(bt.tick))
+    batched = _loop(lambda s, b: step(stacked, s, b), states, bbs)
+    for k, program in enumerate(programs):
+        alone = _loop(
+            jax.jit(lambda s, b, p=program: bt.tick(p, s, b)),
+            bt.init(program),
+            jax.tree.map(lambda x: x[k], bbs),
+        )
+        _assert_tree_equal(jax.tree.map(lambda x: x[k], batched), alone)
+        assert tuple(bt.index(stacked, k).node_names) == tuple(program.node_names)
+
+
+def test_no_recompilation_when_only_structure_changes():
+    table, trees = _variants()
+    programs = [bt.compile(t, max_nodes=20, leaves=table) for t in trees]
+    traces = []
+
+    def counted(program, state, bb):
+        traces.append(1)
+        return bt.tick(program, state, bb)
+
+    step = jax.jit(counted)
+    bb = stub_blackboard()
+    for program in programs:
+        root, *_ = step(program, bt.init(program), bb)
+        jax.block_until_ready(root)
+    assert len(traces) == 1
+    assert step._cache_size() == 1
+
+
+def test_unticked_leaf_never_changes_blackboard():
+    def write(b):
+        return jnp.int8(bt.Status.SUCCESS), {"x": b["x"] + 100}
+
+    tree = bt.Fallback("sel", [bt.Condition("yes", lambda b: b["x"] >= 0), bt.Action("w", write)])
+    program = bt.compile(tree, example_blackboard={"x": jnp.int32(0)})
+    bbs = {"x": jnp.array([0, -1, 5, -7], jnp.int32)}
+    states = jax.vmap(lambda _: bt.init(program))(jnp.arange(4))
+    for fn in (
+        jax.vmap(lambda s, b: bt.tick(program, s, b)),
+        jax.vmap(lambda s, b: jax.jit(bt.tick)(program, s, b)),
+    ):
+        _, _, out, trace = fn(states, bbs)
+        np.testing.assert_array_equal(out["x"], [0, 99, 5, 93])
+        np.testing.assert_array_equal(trace.ticked[:, 2], [False, True, False, True])
+        np.testing.assert_array_equal(trace.acted, [-1, 2, -1, 2])
+
+
+def test_leaves_see_writes_of_earlier_leaves_in_the_same_tick():
+    tree = bt.Sequence(
+        "seq",
+        [
+            bt.Action("SafeGetSG", lambda b: (jnp.int8(bt.Status.SUCCESS), {"sg": b["sg"] + 1})),
+            bt.Condition("sg_set?", lambda b: b["sg"] == 1),
+        ],
+    )
+    program = bt.compile(tree, example_blackboard={"sg": jnp.int32(0)})
+    root, _, bb, _ = bt.tick(program, bt.init(program), {"sg": jnp.int32(0)})
+    assert int(root) == bt.Status.SUCCESS and int(bb["sg"]) == 1
+    root, *_ = jax.jit(bt.tick)(program, bt.init(program), {"sg": jnp.int32(0)})
+    assert int(root) == bt.Status.SUCCESS

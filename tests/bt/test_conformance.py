@@ -1,0 +1,108 @@
+"""py_trees 2.6.0 conformance on random trees: every node's status after every tick.
+
+Random trees (seeded, depth <= 5, every node kind, <= 20 nodes) with scripted leaves are ticked
+by py_trees and by ebt-jax; statuses, per-leaf call counts and the order of action ticks (a
+running hash on the blackboard) must agree on every tick. The 1,000-tree batch runs as one
+compiled vmap over stacked programs (the traced path); a few trees also run through the
+specialised path (program closed over).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import py_trees
+import pytest
+from _bt_reference import (
+    count_nodes,
+    depth,
+    make_blackboard,
+    make_leaf_table,
+    random_script,
+    random_spec,
+    run_py_trees,
+    to_ebt,
+)
+from jax import lax
+
+from ebt_jax import bt
+
+NUM_C, NUM_A, MAX_NODES, TICKS = 6, 6, 20, 8
+NUM_TREES = 1000
+
+
+@pytest.fixture(scope="module")
+def table():
+    return make_leaf_table(NUM_C, NUM_A)
+
+
+@pytest.fixture(scope="module")
+def cases(table):
+    """(spec, cond, act, program, py_trees reference) for NUM_TREES random trees."""
+    rng = np.random.default_rng(20261214)
+    out = []
+    mp = pytest.MonkeyPatch()
+    try:
+        for _ in range(NUM_TREES):
+            spec = random_spec(rng, NUM_C, NUM_A, MAX_NODES)
+            cond, act = random_script(rng, NUM_C, NUM_A, TICKS)
+            ref = run_py_trees(
+                spec, cond, act, TICKS, lambda clock: mp.setattr(py_trees.decorators, "time", clock)
+            )
+            program = bt.compile(to_ebt(spec, table), max_nodes=MAX_NODES, leaves=table)
+            out.append((spec, cond, act, program, ref))
+    finally:
+        mp.undo()
+    return out
+
+
+def _run(program, cond, act):
+    """Tick one program TICKS times; statuses [T, N], calls [T, La], trail [T]."""
+    bb = make_blackboard(cond, act)
+
+    def body(carry, t):
+        state, b = carry
+        b = dict(b, t=t)
+        _, state, b, trace = bt.tick(program, state, b)
+        return (state, b), (trace.status, b["calls"], b["trail"])
+
+    _, out = lax.scan(body, (bt.init(program), bb), jnp.arange(TICKS))
+    return out
+
+
+def test_random_trees_cover_every_kind_and_depth(cases):
+    kinds = set()
+    for _, _, _, program, _ in cases:
+        kinds |= set(np.asarray(program.kind)[: program.num_nodes].tolist())
+    assert kinds == set(range(1, len(bt.Kind)))
+    depths = [depth(spec) for spec, *_ in cases]
+    assert max(depths) == 5 and min(depths) >= 1
+    assert max(count_nodes(spec) for spec, *_ in cases) <= MAX_NODES
+
+
+def test_batched_random_trees_match_py_trees(cases):
+    programs = bt.stack([c[3] for c in cases])
+    conds = jnp.asarray(np.stack([c[1] for c in cases]))
+    acts = jnp.asarray(np.stack([c[2] for c in cases]))
+    status, calls, trail = jax.jit(jax.vmap(_run))(programs, conds, acts)
+    status, calls, trail = np.asarray(status), np.asarray(calls), np.asarray(trail)
+    bad = []
+    for k, (spec, _, _, program, ref) in enumerate(cases):
+        n = program.num_nodes
+        if not (
+            np.array_equal(status[k, :, :n], ref["status"])
+            and np.array_equal(calls[k], ref["calls"])
+            and np.array_equal(trail[k], ref["trail"])
+        ):
+            bad.append((k, spec))
+        assert (status[k, :, n:] == 0).all()
+    assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_specialised_path_matches_py_trees(cases, k):
+    spec, cond, act, program, ref = cases[k]
+    status, calls, trail = jax.jit(lambda c, a: _run(program, c, a))(cond, act)
+    n = program.num_nodes
+    np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))
+    np.testing.assert_array_equal(np.asarray(calls), ref["calls"])
+    np.testing.assert_array_equal(np.asarray(trail), ref["trail"])

@@ -1,0 +1,161 @@
+"""End-to-end trainer tests on the tiny preset (kinematic maze, small nets, CPU)."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ebt_jax import checkpoint
+from ebt_jax.train import NonFiniteError, Trainer, _check_finite, make_train, preset
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.fixture(scope="module")
+def tiny_trainer(tmp_path_factory):
+    cfg = preset("tiny", "higl", num_seeds=2, out_dir=str(tmp_path_factory.mktemp("tiny")))
+    return Trainer(cfg, log=lambda s: None)
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def _assert_trees_equal(a, b):
+    la, lb = _leaves(a), _leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (dict(total_steps=250), "multiple of eval_every_steps"),
+        (dict(eval_every_steps=150), "multiple of the steps per"),
+        (dict(num_envs=0), "num_seeds and num_envs"),
+        (dict(eval_episodes=0), "eval_episodes"),
+    ],
+)
+def test_bad_configs_fail_fast(overrides, message):
+    cfg = preset("tiny", "higl", **overrides)
+    with pytest.raises(ValueError, match=message):
+        cfg.validate()
+
+
+def test_agent_config_rejects_bad_values():
+    from ebt_jax.agents import agent_config
+
+    with pytest.raises(ValueError, match="unknown agent"):
+        agent_config("hiro")
+    with pytest.raises(ValueError, match="initial_sample"):
+        agent_config("higl", initial_sample=5, n_landmark_coverage=20)
+    cfg = preset("tiny", "higl")
+    bad = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, k=7))
+    with pytest.raises(ValueError, match="multiple of k"):
+        bad.validate()
+
+
+def test_chunk_has_no_host_callbacks(tiny_trainer):
+    """The compiled chunk is one device program: no callbacks to the host inside the step."""
+    init, run_chunk, _, _ = make_train(tiny_trainer.cfg, tiny_trainer.env)
+    ts = jax.eval_shape(init, jax.random.PRNGKey(0))
+    jaxpr = jax.make_jaxpr(run_chunk)(ts, jnp.int32(0))
+    text = str(jaxpr)
+    for prim in ("callback", "io_callback", "pure_callback", "debug_print", "outside_call"):
+        assert prim not in text, f"host callback {prim} found in the training step"
+
+
+def test_reruns_are_bit_identical_and_learning_moves_params(tiny_trainer):
+    t = tiny_trainer
+    s0 = t.init_state()
+    init_leaves = _leaves(s0.agent.low.actor_params)
+    a, ma = t._run_chunk(t.init_state(), jnp.int32(0))
+    b, mb = t._run_chunk(t.init_state(), jnp.int32(0))
+    _assert_trees_equal(a, b)
+    _assert_trees_equal(ma, mb)
+    moved = [not np.array_equal(x, y) for x, y in zip(init_leaves, _leaves(a.agent.low.actor_params), strict=True)]
+    assert all(moved), "a chunk of training must change every low-level actor parameter"
+    # seeds differ from each other
+    assert not np.array_equal(_leaves(a.agent.high.actor_params)[0][0], _leaves(a.agent.high.actor_params)[0][1])
+    for name, v in ma.items():
+        assert np.all(np.isfinite(np.asarray(v)) | (name == "adjacency/loss")), name
+
+
+def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
+    t = tiny_trainer
+    full, _ = t.fit(resume=False)  # both chunks in one go
+    # interrupted run: stop after one chunk, then resume from its checkpoint
+    cfg2 = dataclasses.replace(t.cfg, out_dir=str(tmp_path / "resumed"))
+    t2 = Trainer.__new__(Trainer)
+    t2.__dict__.update(t.__dict__)  # same compiled functions, different out_dir
+    t2.cfg = cfg2
+    t2.fit(resume=False, max_chunks=1)
+    assert checkpoint.complete_steps(os.path.join(cfg2.out_dir, "checkpoints")) == [1]
+    resumed, history = t2.fit(resume=True)
+    _assert_trees_equal(full, resumed)
+    assert [h["chunk"] for h in history] == [0, 1]
+    with open(os.path.join(cfg2.out_dir, "metrics_seed1.jsonl")) as f:
+        rows = [json.loads(line) for line in f]
+    assert [r["chunk"] for r in rows] == [0, 1]
+
+
+def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
+    t = tiny_trainer
+    state = t.init_state()
+    d = str(tmp_path / "ck")
+    checkpoint.save(d, 1, state, t.config_json())
+    template = jax.eval_shape(t._init, jax.random.split(jax.random.PRNGKey(0), 2))
+    other = json.dumps({**json.loads(t.config_json()), "seed": 99}, sort_keys=True)
+    with pytest.raises(checkpoint.CheckpointError, match="different config"):
+        checkpoint.restore(os.path.join(d, "chunk_1"), template, other)
+    # truncate every data file of the checkpoint
+    for root, _, files in os.walk(os.path.join(d, "chunk_1", "state")):
+        for name in files:
+            p = os.path.join(root, name)
+            if os.path.getsize(p) > 16:
+                with open(p, "r+b") as f:
+                    f.truncate(8)
+    with pytest.raises(checkpoint.CheckpointError):
+        checkpoint.restore(os.path.join(d, "chunk_1"), template, t.config_json())
+
+
+def test_nonfinite_metric_stops_with_name():
+    with pytest.raises(NonFiniteError, match="low/critic_loss"):
+        _check_finite({"low/critic_loss": np.array([0.1, np.nan]), "nonfinite_params": np.zeros(2)}, 400)
+    with pytest.raises(NonFiniteError, match="non-finite parameters"):
+        _check_finite({"nonfinite_params": np.array([0.0, 3.0])}, 400)
+
+
+SHARDED_SCRIPT = r"""
+import os, sys, numpy as np, jax, jax.numpy as jnp
+from ebt_jax.train import Trainer, preset
+cfg = preset("tiny", "higl", num_seeds=4, checkpoint=False, out_dir=sys.argv[1])
+t = Trainer(cfg, log=lambda s: None)
+assert len(jax.devices()) == int(sys.argv[2]), jax.devices()
+s = t.init_state()
+if t.sharding is not None:
+    assert len(s.key.sharding.device_set) == 4
+s, m = t._run_chunk(s, jnp.int32(0))
+np.savez(os.path.join(sys.argv[1], "out.npz"), *[np.asarray(x) for x in jax.tree.leaves(s.agent)])
+"""
+
+
+def test_sharded_sweep_equals_unsharded(tmp_path):
+    """The seed axis sharded over 4 (forced host) devices gives the same result as on one device."""
+    outs = []
+    for n in (4, 1):
+        d = tmp_path / f"dev{n}"
+        d.mkdir()
+        env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"}
+        subprocess.run([sys.executable, "-c", SHARDED_SCRIPT, str(d), str(n)], check=True, env=env, cwd=ROOT)
+        with np.load(d / "out.npz") as z:
+            outs.append([z[k] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))])
+    for x, y in zip(*outs, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
