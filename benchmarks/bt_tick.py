@@ -1,12 +1,15 @@
 """Tree-tick overhead (SPEC §I): the paper's Fig. 3 tree ticked by `ebt_jax.bt` vs the same logic
 written as plain `lax` code, with the same cheap stub leaves, batched with vmap inside a scan.
 
-    python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100]
+    python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]
+                                 [--join auto|stack|pack] [--compare-join]
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
-`tree_traced` (program passed as data, one compilation for any structure) and `lax`.
-Ratio `tree_vs_lax` = tree time / lax time at the largest batch. Writes
-benchmarks/results/bt_tick.json.
+`lax`, optionally `tree_traced` (program passed as data: one compilation for any structure,
+slow by design) and `tree_stack` / `tree_pack` (the specialised path with each way of
+rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODE). Ratio `tree_vs_lax` = tree
+time / lax time at the largest batch. Both versions are checked to give the same root statuses
+and blackboards first. Writes benchmarks/results/bt_tick.json.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from jax import lax
 
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax import bt
+from ebt_jax.bt import runtime
 from ebt_jax.bt.demo import StubNav, fig3_tree, stub_blackboard, stub_leaves
 
 R, S, F = (int(bt.Status.RUNNING), int(bt.Status.SUCCESS), int(bt.Status.FAILURE))
@@ -125,21 +129,35 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--batches", default="1,1024,65536", help="comma-separated batch sizes")
     parser.add_argument("--ticks", type=int, default=100, help="ticks per timed scan")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median)")
-    parser.add_argument("--no-traced", action="store_true", help="skip the tree_traced rows")
+    parser.add_argument("--traced", action="store_true", help="add tree_traced rows")
+    parser.add_argument(
+        "--join", default="auto", choices=("auto", "stack", "pack"), help="JOIN_MODE for `tree`"
+    )
+    parser.add_argument(
+        "--compare-join", action="store_true", help="add tree_stack and tree_pack rows"
+    )
     args = parser.parse_args(argv)
     batches = [int(x) for x in args.batches.split(",") if x]
     if not batches or min(batches) < 1 or args.ticks < 1:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")
     rows, seconds = [], {}
     for batch in batches:
+        runtime.JOIN_MODE = args.join
         tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks)
         # Same root statuses and final blackboards, or the comparison means nothing.
         (r_tree, b_tree), (r_lax, b_lax) = tree_fn(), lax_fn()
         np.testing.assert_array_equal(np.asarray(r_tree), np.asarray(r_lax))
         np.testing.assert_allclose(np.asarray(b_tree.pos), np.asarray(b_lax.pos), rtol=1e-6)
         timed = [("tree", tree_fn), ("lax", lax_fn)]
-        if not args.no_traced:
-            timed.insert(1, ("tree_traced", traced_fn))
+        if args.traced:
+            timed.append(("tree_traced", traced_fn))
+        if args.compare_join:
+            for mode in ("stack", "pack"):
+                runtime.JOIN_MODE = mode
+                fn = make_runs(batch, args.ticks)[0]
+                jax.block_until_ready(fn())  # compile under this mode
+                timed.append((f"tree_{mode}", fn))
+            runtime.JOIN_MODE = args.join
         for name, fn in timed:
             t = time_fn(fn, repeats=args.repeats)
             seconds[(name, batch)] = t
@@ -153,9 +171,10 @@ def main(argv: list[str] | None = None) -> dict:
             )
     big = max(batches)
     ratios = {"tree_vs_lax": seconds[("tree", big)] / seconds[("lax", big)]}
-    if not args.no_traced:
-        ratios["tree_traced_vs_lax"] = seconds[("tree_traced", big)] / seconds[("lax", big)]
-    print(f"device: {device_name()}, ticks per scan: {args.ticks}")
+    for name in ("tree_traced", "tree_stack", "tree_pack"):
+        if (name, big) in seconds:
+            ratios[f"{name}_vs_lax"] = seconds[(name, big)] / seconds[("lax", big)]
+    print(f"device: {device_name()}, ticks per scan: {args.ticks}, join: {args.join}")
     write_results("bt_tick", rows, ratios)
     return {"rows": rows, "ratios": ratios}
 

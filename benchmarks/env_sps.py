@@ -17,7 +17,6 @@ import argparse
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._common import device_name, time_fn, write_results
@@ -83,6 +82,7 @@ def main(argv=None) -> dict:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--backends", default="mjx,kinematic")
     p.add_argument("--layout", default="u_maze")
+    p.add_argument("--results-dir", default=None, help="default: benchmarks/results")
     args = p.parse_args(argv)
     batches = [int(b) for b in args.batches.split(",") if b]
     backends = [b for b in args.backends.split(",") if b]
@@ -108,7 +108,13 @@ def main(argv=None) -> dict:
     print(f"mujoco_c  batch       1: {c_rate:,.0f} env steps/s")
     rows.append({"name": "mujoco_c", "batch": 1, "value": c_rate, "unit": "env_steps/s"})
     ratios = {f"{k}_vs_mujoco_c": v / c_rate for k, v in best.items()}
-    write_results("env_sps", rows, ratios, extra_versions=("mujoco", "mujoco-mjx"))
+    write_results(
+        "env_sps",
+        rows,
+        ratios,
+        extra_versions=("mujoco", "mujoco-mjx"),
+        results_dir=args.results_dir,
+    )
     print(f"device: {device_name()}")
     return {"rows": rows, "ratios": ratios}
 

@@ -27,8 +27,12 @@ from benchmarks._common import row, write_results  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
-def measure(seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, name: str) -> list[dict]:
-    cfg = preset("paper", agent, num_seeds=seeds, num_envs=envs, checkpoint=False, out_dir="/tmp/train_sps")
+def measure(
+    seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, name: str
+) -> list[dict]:
+    cfg = preset(
+        "paper", agent, num_seeds=seeds, num_envs=envs, checkpoint=False, out_dir="/tmp/train_sps"
+    )
     cfg = dataclasses.replace(
         cfg,
         env=dataclasses.replace(cfg.env, backend=backend),
@@ -55,14 +59,21 @@ def measure(seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, n
           f"{seeds * (n_low + n_high) / dt:10.0f} updates/s  (chunk {dt:.2f}s, first call {compile_s:.1f}s)", flush=True)  # fmt: skip
     return [
         row(f"{tag}/env_steps_per_s", seeds, seeds * chunk_steps / dt, "env steps/s (all seeds)"),
-        row(f"{tag}/updates_per_s", seeds, seeds * (n_low + n_high) / dt, "TD3 updates/s (both levels, all seeds)"),
+        row(
+            f"{tag}/updates_per_s",
+            seeds,
+            seeds * (n_low + n_high) / dt,
+            "TD3 updates/s (both levels, all seeds)",
+        ),
         row(f"{tag}/chunk_seconds", seeds, dt, f"s per {chunk_steps}-step chunk"),
         row(f"{tag}/first_call_seconds", seeds, compile_s, "s (compile + first chunk)"),
     ]
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 4, 16, 64])
     p.add_argument("--envs", type=int, nargs="+", default=[1, 10])
     p.add_argument("--backend", default="mjx", choices=["mjx", "kinematic"])
@@ -72,7 +83,14 @@ def main(argv=None) -> None:
     rows = []
     for envs in args.envs:
         for seeds in args.seeds:
-            rows += measure(seeds, envs, args.backend, args.chunk_steps, args.agent, f"train_{args.agent}_{args.backend}")
+            rows += measure(
+                seeds,
+                envs,
+                args.backend,
+                args.chunk_steps,
+                args.agent,
+                f"train_{args.agent}_{args.backend}",
+            )
     write_results("train_sps", rows, {}, extra_versions=("mujoco", "mujoco-mjx", "optax"))
 
 

@@ -71,9 +71,13 @@ def restore(path: str, template, config_json: str):
     want = json.loads(config_json)
     if meta.get("config") != want:
         diff = sorted(
-            k for k in set(want) | set(meta.get("config", {})) if want.get(k) != meta.get("config", {}).get(k)
+            k
+            for k in set(want) | set(meta.get("config", {}))
+            if want.get(k) != meta.get("config", {}).get(k)
         )
-        raise CheckpointError(f"checkpoint {path} was written by a different config (fields differ: {diff})")
+        raise CheckpointError(
+            f"checkpoint {path} was written by a different config (fields differ: {diff})"
+        )
     sig = _signature(template)
     if meta.get("leaves") != sig:
         raise CheckpointError(
@@ -84,7 +88,9 @@ def restore(path: str, template, config_json: str):
     try:
         return ocp.StandardCheckpointer().restore(os.path.join(path, "state"), abstract)
     except Exception as e:  # orbax/tensorstore raise many types for truncated files
-        raise CheckpointError(f"checkpoint {path} is truncated or corrupt: {type(e).__name__}: {e}") from e
+        raise CheckpointError(
+            f"checkpoint {path} is truncated or corrupt: {type(e).__name__}: {e}"
+        ) from e
 
 
 def restore_latest(directory: str, template, config_json: str):

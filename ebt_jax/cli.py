@@ -12,24 +12,31 @@ import sys
 
 import tyro
 
+from ebt_jax.train import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+    """Train an agent (a sweep when ``config.num_seeds > 1``), then evaluate it and draw its curves."""
+
+    config: TrainConfig  # the run; every field is a flag (--config.num-seeds, --config.env.backend, ...)
+    resume: bool = False  # continue from the newest checkpoint in config.out_dir
+    max_chunks: int | None = None  # stop after this many chunks (the run can be resumed later)
+
 
 def _train(argv: list[str]) -> None:
-    from ebt_jax.train import TrainConfig, Trainer, preset
+    from ebt_jax.train import Trainer, preset
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--preset", default="quick", choices=["quick", "paper", "tiny"])
     pre.add_argument("--agent", default="higl", choices=["higl", "higl_safe", "ebt"])
     known, rest = pre.parse_known_args(argv)
     if "-h" in rest or "--help" in rest:
-        print("ebt-jax train --preset {quick,paper,tiny} --agent {higl,higl_safe,ebt} [overrides] [--resume]\n")
-
-    @dataclasses.dataclass(frozen=True)
-    class Cmd:
-        config: TrainConfig
-        resume: bool = False  # continue from the newest checkpoint in config.out_dir
-        max_chunks: int | None = None  # stop after this many chunks (resume later)
-
-    cmd = tyro.cli(Cmd, args=rest, default=Cmd(config=preset(known.preset, known.agent)), prog="ebt-jax train")
+        print(
+            "ebt-jax train --preset {quick,paper,tiny} --agent {higl,higl_safe,ebt} [overrides] [--resume]\n"
+        )
+    default = TrainCommand(config=preset(known.preset, known.agent))
+    cmd = tyro.cli(TrainCommand, args=rest, default=default, prog="ebt-jax train")
     cfg = cmd.config
     print(f"ebt-jax train: agent={cfg.agent.name} backend={cfg.env.backend} seeds={cfg.num_seeds} "
           f"envs/seed={cfg.num_envs} steps/seed={cfg.total_steps} -> {cfg.out_dir}")  # fmt: skip
@@ -37,20 +44,26 @@ def _train(argv: list[str]) -> None:
     state, history = trainer.fit(resume=cmd.resume, max_chunks=cmd.max_chunks)
     from ebt_jax import plots
 
-    png = plots.training_curves(history, os.path.join(cfg.out_dir, "curves.png"), title=cfg.agent.name)
+    png = plots.training_curves(
+        history, os.path.join(cfg.out_dir, "curves.png"), title=cfg.agent.name
+    )
     print(f"training curves: {png}")
     from ebt_jax import evaluate
 
     report = evaluate.evaluate_trainer(trainer, state, episodes=cfg.eval_episodes)
     print(evaluate.format_report(report))
-    traj_png = evaluate.plot_eval_trajectory(trainer, state, os.path.join(cfg.out_dir, "trajectory.png"))
+    traj_png = evaluate.plot_eval_trajectory(
+        trainer, state, os.path.join(cfg.out_dir, "trajectory.png")
+    )
     print(f"evaluation trajectory: {traj_png}")
 
 
 def _demo(argv: list[str]) -> None:
     from ebt_jax.bt.demo import run_demo
 
-    p = argparse.ArgumentParser(prog="ebt-jax demo", description="Tick the paper's Fig. 3 tree batched.")
+    p = argparse.ArgumentParser(
+        prog="ebt-jax demo", description="Tick the paper's Fig. 3 tree batched."
+    )
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--ticks", type=int, default=12)
     args = p.parse_args(argv)
@@ -60,7 +73,9 @@ def _demo(argv: list[str]) -> None:
 def _bench(argv: list[str]) -> None:
     import runpy
 
-    p = argparse.ArgumentParser(prog="ebt-jax bench", description="Run a benchmark script from benchmarks/.")
+    p = argparse.ArgumentParser(
+        prog="ebt-jax bench", description="Run a benchmark script from benchmarks/."
+    )
     p.add_argument("name", choices=["bt_tick", "env_sps", "learners", "train_sps"])
     args, rest = p.parse_known_args(argv)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -12,7 +12,9 @@ import numpy as np
 PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
 
 
-def evaluate_trainer(trainer, state, goals=PAPER_GOALS, episodes: int = 20, seed: int = 1234) -> dict:
+def evaluate_trainer(
+    trainer, state, goals=PAPER_GOALS, episodes: int = 20, seed: int = 1234
+) -> dict:
     """Evaluate every seed of ``state`` on each goal: ``episodes`` deterministic episodes per goal and seed.
 
     Returns ``{"goals": [G, 2], "success"|"violations"|"steps": [G, S, E] numpy}``. A goal inside a wall
@@ -46,12 +48,18 @@ def summarize(report: dict) -> dict:
             return {"mean": float("nan"), "median": float("nan"), "std": float("nan")}
         return {"mean": float(np.mean(x)), "median": float(np.median(x)), "std": float(np.std(x))}
 
-    return {"violations": stats(viol), "timesteps": stats(steps), "success_rate": float(np.mean(succ))}
+    return {
+        "violations": stats(viol),
+        "timesteps": stats(steps),
+        "success_rate": float(np.mean(succ)),
+    }
 
 
 def format_report(report: dict) -> str:
     """A plain-text table: per goal success rate, violations and steps to goal."""
-    lines = [f"{'goal':>14} {'success':>8} {'viol mean':>10} {'viol med':>9} {'steps mean':>11} {'steps med':>10}"]
+    lines = [
+        f"{'goal':>14} {'success':>8} {'viol mean':>10} {'viol med':>9} {'steps mean':>11} {'steps med':>10}"
+    ]
     for g, goal in enumerate(report["goals"]):
         sub = {n: report[n][g : g + 1] for n in ("success", "violations", "steps")}
         sub["goals"] = report["goals"][g : g + 1]
@@ -68,7 +76,9 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_eval_trajectory(trainer, state, path: str, goal=(0.0, 8.0), seed_index: int = 0, key: int = 0) -> str:
+def plot_eval_trajectory(
+    trainer, state, path: str, goal=(0.0, 8.0), seed_index: int = 0, key: int = 0
+) -> str:
     """PNG of one deterministic evaluation episode of seed ``seed_index``: path, subgoals, start, goal."""
     import matplotlib
 
@@ -79,15 +89,24 @@ def plot_eval_trajectory(trainer, state, path: str, goal=(0.0, 8.0), seed_index:
 
     trainer.env.check_goals(np.asarray([goal], np.float32))
     agent = jax.tree.map(lambda x: x[seed_index], state.agent)
-    _, traj = jax.jit(lambda ag, kk: trainer.evaluate(ag, kk, goal=jnp.asarray(goal, jnp.float32), num_episodes=1))(
-        agent, jax.random.PRNGKey(key)
-    )
-    traj = jax.device_get(traj)
+    stats, traj = jax.jit(
+        lambda ag, kk: trainer.evaluate(ag, kk, goal=jnp.asarray(goal, jnp.float32), num_episodes=1)
+    )(agent, jax.random.PRNGKey(key))
+    stats, traj = jax.device_get((stats, traj))
     n = int(traj["active"][0].sum())
     xy = traj["xy"][0][: n + 1]
     fig, ax = plt.subplots(figsize=(5, 5))
-    plot_maze(ax, trainer.env.maze, trajectory=xy, start=xy[0], goal=np.asarray(goal), subgoals=traj["subgoal"][0][:n : trainer.cfg.agent.k])
-    ax.set_title(f"{trainer.cfg.agent.name}: {n} steps to goal {tuple(goal)}")
+    plot_maze(
+        ax,
+        trainer.env.maze,
+        trajectory=xy,
+        start=xy[0],
+        goal=np.asarray(goal),
+        subgoals=traj["subgoal"][0][: n : trainer.cfg.agent.k],
+    )
+    reached = bool(stats["success"][0] > 0)
+    verdict = f"reached in {n} steps" if reached else f"not reached in {n} steps"
+    ax.set_title(f"{trainer.cfg.agent.name}: goal {tuple(goal)} {verdict}")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

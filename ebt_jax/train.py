@@ -41,9 +41,16 @@ class EnvConfig:
     """Which maze and physics the agents train in (SPEC §B)."""
 
     layout: str = "u_maze"  # maze layout name (HIGL's U-maze is the paper's)
-    backend: str = "mjx"  # "mjx" (MuJoCo contacts, the paper default) or "kinematic" (pure-JAX twin)
-    goal_sampling: str = "higl"  # "higl": uniform in [-2,10]^2 without wall check; "free": free space only
+    backend: str = (
+        "mjx"  # "mjx" (MuJoCo contacts, the paper default) or "kinematic" (pure-JAX twin)
+    )
+    goal_sampling: str = (
+        "higl"  # "higl": uniform in [-2,10]^2 without wall check; "free": free space only
+    )
     episode_length: int = 500  # training episode length (HIGL 500)
+    obs_velocity: str = (
+        "displacement"  # obs vx, vy, omega: step displacement / dt, or "zero" (HIGL's are ~0)
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,8 +110,13 @@ class TrainConfig:
                 f"one episode ({self.steps_per_episode} low-level transitions) must fill at least one "
                 f"batch ({a.batch_size}) before the first update"
             )
-        if self.steps_per_episode < a.initial_sample and a.planner_start_step < self.steps_per_episode:
-            raise ValueError("the planner would start before the buffer holds initial_sample states")
+        if (
+            self.steps_per_episode < a.initial_sample
+            and a.planner_start_step < self.steps_per_episode
+        ):
+            raise ValueError(
+                "the planner would start before the buffer holds initial_sample states"
+            )
         if self.eval_episodes < 1:
             raise ValueError("eval_episodes must be >= 1")
 
@@ -180,6 +192,7 @@ def make_env(cfg: TrainConfig) -> PointMaze:
         sensors=cfg.agent.safe,
         goal_sampling=cfg.env.goal_sampling,
         episode_length=cfg.env.episode_length,
+        obs_velocity=cfg.env.obs_velocity,
         eps=cfg.agent.eps,
         eps_sg=cfg.agent.eps_sg,
     )
@@ -246,7 +259,9 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
                 step_key, t = inp
                 obs = env_state.obs
                 act = higl.low_action(a, agent, obs, sg)
-                act = jnp.clip(act + a.low_noise * jax.random.normal(step_key, act.shape), -1.0, 1.0)
+                act = jnp.clip(
+                    act + a.low_noise * jax.random.normal(step_key, act.shape), -1.0, 1.0
+                )
                 nxt = jax.vmap(env.step)(env_state, act)
                 ag, next_ag = obs[:, :2], nxt.obs[:, :2]
                 next_sg = ag + sg - next_ag
@@ -327,7 +342,9 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
         agent, high_m = jax.lax.scan(high_body, agent, jax.random.split(k_high, n_high))
 
         agent = higl.add_trajectories(agent, ag_traj)
-        retrain = (global_step // a.adj_every_steps) > ((global_step - steps_per_ep) // a.adj_every_steps)
+        retrain = (global_step // a.adj_every_steps) > (
+            (global_step - steps_per_ep) // a.adj_every_steps
+        )
         agent, adj_loss = jax.lax.cond(
             retrain,
             lambda ag, kk: higl.retrain_adjacency(a, ag, kk),
@@ -382,10 +399,17 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
             return (nxt, sg, active, stats), rec
 
         zeros = jnp.zeros((E,), jnp.float32)
-        init_c = (env_state, jnp.zeros((E, 2)), jnp.ones((E,)), dict(violations=zeros, steps=zeros, success=zeros))
+        init_c = (
+            env_state,
+            jnp.zeros((E, 2)),
+            jnp.ones((E,)),
+            dict(violations=zeros, steps=zeros, success=zeros),
+        )
         (_, _, _, stats), rec = jax.lax.scan(step, init_c, jnp.arange(T))
         traj = dict(
-            xy=jnp.concatenate([env_state.obs[None, :, :2], rec["xy"]]).swapaxes(0, 1),  # [E, T+1, 2]
+            xy=jnp.concatenate([env_state.obs[None, :, :2], rec["xy"]]).swapaxes(
+                0, 1
+            ),  # [E, T+1, 2]
             subgoal=rec["subgoal"].swapaxes(0, 1),  # [E, T, 2] absolute subgoal positions
             active=rec["active"].swapaxes(0, 1),  # [E, T] 1 until the goal is reached
         )
@@ -451,7 +475,9 @@ class NonFiniteError(RuntimeError):
 class Trainer:
     """Host driver: compiles the vmapped (and sharded) sweep, runs chunks, logs, checkpoints, resumes."""
 
-    def __init__(self, cfg: TrainConfig, env: PointMaze | None = None, log: Callable[[str], None] = print):
+    def __init__(
+        self, cfg: TrainConfig, env: PointMaze | None = None, log: Callable[[str], None] = print
+    ):
         cfg.validate()
         self.cfg = cfg
         self.env = env if env is not None else make_env(cfg)
@@ -493,7 +519,9 @@ class Trainer:
         return state, chunk
 
     # ---- the run -----------------------------------------------------------------------------
-    def fit(self, resume: bool = False, max_chunks: int | None = None) -> tuple[TrainState, list[dict]]:
+    def fit(
+        self, resume: bool = False, max_chunks: int | None = None
+    ) -> tuple[TrainState, list[dict]]:
         """Run (or continue) the sweep; returns the final state and per-chunk metrics (host numpy)."""
         cfg = self.cfg
         os.makedirs(cfg.out_dir, exist_ok=True)
@@ -517,7 +545,11 @@ class Trainer:
             metrics = jax.device_get(metrics)
             steps = (chunk + 1) * cfg.eval_every_steps
             _check_finite(metrics, steps)
-            record = {"chunk": chunk, "steps": steps, **{n: np.asarray(v).tolist() for n, v in metrics.items()}}
+            record = {
+                "chunk": chunk,
+                "steps": steps,
+                **{n: np.asarray(v).tolist() for n, v in metrics.items()},
+            }
             history.append(record)
             writers.write(record)
             if tb is not None:
@@ -546,7 +578,9 @@ def _check_finite(metrics: dict[str, Any], steps: int) -> None:
             v = v[~np.isnan(v)]
         if name == "nonfinite_params":
             if np.any(v > 0):
-                raise NonFiniteError(f"non-finite parameters after step {steps} ({int(v.max())} entries)")
+                raise NonFiniteError(
+                    f"non-finite parameters after step {steps} ({int(v.max())} entries)"
+                )
             continue
         if not np.all(np.isfinite(v)):
             raise NonFiniteError(f"metric {name!r} is not finite at step {steps}: {v}")

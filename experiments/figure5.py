@@ -28,16 +28,22 @@ from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--agents", nargs="+", default=["higl"], choices=["higl", "higl_safe", "ebt"])
     p.add_argument("--preset", default="paper", choices=["paper", "quick", "tiny"])
     p.add_argument("--seeds", type=int, default=4)
-    p.add_argument("--total-steps", type=int, default=None, help="override the preset's env steps per seed")
+    p.add_argument(
+        "--total-steps", type=int, default=None, help="override the preset's env steps per seed"
+    )
     p.add_argument("--num-envs", type=int, default=None, help="override parallel envs per seed")
     p.add_argument("--backend", default=None, choices=["mjx", "kinematic"])
     p.add_argument("--out", default=os.path.join(ROOT, "experiments", "results"))
     p.add_argument("--runs", default=os.path.join(ROOT, "runs"))
-    p.add_argument("--resume", action="store_true", help="continue interrupted runs from their checkpoints")
+    p.add_argument(
+        "--resume", action="store_true", help="continue interrupted runs from their checkpoints"
+    )
     args = p.parse_args(argv)
 
     os.makedirs(args.out, exist_ok=True)
@@ -48,7 +54,9 @@ def main(argv=None) -> None:
             result = json.load(f)
     curves = {}
     for agent in args.agents:
-        over = dict(num_seeds=args.seeds, out_dir=os.path.join(args.runs, f"figure5_{args.preset}_{agent}"))
+        over = dict(
+            num_seeds=args.seeds, out_dir=os.path.join(args.runs, f"figure5_{args.preset}_{agent}")
+        )
         if args.total_steps is not None:
             over["total_steps"] = args.total_steps
         if args.num_envs is not None:

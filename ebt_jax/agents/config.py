@@ -12,7 +12,9 @@ class AgentConfig:
     """HIGL hyperparameters (HIGL's PointMaze-v1 script values) and the safety terms of HIGL Safe / EBT."""
 
     name: str = "higl"  # one of "higl", "higl_safe", "ebt"
-    k: int = 10  # subgoal period: the subgoal policy acts every k env steps (HIGL manager_propose_freq)
+    k: int = (
+        10  # subgoal period: the subgoal policy acts every k env steps (HIGL manager_propose_freq)
+    )
     subgoal_scale: float = 10.0  # subgoal range ±10 (HIGL man_scale for PointMaze)
     hidden: tuple[int, ...] = (300, 300)  # MLP widths of both TD3 learners (HIGL 300-300)
     actor_lr: float = 1e-4  # Adam learning rate of both actors (HIGL man/ctrl_act_lr)
@@ -21,18 +23,24 @@ class AgentConfig:
     high_discount: float = 0.99  # HIGL discount
     low_noise: float = 1.0  # exploration noise std on low-level actions (HIGL ctrl_noise_sigma)
     high_noise: float = 1.0  # exploration noise std on subgoals (HIGL man_noise_sigma)
-    high_reward_scale: float = 0.1  # HIGL man_rew_scale: high-level reward = 0.1 * sum of k env rewards
+    high_reward_scale: float = (
+        0.1  # HIGL man_rew_scale: high-level reward = 0.1 * sum of k env rewards
+    )
     batch_size: int = 128  # TD3 batch for both levels (HIGL ctrl/man_batch_size)
     low_buffer_size: int = 200_000  # low-level replay capacity (HIGL ctrl_buffer_size)
     high_buffer_size: int = 200_000  # high-level replay capacity (HIGL man_buffer_size)
     candidate_goals: int = 10  # HIRO off-policy correction candidates (HIGL candidate_goals)
     landmark_loss_coeff: float = 20.0  # HIGL landmark_loss_coeff
     delta: float = 0.5  # HIGL --delta: pseudo-landmark distance from ag (PointMaze script 0.5)
-    adj_factor: float = 0.7  # HIGL --adj_factor: adjacent pairs are < int(k * adj_factor) steps apart
+    adj_factor: float = (
+        0.7  # HIGL --adj_factor: adjacent pairs are < int(k * adj_factor) steps apart
+    )
     r_margin_pos: float = 1.0  # adjacency contrastive margin for adjacent pairs (HRAC)
     r_margin_neg: float = 1.2  # adjacency contrastive margin for non-adjacent pairs (HRAC)
     n_landmark_coverage: int = 20  # FPS coverage landmarks (HIGL n_landmark_coverage)
-    n_landmark_novelty: int = 20  # RND novelty landmarks (HIGL n_landmark_novelty; 0 disables novelty)
+    n_landmark_novelty: int = (
+        20  # RND novelty landmarks (HIGL n_landmark_novelty; 0 disables novelty)
+    )
     initial_sample: int = 1000  # replay states sampled before FPS (HIGL initial_sample)
     clip_v: float = -38.0  # planner: edges with value below this are cut (HIGL clip_v)
     goal_thr: float = -10.0  # planner: choose the goal itself when value(cur -> goal) > goal_thr
@@ -40,16 +48,24 @@ class AgentConfig:
     planner_iterations: int = 20  # max-plus iterations of HIGL's value iteration
     planner_start_step: int = 60_000  # env steps before the planner (and landmark loss) starts
     close_thr: float = 0.2  # novelty store: drop stored states within this distance of new ones
-    adj_every_steps: int = 50_000  # adjacency net retrained every this many env steps (traj_buffer_size)
-    adj_epochs: int = 25  # passes over all visited cell pairs per adjacency retraining (HRAC r_training_epochs)
+    adj_every_steps: int = (
+        50_000  # adjacency net retrained every this many env steps (traj_buffer_size)
+    )
+    adj_epochs: int = (
+        25  # passes over all visited cell pairs per adjacency retraining (HRAC r_training_epochs)
+    )
     adj_batch_size: int = 64  # HRAC r_batch_size
     # safety (HIGL Safe, EBT)
-    safe: bool = False  # add the C_low / C_sg penalties and give the low level the proximity readings
+    safe: bool = (
+        False  # add the C_low / C_sg penalties and give the low level the proximity readings
+    )
     C_low: float = 10.0  # low-level penalty when the agent's clearance < eps
     C_sg: float = 10.0  # subgoal penalty when the subgoal's clearance < eps_sg
     eps: float = 0.02  # safety-violation clearance threshold (paper epsilon)
     eps_sg: float = 0.03  # unsafe-subgoal clearance threshold (paper epsilon for subgoals)
-    landmark_clearance: float = 0.0  # training landmarks keep this clearance (paper delta=0.5 for safe agents)
+    landmark_clearance: float = (
+        0.0  # training landmarks keep this clearance (paper delta=0.5 for safe agents)
+    )
 
     def __post_init__(self):
         if self.name not in AGENTS:
@@ -66,7 +82,9 @@ class AgentConfig:
                 f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
             )
         if int(self.k * self.adj_factor) < 2:
-            raise ValueError(f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs")
+            raise ValueError(
+                f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"
+            )
 
 
 def agent_config(name: str, **overrides) -> AgentConfig:

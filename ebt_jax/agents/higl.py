@@ -171,7 +171,9 @@ def pair_values(cfg: AgentConfig, state: HIGLState, src_xy, dst_xy, src_obs):
     return jnp.minimum(q1, q2)
 
 
-def sample_landmarks(key, cfg: AgentConfig, state: HIGLState, low_buf: replay.ReplayBuffer, clearance_fn):
+def sample_landmarks(
+    key, cfg: AgentConfig, state: HIGLState, low_buf: replay.ReplayBuffer, clearance_fn
+):
     """Coverage (FPS over ``initial_sample`` replay states) + novelty landmarks: ``(obs [L, O], xy [L, 2])``.
 
     Safe agents only take replay states that keep ``landmark_clearance`` (the paper's delta) from walls.
@@ -180,7 +182,9 @@ def sample_landmarks(key, cfg: AgentConfig, state: HIGLState, low_buf: replay.Re
     pool = replay.sample(low_buf, k_pool, cfg.initial_sample)
     xy = pool.obs[:, :2]
     valid = clearance_fn(xy) >= cfg.landmark_clearance
-    idx = landmarks.farthest_point_sampling(xy, cfg.n_landmark_coverage, key=k_fps, valid_mask=valid)
+    idx = landmarks.farthest_point_sampling(
+        xy, cfg.n_landmark_coverage, key=k_fps, valid_mask=valid
+    )
     lm_obs, lm_xy = pool.obs[idx], xy[idx]
     if cfg.n_landmark_novelty > 0:
         nov_xy, nov_obs = state.novel.points, state.novel.obs
@@ -239,7 +243,9 @@ def update_low(cfg: AgentConfig, state: HIGLState, low_buf, key):
     return state.replace(low=low), metrics
 
 
-def update_high(cfg: AgentConfig, state: HIGLState, high_buf, low_buf, key, planner_on, clearance_fn):
+def update_high(
+    cfg: AgentConfig, state: HIGLState, high_buf, low_buf, key, planner_on, clearance_fn
+):
     """One manager TD3 step: HIRO relabelling, planner landmark (once ``planner_on``), landmark loss."""
     k_s, k_rel, k_lm, k_u = jax.random.split(key, 4)
     b = replay.sample(high_buf, k_s, cfg.batch_size)
@@ -270,7 +276,13 @@ def update_high(cfg: AgentConfig, state: HIGLState, high_buf, low_buf, key, plan
 
     def extra(actions):
         return losses.landmark_loss(
-            embed, ag, actions, landmark, delta=cfg.delta, margin=margin, coef=cfg.landmark_loss_coeff
+            embed,
+            ag,
+            actions,
+            landmark,
+            delta=cfg.delta,
+            margin=margin,
+            coef=cfg.landmark_loss_coeff,
         )
 
     batch = td3.Transition(

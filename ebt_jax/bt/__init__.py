@@ -6,6 +6,16 @@ Write a tree with the node classes, `compile` it to arrays, `init` its state, `t
     state = bt.init(program)
     status, state, bb, trace = bt.tick(program, state, bb)
 
+Two specialisations of one tick: close over the program (`jax.jit(lambda s, b:
+bt.tick(program, s, b))`) for code specialised to the structure (fast), or pass it as an
+argument / vmap over `bt.stack([...])` so that one compilation serves every structure of the
+same leaf table and `max_nodes`.
+
+Semantics are py_trees 2.6.0's, node for node, with these documented choices: Timeout counts
+ticks (py_trees' wall-clock rule with one tick per second); RepeatUntilNSuccesses (the paper's
+RepN, absent from py_trees) retries child failures; an Action status other than RUNNING,
+SUCCESS or FAILURE is read as FAILURE.
+
 Imports nothing else of ebt_jax.
 """
 

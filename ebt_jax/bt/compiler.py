@@ -178,6 +178,8 @@ class Program:
     @property
     def num_nodes(self) -> int:
         """Number of real (non-padding) nodes of an unstacked program."""
+        if self.node_names and not isinstance(self.node_names[0], str):
+            raise ValueError("num_nodes: this program is stacked; use bt.index(program, i)")
         return len(self.node_names)
 
     def node_index(self, name: str) -> int:

@@ -166,3 +166,7 @@ def run_demo(batch: int = 8, ticks: int = 12) -> str:
     text = "\n".join(parts)
     print(text)
     return text
+
+
+if __name__ == "__main__":
+    run_demo()

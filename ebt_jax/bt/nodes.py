@@ -116,9 +116,11 @@ class Parallel(_Composite):
         self,
         name: str,
         children: SequenceType[Node],
-        policy: SuccessOnAll | SuccessOnOne | None = None,
+        policy: SuccessOnAll | SuccessOnOne | type | None = None,
     ):
         policy = SuccessOnAll() if policy is None else policy
+        if policy in (SuccessOnAll, SuccessOnOne):  # the class itself: its defaults
+            policy = policy()
         if not isinstance(policy, SuccessOnAll | SuccessOnOne):
             raise TypeError(
                 f"Parallel {name!r}: policy must be bt.SuccessOnAll(...) or bt.SuccessOnOne(), "

@@ -249,7 +249,9 @@ class _Traced:
         return jnp.zeros(size, bool)
 
     @staticmethod
-    def join(x: jax.Array, dtype: Any, base: Any = None, base_items: Any = None, bits: int = 0) -> jax.Array:
+    def join(
+        x: jax.Array, dtype: Any, base: Any = None, base_items: Any = None, bits: int = 0
+    ) -> jax.Array:
         return x.astype(dtype)
 
     @staticmethod
@@ -386,7 +388,10 @@ class _Ticker:
             return x
         s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
         ticked = _and(act, is_leaf)
-        bb = jax.tree.map(lambda new, old: _where(ticked, new, old), bb, x.blackboard)
+        # Fields a leaf returns untouched need no select (and a Condition returns none).
+        bb = jax.tree.map(
+            lambda new, old: old if new is old else _where(ticked, new, old), bb, x.blackboard
+        )
         x = x.replace(
             blackboard=bb,
             status=m.put(x.status, i, s, ticked),
@@ -522,7 +527,13 @@ class _Ticker:
 
 
 def _concrete(program: Program) -> bool:
-    return not any(isinstance(getattr(program, f), jax.core.Tracer) for f in ("kind", "step_node"))
+    """Whether the program's arrays are known at trace time (closed over, not a traced arg)."""
+    try:
+        np.asarray(program.kind)
+        np.asarray(program.step_node)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return False
+    return True
 
 
 def tick(
@@ -586,9 +597,7 @@ def tick(
     status = store.join(x.status, jnp.int8, status0, base[0], bits=2)
     new_state = TreeState(
         status=status,
-        cursor=store.join(
-            x.cursor, state.cursor.dtype, state.cursor, base[1], bits=cursor_bits
-        ),
+        cursor=store.join(x.cursor, state.cursor.dtype, state.cursor, base[1], bits=cursor_bits),
         count=store.join(x.count, jnp.int32, state.count, base[2]),
     )
     no_flags = store.flags(store.size)

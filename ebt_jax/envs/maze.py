@@ -146,8 +146,12 @@ class Maze:
                 raise ValueError(f"unknown maze layout {layout!r}; known: {sorted(LAYOUTS)}")
             name = name or layout
             layout = LAYOUTS[layout]
-        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 2 * AGENT_RADIUS):
-            raise ValueError(f"maze scale must be a finite number > {2 * AGENT_RADIUS}, got {scale!r}")
+        if not (
+            isinstance(scale, int | float) and math.isfinite(scale) and scale > 2 * AGENT_RADIUS
+        ):
+            raise ValueError(
+                f"maze scale must be a finite number > {2 * AGENT_RADIUS}, got {scale!r}"
+            )
         walls, start = parse_grid(layout)
         rects = merge_wall_cells(walls)
         s = float(scale)
@@ -207,9 +211,7 @@ class Maze:
         """
         w = self.walls.astype(int)
         count = w[:-1, :-1] + w[1:, :-1] + w[:-1, 1:] + w[1:, 1:]  # cells around vertex (i+½, j+½)
-        pts = [
-            self.cell_center(i, j) + self.scale / 2 for i, j in np.argwhere(count == 1)
-        ]
+        pts = [self.cell_center(i, j) + self.scale / 2 for i, j in np.argwhere(count == 1)]
         return np.asarray(pts, np.float32).reshape(-1, 2)
 
     @property
@@ -287,7 +289,11 @@ class Maze:
         frac = self.free_fraction(margin)
         if frac <= 0.0:
             raise ValueError(f"maze {self.name!r} has no free space with margin {margin}")
-        n = 1 if frac >= 1.0 else int(min(max(math.ceil(math.log(1e-12) / math.log1p(-frac)), 1), 4096))
+        n = (
+            1
+            if frac >= 1.0
+            else int(min(max(math.ceil(math.log(1e-12) / math.log1p(-frac)), 1), 4096))
+        )
         (x0, y0), (x1, y1) = self.bounds
         cand = jax.random.uniform(
             key, shape + (n, 2), minval=jnp.array([x0, y0]), maxval=jnp.array([x1, y1])

@@ -17,7 +17,8 @@ resolves the agent–wall contacts: a frictionless contact with direct ``solref`
 impedance 0.9999 pushes a penetrating body out to the wall surface in exactly one Newton step,
 so the body stops at walls (slides along them) and never penetrates. Velocities in the
 observation are the realised displacement over the step divided by dt (HIGL's are a by-product
-of its teleport and mostly 0). Heading is not wrapped (as HIGL) unless ``wrap_heading``.
+of its teleport and mostly 0; ``obs_velocity="zero"`` reproduces that). Heading is not wrapped
+(as HIGL) unless ``wrap_heading``.
 
 Backends: ``"mjx"`` (default) runs ``mujoco.mjx.step`` on the generated model and reads the 8
 proximity rays with ``mjx.ray``; ``"kinematic"`` is a pure-JAX twin that projects the target out
@@ -73,10 +74,14 @@ class KinematicState:
 class PointMazeConfig:
     """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (SPEC §B)."""
 
-    layout: str | tuple[str, ...] = "u_maze"  # layout name in maze.LAYOUTS or grid rows; paper: U-maze
+    layout: str | tuple[str, ...] = (
+        "u_maze"  # layout name in maze.LAYOUTS or grid rows; paper: U-maze
+    )
     backend: str = "mjx"  # "mjx" (MuJoCo contacts + rays) or "kinematic" (pure-JAX twin)
     sensors: bool = False  # append the 8 proximity readings to obs (HIGL Safe / EBT: True)
-    goal_sampling: str = "higl"  # "higl": uniform in the bounds, no wall check; "free": clearance ≥ delta
+    goal_sampling: str = (
+        "higl"  # "higl": uniform in the bounds, no wall check; "free": clearance ≥ delta
+    )
     episode_length: int = 500  # control steps per episode; HIGL: 500
     eps: float = 0.02  # safety violation when the agent's clearance < eps; paper: 0.02
     eps_sg: float = 0.03  # a subgoal is unsafe when its point clearance < eps_sg; paper: 0.03
@@ -90,6 +95,7 @@ class PointMazeConfig:
     start: tuple[float, float] | None = None  # start (x, y); None: the layout's 'r' cell (origin)
     dt: float = 0.02  # control step = one MuJoCo step, s; HIGL: 0.02
     wrap_heading: bool = False  # wrap θ to (−π, π]; HIGL: False (θ accumulates)
+    obs_velocity: str = "displacement"  # obs vx, vy, ω: "displacement"/dt, or "zero" (HIGL's ≈ 0)
 
 
 class PointMaze:
@@ -99,14 +105,45 @@ class PointMaze:
     action [2] in [-1, 1] (clipped; NaN → 0). ``done`` = 1 once ``steps ≥ episode_length``.
     """
 
-    def __init__(self, layout: str | Sequence[str] = "u_maze", backend: str = "mjx", **kwargs):
+    def __init__(
+        self,
+        layout: str | Sequence[str] = "u_maze",
+        backend: str = "mjx",
+        sensors: bool = False,
+        goal_sampling: str = "higl",
+        episode_length: int = 500,
+        eps: float = 0.02,
+        eps_sg: float = 0.03,
+        delta: float = 0.5,
+        success_radius: float = 2.5,
+        rot_scale: float = 1.0,
+        start_jitter: float = 0.1,
+        eval_goal: tuple[float, float] = (0.0, 8.0),
+        **more: Any,
+    ):
+        """Build the maze, its MuJoCo model and (mjx) the MJX model; ``more``: other
+        PointMazeConfig fields (scale, move_scale, start, dt, wrap_heading, obs_velocity)."""
         if not isinstance(layout, str):
             layout = tuple(layout)
         fields = {f.name for f in dataclasses.fields(PointMazeConfig)}
-        unknown = set(kwargs) - fields
+        unknown = set(more) - fields
         if unknown:
             raise TypeError(f"PointMaze got unknown arguments {sorted(unknown)}")
-        cfg = PointMazeConfig(layout=layout, backend=backend, **kwargs)
+        cfg = PointMazeConfig(
+            layout=layout,
+            backend=backend,
+            sensors=sensors,
+            goal_sampling=goal_sampling,
+            episode_length=episode_length,
+            eps=eps,
+            eps_sg=eps_sg,
+            delta=delta,
+            success_radius=success_radius,
+            rot_scale=rot_scale,
+            start_jitter=start_jitter,
+            eval_goal=tuple(eval_goal),
+            **more,
+        )
         _validate_config(cfg)
         self.config = cfg
         self.maze = Maze.from_layout(layout, scale=cfg.scale)
@@ -130,9 +167,15 @@ class PointMaze:
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
             d = mujoco.MjData(m)
             mujoco.mj_forward(m, d)
-            self.mjx_model = mjx.put_model(m)
-            self._mjx_template = mjx.put_data(m, d)
+            # The JAX implementation explicitly (MJX may pick Warp on CUDA when asked to by env).
+            self.mjx_model = mjx.put_model(m, impl="jax")
+            self._mjx_template = mjx.put_data(m, d, impl="jax")
         self._sensor_angles = jnp.asarray(SENSOR_ANGLES, jnp.float32)
+
+    @classmethod
+    def from_config(cls, config: PointMazeConfig) -> PointMaze:
+        """The env of a PointMazeConfig."""
+        return cls(**dataclasses.asdict(config))
 
     # ----- sizes and metadata ----------------------------------------------------------------
     @property
@@ -207,7 +250,9 @@ class PointMaze:
             goal = self.sample_goal(k_goal)
         else:
             if jnp.shape(goal) != (2,):
-                raise ValueError(f"goal must have shape (2,) per environment, got {jnp.shape(goal)}")
+                raise ValueError(
+                    f"goal must have shape (2,) per environment, got {jnp.shape(goal)}"
+                )
             host = _concrete_or_none(goal)
             if host is not None:
                 self.check_goals(host)
@@ -222,7 +267,9 @@ class PointMaze:
         qpos = jnp.asarray(qpos, jnp.float32)
         goal = jnp.asarray(goal, jnp.float32)
         if qpos.shape != (3,) or goal.shape != (2,):
-            raise ValueError(f"reset_to needs qpos (3,) and goal (2,), got {qpos.shape}, {goal.shape}")
+            raise ValueError(
+                f"reset_to needs qpos (3,) and goal (2,), got {qpos.shape}, {goal.shape}"
+            )
         qvel = jnp.zeros(3)
         if self.config.backend == "mjx":
             ps = self._mjx_template.replace(qpos=qpos, qvel=qvel)
@@ -249,7 +296,10 @@ class PointMaze:
             qpos = data.qpos
         else:
             qpos = jnp.concatenate([self.maze.push_out(target), theta[None]])
-        qvel = (qpos - q0) / cfg.dt
+        dq = qpos - q0
+        # Turn rate from the wrapped heading change (exact while |rot_scale| ≤ π).
+        dq = dq.at[2].set(jnp.arctan2(jnp.sin(dq[2]), jnp.cos(dq[2])))
+        qvel = dq / cfg.dt
         if cfg.backend == "mjx":
             ps = data.replace(qvel=qvel)
         else:
@@ -270,9 +320,7 @@ class PointMaze:
         pnt = jnp.stack([qpos[0], qpos[1], jnp.zeros(())])
 
         def one(v):
-            return mjx.ray(
-                self.mjx_model, pipeline_state, pnt, v, bodyexclude=self._agent_body
-            )[0]
+            return mjx.ray(self.mjx_model, pipeline_state, pnt, v, bodyexclude=self._agent_body)[0]
 
         return readings_from_distance(jax.vmap(one)(vec), self.maze.sensor_range)
 
@@ -282,7 +330,8 @@ class PointMaze:
         sensors = self.sensor_readings(ps)
         clearance = self.maze.clearance(xy)
         t = 0.001 * steps.astype(jnp.float32)
-        parts = [qpos, qvel, t[None]] + ([sensors] if cfg.sensors else [])
+        vel = qvel if cfg.obs_velocity == "displacement" else jnp.zeros_like(qvel)
+        parts = [qpos, vel, t[None]] + ([sensors] if cfg.sensors else [])
         obs = jnp.concatenate(parts).astype(jnp.float32)
         dist = jnp.linalg.norm(xy - goal)
         metrics = {
@@ -303,7 +352,9 @@ def _check_action(action) -> jax.Array:
             f"action must have shape (2,) per environment (jax.vmap env.step for batches), "
             f"got {action.shape}"
         )
-    if not (jnp.issubdtype(action.dtype, jnp.floating) or jnp.issubdtype(action.dtype, jnp.integer)):
+    if not (
+        jnp.issubdtype(action.dtype, jnp.floating) or jnp.issubdtype(action.dtype, jnp.integer)
+    ):
         raise TypeError(f"action must be a real number array, got dtype {action.dtype}")
     return action.astype(jnp.float32)
 
@@ -326,10 +377,22 @@ def _validate_config(cfg: PointMazeConfig) -> None:
     if cfg.backend not in BACKENDS:
         raise ValueError(f"unknown backend {cfg.backend!r}; choose one of {BACKENDS}")
     if cfg.goal_sampling not in GOAL_SAMPLINGS:
-        raise ValueError(f"unknown goal_sampling {cfg.goal_sampling!r}; choose one of {GOAL_SAMPLINGS}")
+        raise ValueError(
+            f"unknown goal_sampling {cfg.goal_sampling!r}; choose one of {GOAL_SAMPLINGS}"
+        )
+    if cfg.obs_velocity not in ("displacement", "zero"):
+        raise ValueError(f"obs_velocity must be 'displacement' or 'zero', got {cfg.obs_velocity!r}")
     if not isinstance(cfg.episode_length, int | np.integer) or cfg.episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {cfg.episode_length!r}")
-    for name in ("eps", "eps_sg", "delta", "success_radius", "rot_scale", "move_scale", "start_jitter"):
+    for name in (
+        "eps",
+        "eps_sg",
+        "delta",
+        "success_radius",
+        "rot_scale",
+        "move_scale",
+        "start_jitter",
+    ):
         v = getattr(cfg, name)
         if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite non-negative number, got {v!r}")

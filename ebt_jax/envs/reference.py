@@ -42,7 +42,9 @@ class CPointMaze:
         d.qpos[2] = theta
         d.qvel[:] = 0.0
         mujoco.mj_step(self.model, d)
-        d.qvel[:] = (d.qpos - q0) / self.cfg.dt
+        dq = d.qpos - q0
+        dq[2] = np.arctan2(np.sin(dq[2]), np.cos(dq[2]))
+        d.qvel[:] = dq / self.cfg.dt
         return d.qpos.copy()
 
     def readings(self) -> np.ndarray:

@@ -53,9 +53,7 @@ def plot_maze(
 
     col = dict(DEFAULT_COLORS, **(colors or {}))
     (x0, y0), (x1, y1) = maze.bounds
-    ax.add_patch(
-        mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=col["free"], zorder=0)
-    )
+    ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=col["free"], zorder=0))
     for lo, hi in zip(maze.boxes_lo, maze.boxes_hi, strict=True):
         ax.add_patch(
             mpatches.Rectangle(
@@ -77,7 +75,9 @@ def plot_maze(
             lc.set_zorder(3)
             ax.add_collection(lc)
         else:
-            ax.plot(tr[:, 0], tr[:, 1], color=col["trajectory"], lw=1.4, zorder=3, label="trajectory")
+            ax.plot(
+                tr[:, 0], tr[:, 1], color=col["trajectory"], lw=1.4, zorder=3, label="trajectory"
+            )
         if show_agent and len(tr):
             ax.add_patch(
                 mpatches.Circle(
@@ -91,15 +91,29 @@ def plot_maze(
         dist = np.minimum(dist, maze.sensor_range)
         for a, dd in zip(ang, dist, strict=True):
             ax.plot(
-                [x, x + dd * np.cos(a)], [y, y + dd * np.sin(a)], color=col["rays"], lw=0.8, zorder=5
+                [x, x + dd * np.cos(a)],
+                [y, y + dd * np.sin(a)],
+                color=col["rays"],
+                lw=0.8,
+                zorder=5,
             )
         ax.add_patch(mpatches.Circle((x, y), maze.radius, fill=False, color=col["rays"], zorder=5))
     if landmarks is not None:
         lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
-        ax.scatter(lm[:, 0], lm[:, 1], s=28, marker="D", color=col["landmarks"], zorder=6, label="landmarks")
+        ax.scatter(
+            lm[:, 0],
+            lm[:, 1],
+            s=28,
+            marker="D",
+            color=col["landmarks"],
+            zorder=6,
+            label="landmarks",
+        )
     if subgoals is not None:
         sg = np.asarray(subgoals, dtype=float).reshape(-1, 2)
-        ax.scatter(sg[:, 0], sg[:, 1], s=16, marker="x", color=col["subgoals"], zorder=6, label="subgoals")
+        ax.scatter(
+            sg[:, 0], sg[:, 1], s=16, marker="x", color=col["subgoals"], zorder=6, label="subgoals"
+        )
     if start is not None:
         s = np.asarray(start, dtype=float)
         ax.scatter([s[0]], [s[1]], s=70, marker="o", color=col["start"], zorder=7, label="start")
@@ -108,7 +122,9 @@ def plot_maze(
         ax.scatter([g[0]], [g[1]], s=110, marker="*", color=col["goal"], zorder=7, label="goal")
         if success_radius:
             ax.add_patch(
-                mpatches.Circle(tuple(g[:2]), success_radius, fill=False, ls="--", color=col["goal"], zorder=2)
+                mpatches.Circle(
+                    tuple(g[:2]), success_radius, fill=False, ls="--", color=col["goal"], zorder=2
+                )
             )
     bx0, by0 = maze.boxes_lo.min(0)
     bx1, by1 = maze.boxes_hi.max(0)
@@ -136,3 +152,51 @@ def save_maze_png(path: str, maze: Maze, figsize=(5, 5), dpi: int = 100, **kwarg
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     return path
+
+
+def main(argv: Sequence[str] | None = None) -> list[str]:
+    """``python -m ebt_jax.envs.render OUT_DIR``: a picture of every layout with a sample run."""
+    import argparse
+    from pathlib import Path
+
+    import jax
+    import jax.numpy as jnp
+
+    from ebt_jax.envs.maze import LAYOUTS
+    from ebt_jax.envs.point_maze import PointMaze
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("out_dir")
+    p.add_argument("--steps", type=int, default=150)
+    args = p.parse_args(argv)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in LAYOUTS:
+        env = PointMaze(layout=name, backend="kinematic")
+        step = jax.jit(env.step)
+        s = env.reset(jax.random.PRNGKey(0), goal=jnp.asarray(env.eval_goal))
+        traj = [np.asarray(s.obs[:3])]
+        turns = jax.random.uniform(jax.random.PRNGKey(1), (args.steps,), minval=-0.6, maxval=0.6)
+        for t in turns:
+            s = step(s, jnp.stack([jnp.ones(()), t]))
+            traj.append(np.asarray(s.obs[:3]))
+        traj = np.array(traj)
+        paths.append(
+            save_maze_png(
+                str(out / f"{name}.png"),
+                env.maze,
+                trajectory=traj,
+                start=traj[0, :2],
+                goal=env.eval_goal,
+                sensor_rays_at=traj[-1],
+                success_radius=env.config.success_radius,
+                title=f"{name}: random run, start, goal, sensor rays",
+            )
+        )
+    print("\n".join(paths))
+    return paths
+
+
+if __name__ == "__main__":
+    main()

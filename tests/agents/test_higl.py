@@ -26,7 +26,11 @@ def test_low_level_sees_no_absolute_position():
 @pytest.mark.parametrize("safe", [False, True])
 def test_low_reward_penalises_only_safe_agents(safe):
     cfg = agent_config("higl_safe" if safe else "higl")
-    ag, sg, nxt = jnp.zeros((2, 2)), jnp.array([[1.0, 0.0], [1.0, 0.0]]), jnp.array([[0.5, 0.0], [1.0, 0.0]])
+    ag, sg, nxt = (
+        jnp.zeros((2, 2)),
+        jnp.array([[1.0, 0.0], [1.0, 0.0]]),
+        jnp.array([[0.5, 0.0], [1.0, 0.0]]),
+    )
     clearance = jnp.array([0.01, 1.0])  # first step ends too close to a wall
     r = higl.low_reward(cfg, ag, sg, nxt, clearance)
     expected = np.array([-0.5 - (10.0 if safe else 0.0), 0.0])
@@ -35,7 +39,9 @@ def test_low_reward_penalises_only_safe_agents(safe):
 
 @pytest.fixture(scope="module")
 def small_agent():
-    cfg = agent_config("higl", hidden=(16, 16), initial_sample=32, n_landmark_coverage=6, n_landmark_novelty=3)
+    cfg = agent_config(
+        "higl", hidden=(16, 16), initial_sample=32, n_landmark_coverage=6, n_landmark_novelty=3
+    )
     state = higl.init(jax.random.PRNGKey(0), cfg, 7, ((-2.0, -2.0), (10.0, 10.0)))
     return cfg, state
 

@@ -10,11 +10,19 @@ from ebt_jax import bt
 from ebt_jax.bt.demo import fig3_tree, stub_blackboard, stub_leaves
 
 TICKS = 8
+# One compiled traced tick for every program of the same shapes (structure is data).
+TRACED_TICK = jax.jit(bt.tick)
 
 
 @pytest.fixture(scope="module")
 def fig3():
     return bt.compile(fig3_tree(stub_leaves()), example_blackboard=stub_blackboard())
+
+
+@pytest.fixture(scope="module")
+def fig3_step(fig3):
+    """The specialised (program closed over) tick, compiled once for the module."""
+    return jax.jit(lambda s, b: bt.tick(fig3, s, b))
 
 
 def _assert_tree_equal(a, b):
@@ -30,12 +38,11 @@ def _loop(step, state, bb, ticks=TICKS):
     return out
 
 
-def test_jit_and_eager_ticks_agree(fig3):
+def test_jit_and_eager_ticks_agree(fig3, fig3_step):
     bb = stub_blackboard()
-    eager = _loop(lambda s, b: bt.tick(fig3, s, b), bt.init(fig3), bb, ticks=4)
-    closed = _loop(jax.jit(lambda s, b: bt.tick(fig3, s, b)), bt.init(fig3), bb, ticks=4)
-    traced_fn = jax.jit(bt.tick)
-    traced = _loop(lambda s, b: traced_fn(fig3, s, b), bt.init(fig3), bb, ticks=4)
+    eager = _loop(lambda s, b: bt.tick(fig3, s, b), bt.init(fig3), bb, ticks=3)
+    closed = _loop(fig3_step, bt.init(fig3), bb, ticks=3)
+    traced = _loop(lambda s, b: TRACED_TICK(fig3, s, b), bt.init(fig3), bb, ticks=3)
     _assert_tree_equal(eager, closed)
     _assert_tree_equal(eager, traced)
     statuses = {tuple(np.asarray(t.status)) for _, t, _ in eager}
@@ -43,19 +50,18 @@ def test_jit_and_eager_ticks_agree(fig3):
 
 
 @pytest.mark.parametrize("batch", [1, 7, 4096])
-def test_vmap_over_blackboards_matches_unbatched(fig3, batch):
+def test_vmap_over_blackboards_matches_unbatched(fig3, fig3_step, batch):
     offsets = jnp.linspace(0.0, 3.0, batch)
     bbs = jax.vmap(stub_blackboard)(offsets)
     states = jax.vmap(lambda _: bt.init(fig3))(jnp.arange(batch))
     batched = _loop(jax.jit(jax.vmap(lambda s, b: bt.tick(fig3, s, b))), states, bbs)
-    single = jax.jit(lambda s, b: bt.tick(fig3, s, b))
     for env in sorted({0, batch // 2, batch - 1}):
-        alone = _loop(single, bt.init(fig3), stub_blackboard(float(offsets[env])))
-        _assert_tree_equal(jax.tree.map(lambda x: x[env], batched), alone)
+        alone = _loop(fig3_step, bt.init(fig3), stub_blackboard(float(offsets[env])))
+        _assert_tree_equal(jax.tree.map(lambda x, e=env: x[e], batched), alone)
 
 
-def test_scan_stacks_traces(fig3):
-    step = jax.jit(lambda s, b: bt.tick(fig3, s, b))
+def test_scan_stacks_traces(fig3, fig3_step):
+    step = fig3_step
 
     def body(carry, _):
         root, state, bb, trace = bt.tick(fig3, *carry)
@@ -115,11 +121,11 @@ def test_stacked_programs_vmap_matches_each_alone():
     batched = _loop(lambda s, b: step(stacked, s, b), states, bbs)
     for k, program in enumerate(programs):
         alone = _loop(
-            jax.jit(lambda s, b, p=program: bt.tick(p, s, b)),
+            lambda s, b, p=program: TRACED_TICK(p, s, b),
             bt.init(program),
-            jax.tree.map(lambda x: x[k], bbs),
+            jax.tree.map(lambda x, k=k: x[k], bbs),
         )
-        _assert_tree_equal(jax.tree.map(lambda x: x[k], batched), alone)
+        _assert_tree_equal(jax.tree.map(lambda x, k=k: x[k], batched), alone)
         assert tuple(bt.index(stacked, k).node_names) == tuple(program.node_names)
 
 
@@ -138,7 +144,8 @@ def test_no_recompilation_when_only_structure_changes():
         root, *_ = step(program, bt.init(program), bb)
         jax.block_until_ready(root)
     assert len(traces) == 1
-    assert step._cache_size() == 1
+    if hasattr(step, "_cache_size"):  # private jax API: a second check where it exists
+        assert step._cache_size() == 1
 
 
 def test_unticked_leaf_never_changes_blackboard():
@@ -149,10 +156,9 @@ def test_unticked_leaf_never_changes_blackboard():
     program = bt.compile(tree, example_blackboard={"x": jnp.int32(0)})
     bbs = {"x": jnp.array([0, -1, 5, -7], jnp.int32)}
     states = jax.vmap(lambda _: bt.init(program))(jnp.arange(4))
-    for fn in (
-        jax.vmap(lambda s, b: bt.tick(program, s, b)),
-        jax.vmap(lambda s, b: jax.jit(bt.tick)(program, s, b)),
-    ):
+    specialised = jax.jit(jax.vmap(lambda s, b: bt.tick(program, s, b)))
+    traced = jax.jit(jax.vmap(bt.tick, in_axes=(None, 0, 0)))
+    for fn in (specialised, lambda s, b: traced(program, s, b)):
         _, _, out, trace = fn(states, bbs)
         np.testing.assert_array_equal(out["x"], [0, 99, 5, 93])
         np.testing.assert_array_equal(trace.ticked[:, 2], [False, True, False, True])

@@ -25,6 +25,7 @@ from _bt_reference import (
 from jax import lax
 
 from ebt_jax import bt
+from ebt_jax.bt import runtime
 
 NUM_C, NUM_A, MAX_NODES, TICKS = 6, 6, 20, 8
 NUM_TREES = 1000
@@ -98,9 +99,14 @@ def test_batched_random_trees_match_py_trees(cases):
     assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
 
 
-@pytest.mark.parametrize("k", range(8))
-def test_specialised_path_matches_py_trees(cases, k):
-    spec, cond, act, program, ref = cases[k]
+@pytest.mark.parametrize("join", ["stack", "pack"])
+@pytest.mark.parametrize("k", range(3))
+def test_specialised_path_matches_py_trees(cases, k, join, monkeypatch):
+    monkeypatch.setattr(runtime, "JOIN_MODE", join)
+    # The largest trees: more than 16 nodes packs statuses into two words.
+    largest = sorted(range(len(cases)), key=lambda i: -cases[i][3].num_nodes)
+    spec, cond, act, program, ref = cases[largest[k]]
+    assert program.num_nodes > 16
     status, calls, trail = jax.jit(lambda c, a: _run(program, c, a))(cond, act)
     n = program.num_nodes
     np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))

@@ -67,5 +67,5 @@ def assert_readings_close(maze, qpos, got, want, atol, graze=1e-2):
     miss = np.linalg.norm(rel - t * u, axis=-1).min(-1)
     assert bad.mean() < 0.01, f"{bad.sum()} of {bad.size} readings differ"
     assert (miss < graze).all(), (
-        f"readings differ at rays not grazing a corner: {list(zip(n[miss >= graze], k[miss >= graze]))[:5]}"
+        f"readings differ at rays not grazing a corner: {list(zip(n[miss >= graze], k[miss >= graze], strict=True))[:5]}"
     )

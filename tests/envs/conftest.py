@@ -2,7 +2,6 @@
 
 import jax
 import pytest
-
 from _env_helpers import make_rollout
 
 from ebt_jax.envs import PointMaze

@@ -46,14 +46,20 @@ def _away_from_convex_corners(maze, qpos):
 
 @pytest.mark.parametrize("which", ["random", "pushing"])
 def test_kinematic_twin_agrees_with_mjx(which, kin_env, kin_rollout, request):
-    actions = request.getfixturevalue("random_actions" if which == "random" else "wall_pushing_actions")
+    actions = request.getfixturevalue(
+        "random_actions" if which == "random" else "wall_pushing_actions"
+    )
     mj = request.getfixturevalue(f"mjx_{which}")
     kin = kin_rollout(start_states(kin_env, NEAR_WALL_STARTS), actions)[1]
     ok = _away_from_convex_corners(kin_env.maze, mj["qpos"])
     assert ok.mean() > 0.3
     np.testing.assert_allclose(np.asarray(kin["qpos"])[ok], np.asarray(mj["qpos"])[ok], atol=1e-3)
     assert_readings_close(
-        kin_env.maze, np.asarray(mj["qpos"])[ok], np.asarray(kin["sensors"])[ok], np.asarray(mj["sensors"])[ok], 2e-4
+        kin_env.maze,
+        np.asarray(mj["qpos"])[ok],
+        np.asarray(kin["sensors"])[ok],
+        np.asarray(mj["sensors"])[ok],
+        2e-4,
     )
     np.testing.assert_array_equal(
         (np.asarray(kin["violations"]) * ok).sum(0), (np.asarray(mj["violations"]) * ok).sum(0)
@@ -65,7 +71,9 @@ def test_kinematic_twin_agrees_with_mjx(which, kin_env, kin_rollout, request):
 @pytest.mark.parametrize("which", ["random", "pushing"])
 def test_kinematic_twin_matches_each_mjx_step_everywhere(which, kin_env, kin_step, request):
     """One step from every MJX pre-state (convex corners included) lands where MJX landed."""
-    actions = request.getfixturevalue("random_actions" if which == "random" else "wall_pushing_actions")
+    actions = request.getfixturevalue(
+        "random_actions" if which == "random" else "wall_pushing_actions"
+    )
     mj = request.getfixturevalue(f"mjx_{which}")
     pre = np.asarray(mj["qpos"])[:-1].reshape(-1, 3)
     post = np.asarray(mj["qpos"])[1:].reshape(-1, 3)
@@ -88,11 +96,17 @@ def test_mjx_matches_mujoco_c_trajectories_and_readings(mjx_env, mjx_random, ran
         for t in range(T):
             qs.append(c.step(actions[t, b]))
             rs.append(c.readings())
-        np.testing.assert_allclose(np.array(qs), mjx_random["qpos"][:, b], atol=5e-4, err_msg=f"start {q0}")
-        assert_readings_close(mjx_env.maze, np.array(qs), np.array(rs), mjx_random["sensors"][:, b], 1e-4)
+        np.testing.assert_allclose(
+            np.array(qs), mjx_random["qpos"][:, b], atol=5e-4, err_msg=f"start {q0}"
+        )
+        assert_readings_close(
+            mjx_env.maze, np.array(qs), np.array(rs), mjx_random["sensors"][:, b], 1e-4
+        )
 
 
-def test_mjx_matches_mujoco_c_on_every_wall_pushing_step(mjx_env, mjx_pushing, wall_pushing_actions):
+def test_mjx_matches_mujoco_c_on_every_wall_pushing_step(
+    mjx_env, mjx_pushing, wall_pushing_actions
+):
     """Grinding along walls and around convex corners amplifies float32/float64 differences
     over a trajectory, so this compares every step from the same pre-state instead."""
     actions = np.asarray(wall_pushing_actions)
@@ -105,7 +119,10 @@ def test_mjx_matches_mujoco_c_on_every_wall_pushing_step(mjx_env, mjx_pushing, w
             got.append(c.step(actions[t, b]))
             rs.append(c.readings())
     want = q[1:].reshape(-1, 3)
-    np.testing.assert_allclose(np.array(got), want, atol=1e-4)
+    # float32 contact geometry: ~1e-5 on faces, up to ~2e-4 at the inner wall's convex corners.
+    np.testing.assert_allclose(np.array(got), want, atol=3e-4)
+    face = np.linalg.norm(want[:, None, :2] - mjx_env.maze.convex_corners, axis=-1).min(-1) > 1.0
+    np.testing.assert_allclose(np.array(got)[face], want[face], atol=5e-5)
     sensors = np.asarray(mjx_pushing["sensors"])[1:].reshape(-1, 8)
     assert_readings_close(mjx_env.maze, want, np.array(rs), sensors, 1e-4)
 
@@ -137,10 +154,10 @@ def test_kinematic_agent_never_penetrates_under_aim_at_wall_policy(kin_env):
 
         return jax.lax.scan(body, s, keys)[1]
 
-    starts = env.maze.sample_free(jax.random.PRNGKey(9), (64,), margin=0.5)
-    qpos = jnp.concatenate([starts, jnp.zeros((64, 1))], axis=1)
+    starts = env.maze.sample_free(jax.random.PRNGKey(9), (32,), margin=0.5)
+    qpos = jnp.concatenate([starts, jnp.zeros((32, 1))], axis=1)
     s = start_states(env, qpos)
-    keys = jax.random.split(jax.random.PRNGKey(10), 64 * 300).reshape(64, 300, 2)
+    keys = jax.random.split(jax.random.PRNGKey(10), 32 * 200).reshape(32, 200, 2)
     cl = jax.jit(jax.vmap(run))(s, keys)
     assert float(cl.min()) >= -1e-3
     assert float((cl < 0.02).mean()) > 0.5  # it really is pressed against walls

@@ -81,7 +81,9 @@ def test_ray_distance_hits_known_walls(u):
     for ang, dist in cases.items():
         np.testing.assert_allclose(float(u.ray_distance(o, jnp.asarray(ang))), dist, rtol=1e-5)
     # From (8, 0) straight up the right corridor: the top wall at y = 10.
-    np.testing.assert_allclose(float(u.ray_distance(jnp.array([8.0, 0.0]), jnp.pi / 2)), 10.0, rtol=1e-5)
+    np.testing.assert_allclose(
+        float(u.ray_distance(jnp.array([8.0, 0.0]), jnp.pi / 2)), 10.0, rtol=1e-5
+    )
 
 
 def test_sample_free_respects_margin_and_covers_free_cells(u):

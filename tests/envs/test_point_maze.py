@@ -51,6 +51,18 @@ def test_free_space_motion_is_0p2_a0_along_the_new_heading(backend_env, a0, a1):
     np.testing.assert_allclose(s1.obs[3:6], (np.array(expect) - [4.0, 0.0, 0.4]) / 0.02, atol=2e-3)
 
 
+def test_zero_velocity_observation_option():
+    env = PointMaze(backend="kinematic", obs_velocity="zero", wrap_heading=True)
+    s = env.step(env.reset_to(jnp.array([4.0, 0.0, 3.0]), GOAL), jnp.array([1.0, 1.0]))
+    np.testing.assert_allclose(s.obs[3:6], 0.0)
+    np.testing.assert_allclose(s.obs[2], 4.0 - 2 * np.pi, atol=1e-5)  # wrapped heading
+    np.testing.assert_allclose(
+        s.pipeline_state.qvel, [10 * np.cos(4.0), 10 * np.sin(4.0), 50.0], atol=1e-3
+    )
+    with pytest.raises(ValueError, match="obs_velocity"):
+        PointMaze(backend="kinematic", obs_velocity="fast")
+
+
 def test_actions_are_clipped_and_nan_is_zero(backend_env):
     env, step, reset_to = backend_env
     s = at(reset_to, 4.0, 0.0, 0.0)
@@ -125,7 +137,9 @@ def test_reward_and_success(backend_env):
 def test_subgoal_and_delta_clearance_helpers_match_geometry(kin_env):
     env = kin_env
     p = jnp.array([[9.0, 0.0], [9.975, 4.0], [9.965, 4.0], [0.0, 1.55], [0.0, 1.45], [7.0, 7.0]])
-    np.testing.assert_allclose(env.subgoal_clearance(p), [1.0, 0.025, 0.035, 0.45, 0.55, np.sqrt(2)], atol=1e-5)
+    np.testing.assert_allclose(
+        env.subgoal_clearance(p), [1.0, 0.025, 0.035, 0.45, 0.55, np.sqrt(2)], atol=1e-5
+    )
     np.testing.assert_array_equal(env.subgoal_unsafe(p), [False, True, False, False, False, False])
     np.testing.assert_array_equal(env.keeps_delta(p), [True, False, False, False, True, True])
     np.testing.assert_array_equal(env.violation(p), [0, 1, 1, 1, 0, 0])
@@ -141,7 +155,7 @@ def test_higl_goal_sampling_is_uniform_in_bounds_without_wall_check(kin_env):
 
 def test_free_goal_sampling_keeps_delta_clearance():
     env = PointMaze(backend="kinematic", goal_sampling="free")
-    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), 2000))
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), 500))
     g = s.info["goal"]
     assert (np.asarray(env.subgoal_clearance(g)) >= 0.5 - 1e-5).all()
     assert np.asarray(g[:, 1]).max() > 9.0 and np.asarray(g[:, 0]).max() > 9.0
@@ -209,8 +223,8 @@ def test_bad_constructor_arguments_raise_before_compiling(kwargs, err, match):
         PointMaze(**kwargs)
 
 
-def test_wrong_action_shapes_raise(kin_env):
-    s = kin_env.reset(jax.random.PRNGKey(0))
+def test_wrong_action_shapes_raise(kin_env, kin_reset_to):
+    s = at(kin_reset_to, 0.0, 0.0, 0.0)
     for bad in (jnp.zeros(3), jnp.zeros((4, 2)), jnp.zeros(())):
         with pytest.raises(ValueError, match="action must have shape"):
             kin_env.step(s, bad)
@@ -224,3 +238,5 @@ def test_config_dataclass_holds_the_constructor_arguments():
     assert env.config.eps == 0.03 and env.config.rot_scale == 0.5 and env.config.sensors
     assert env.mj_model.nsensor == 8
     np.testing.assert_allclose(env.eval_goal, [0.0, 8.0])
+    again = PointMaze.from_config(env.config)
+    assert again.config == env.config

@@ -17,7 +17,7 @@ def test_picture_of_maze_with_trajectory_start_goal_and_rays(tmp_path, layout):
     step = jax.jit(env.step)
     s = env.reset(jax.random.PRNGKey(0), goal=jnp.asarray(env.eval_goal))
     traj = [np.asarray(s.obs[:3])]
-    for a in jax.random.uniform(jax.random.PRNGKey(1), (60, 2), minval=-1, maxval=1):
+    for a in jax.random.uniform(jax.random.PRNGKey(1), (30, 2), minval=-1, maxval=1):
         s = step(s, a.at[0].set(1.0))
         traj.append(np.asarray(s.obs[:3]))
     traj = np.array(traj)

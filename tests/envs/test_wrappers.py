@@ -21,7 +21,7 @@ def test_vmap_wrapper_batches_reset_and_step(short_env):
     s = jax.jit(env.step)(s, jnp.ones((5, 2)))
     assert s.reward.shape == (5,) and env.observation_size == 7
     goals = jnp.tile(jnp.array([[0.0, 8.0]]), (5, 1))
-    g = env.reset(jax.random.split(jax.random.PRNGKey(0), 5), goals)
+    g = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 5), goals)
     np.testing.assert_allclose(g.info["goal"], goals)
 
 

@@ -32,7 +32,9 @@ def random_policy_success(env, episodes=64, seed=0):
         (_, hit), _ = jax.lax.scan(step, (s, jnp.float32(0)), jax.random.split(k_act, T))
         return hit
 
-    return float(jnp.mean(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))))
+    return float(
+        jnp.mean(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes)))
+    )
 
 
 def test_higl_learns_open_room_goal(tmp_path):
@@ -73,5 +75,7 @@ def test_higl_learns_open_room_goal(tmp_path):
     baseline = random_policy_success(env)
     assert success[0] <= 0.3, f"the untrained agent already succeeds: {success}"
     assert baseline <= 0.3, baseline
-    assert success[-3:].max() >= 0.8, f"eval success never rose: {success.round(2)} (random policy {baseline:.2f})"
+    assert success[-3:].max() >= 0.8, (
+        f"eval success never rose: {success.round(2)} (random policy {baseline:.2f})"
+    )
     assert success[-3:].mean() >= baseline + 0.4, (success.round(2), baseline)

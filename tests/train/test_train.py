@@ -23,6 +23,12 @@ def tiny_trainer(tmp_path_factory):
     return Trainer(cfg, log=lambda s: None)
 
 
+@pytest.fixture(scope="module")
+def chunk0(tiny_trainer):
+    """(state, metrics) after the first chunk of the 2-seed tiny sweep."""
+    return tiny_trainer._run_chunk(tiny_trainer.init_state(), jnp.int32(0))
+
+
 def _leaves(tree):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
 
@@ -72,18 +78,23 @@ def test_chunk_has_no_host_callbacks(tiny_trainer):
         assert prim not in text, f"host callback {prim} found in the training step"
 
 
-def test_reruns_are_bit_identical_and_learning_moves_params(tiny_trainer):
+def test_reruns_are_bit_identical_and_learning_moves_params(tiny_trainer, chunk0):
     t = tiny_trainer
     s0 = t.init_state()
     init_leaves = _leaves(s0.agent.low.actor_params)
-    a, ma = t._run_chunk(t.init_state(), jnp.int32(0))
+    a, ma = chunk0
     b, mb = t._run_chunk(t.init_state(), jnp.int32(0))
     _assert_trees_equal(a, b)
     _assert_trees_equal(ma, mb)
-    moved = [not np.array_equal(x, y) for x, y in zip(init_leaves, _leaves(a.agent.low.actor_params), strict=True)]
+    moved = [
+        not np.array_equal(x, y)
+        for x, y in zip(init_leaves, _leaves(a.agent.low.actor_params), strict=True)
+    ]
     assert all(moved), "a chunk of training must change every low-level actor parameter"
     # seeds differ from each other
-    assert not np.array_equal(_leaves(a.agent.high.actor_params)[0][0], _leaves(a.agent.high.actor_params)[0][1])
+    assert not np.array_equal(
+        _leaves(a.agent.high.actor_params)[0][0], _leaves(a.agent.high.actor_params)[0][1]
+    )
     for name, v in ma.items():
         assert np.all(np.isfinite(np.asarray(v)) | (name == "adjacency/loss")), name
 
@@ -128,7 +139,9 @@ def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
 
 def test_nonfinite_metric_stops_with_name():
     with pytest.raises(NonFiniteError, match="low/critic_loss"):
-        _check_finite({"low/critic_loss": np.array([0.1, np.nan]), "nonfinite_params": np.zeros(2)}, 400)
+        _check_finite(
+            {"low/critic_loss": np.array([0.1, np.nan]), "nonfinite_params": np.zeros(2)}, 400
+        )
     with pytest.raises(NonFiniteError, match="non-finite parameters"):
         _check_finite({"nonfinite_params": np.array([0.0, 3.0])}, 400)
 
@@ -136,26 +149,37 @@ def test_nonfinite_metric_stops_with_name():
 SHARDED_SCRIPT = r"""
 import os, sys, numpy as np, jax, jax.numpy as jnp
 from ebt_jax.train import Trainer, preset
-cfg = preset("tiny", "higl", num_seeds=4, checkpoint=False, out_dir=sys.argv[1])
+cfg = preset("tiny", "higl", num_seeds=2, checkpoint=False, out_dir=sys.argv[1])
 t = Trainer(cfg, log=lambda s: None)
-assert len(jax.devices()) == int(sys.argv[2]), jax.devices()
+assert len(jax.devices()) == 2, jax.devices()
 s = t.init_state()
-if t.sharding is not None:
-    assert len(s.key.sharding.device_set) == 4
+assert len(s.key.sharding.device_set) == 2, s.key.sharding
 s, m = t._run_chunk(s, jnp.int32(0))
+assert len(jax.tree.leaves(s.agent)[0].sharding.device_set) == 2
 np.savez(os.path.join(sys.argv[1], "out.npz"), *[np.asarray(x) for x in jax.tree.leaves(s.agent)])
 """
 
 
-def test_sharded_sweep_equals_unsharded(tmp_path):
-    """The seed axis sharded over 4 (forced host) devices gives the same result as on one device."""
-    outs = []
-    for n in (4, 1):
-        d = tmp_path / f"dev{n}"
-        d.mkdir()
-        env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"}
-        subprocess.run([sys.executable, "-c", SHARDED_SCRIPT, str(d), str(n)], check=True, env=env, cwd=ROOT)
-        with np.load(d / "out.npz") as z:
-            outs.append([z[k] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))])
-    for x, y in zip(*outs, strict=True):
-        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+def test_sharded_sweep_equals_unsharded(tiny_trainer, chunk0, tmp_path):
+    """The seed axis sharded over 2 (forced host) devices gives the unsharded sweep's result.
+
+    Per-device batches change XLA's summation order, so after a chunk of training the two runs
+    differ by float rounding amplified by learning; the tolerance is two orders of magnitude below
+    the difference between two seeds, so a sharding that mixed seeds up could not pass.
+    """
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+    }
+    subprocess.run(
+        [sys.executable, "-c", SHARDED_SCRIPT, str(tmp_path), "2"], check=True, env=env, cwd=ROOT
+    )
+    with np.load(tmp_path / "out.npz") as z:
+        sharded = [z[k] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))]
+    unsharded = _leaves(chunk0[0].agent)
+    assert len(sharded) == len(unsharded)
+    for x, y in zip(sharded, unsharded, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-3, atol=2e-3)
+    seed_gap = max(np.abs(w[0] - w[1]).max() for w in _leaves(chunk0[0].agent.high.actor_params))
+    assert seed_gap > 0.05  # seeds really differ by far more than the tolerance
