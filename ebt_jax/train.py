@@ -126,24 +126,30 @@ def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
     if name == "paper":
         cfg = TrainConfig(agent=agent_config(agent), out_dir=f"runs/paper_{agent}")
     elif name == "quick":
+        # CPU minutes: the kinematic twin, small nets, 4 lockstep envs, and more manager updates per
+        # transition with higher learning rates than HIGL so that something is learned in the budget.
         cfg = TrainConfig(
             agent=agent_config(
                 agent,
                 hidden=(64, 64),
+                batch_size=64,
+                actor_lr=3e-4,
+                critic_lr=3e-3,
                 planner_start_step=10_000,
                 adj_every_steps=10_000,
                 adj_epochs=5,
                 initial_sample=256,
                 low_buffer_size=50_000,
-                high_buffer_size=5_000,
+                high_buffer_size=10_000,
             ),
             env=EnvConfig(backend="kinematic", episode_length=200),
             num_envs=4,
             total_steps=40_000,
             eval_every_steps=4_000,
             eval_episodes=10,
-            low_updates_per_step=0.25,
-            rnd_updates_per_step=0.1,
+            low_updates_per_step=0.5,
+            high_updates_per_subgoal=4.0,
+            rnd_updates_per_step=0.05,
             out_dir=f"runs/quick_{agent}",
         )
     elif name == "tiny":
@@ -167,7 +173,7 @@ def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
             eval_every_steps=200,
             eval_episodes=4,
             low_updates_per_step=0.2,
-            rnd_updates_per_step=0.1,
+            rnd_updates_per_step=0.2,
             out_dir="runs/tiny",
         )
     else:
@@ -330,10 +336,19 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
         if use_novelty:
             agent = higl.update_novel_store(a, agent, ep_obs.reshape(-1, obs_dim))
 
-        def low_body(agent, kk):
-            return higl.update_low(a, agent, ts.low_buf, kk)
+        low_keys, rnd_keys = jax.random.split(k_low, n_low), jax.random.split(k_rnd, n_rnd)
+        # RND reads the same replay but shares no parameters with the controller, so when both run
+        # equally often (HIGL: once per env step each) one loop does both: half the sequential steps.
+        fuse_rnd = use_novelty and n_rnd == n_low
 
-        agent, low_m = jax.lax.scan(low_body, agent, jax.random.split(k_low, n_low))
+        def low_body(agent, keys):
+            agent, m = higl.update_low(a, agent, ts.low_buf, keys[0])
+            if fuse_rnd:
+                agent, m["rnd_loss"] = higl.update_rnd(a, agent, ts.low_buf, keys[1])
+            return agent, m
+
+        agent, low_m = jax.lax.scan(low_body, agent, (low_keys, rnd_keys))
+        rnd_loss = low_m.pop("rnd_loss", None)
         planner_on = global_step >= a.planner_start_step
 
         def high_body(agent, kk):
@@ -353,13 +368,13 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
             k_adj,
         )
 
-        if use_novelty:
+        if use_novelty and not fuse_rnd:
 
             def rnd_body(agent, kk):
                 return higl.update_rnd(a, agent, ts.low_buf, kk)
 
-            agent, rnd_loss = jax.lax.scan(rnd_body, agent, jax.random.split(k_rnd, n_rnd))
-        else:
+            agent, rnd_loss = jax.lax.scan(rnd_body, agent, rnd_keys)
+        elif not use_novelty:
             rnd_loss = jnp.zeros((1,))
         metrics = {
             **{f"low/{n}": v.mean() for n, v in low_m.items()},
@@ -487,6 +502,20 @@ class Trainer:
         self._init = jax.jit(jax.vmap(init))
         self._run_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, None)), donate_argnums=0)
         self.evaluate = evaluate
+
+    HOST_FIELDS = ("out_dir", "checkpoint", "tensorboard")
+
+    def with_host_options(self, **changes) -> Trainer:
+        """A trainer for the same compiled program with other host-side options (``out_dir``, ...)."""
+        bad = set(changes) - set(self.HOST_FIELDS)
+        if bad:
+            raise ValueError(
+                f"only host-side fields {self.HOST_FIELDS} can change without recompiling: {sorted(bad)}"
+            )
+        other = object.__new__(Trainer)
+        other.__dict__.update(self.__dict__)
+        other.cfg = dataclasses.replace(self.cfg, **changes)
+        return other
 
     def init_state(self) -> TrainState:
         keys = seed_keys(self.cfg)

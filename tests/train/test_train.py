@@ -103,10 +103,8 @@ def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
     t = tiny_trainer
     full, _ = t.fit(resume=False)  # both chunks in one go
     # interrupted run: stop after one chunk, then resume from its checkpoint
-    cfg2 = dataclasses.replace(t.cfg, out_dir=str(tmp_path / "resumed"))
-    t2 = Trainer.__new__(Trainer)
-    t2.__dict__.update(t.__dict__)  # same compiled functions, different out_dir
-    t2.cfg = cfg2
+    t2 = t.with_host_options(out_dir=str(tmp_path / "resumed"))  # same compiled program
+    cfg2 = t2.cfg
     t2.fit(resume=False, max_chunks=1)
     assert checkpoint.complete_steps(os.path.join(cfg2.out_dir, "checkpoints")) == [1]
     resumed, history = t2.fit(resume=True)
@@ -183,3 +181,38 @@ def test_sharded_sweep_equals_unsharded(tiny_trainer, chunk0, tmp_path):
         np.testing.assert_allclose(x, y, rtol=1e-3, atol=2e-3)
     seed_gap = max(np.abs(w[0] - w[1]).max() for w in _leaves(chunk0[0].agent.high.actor_params))
     assert seed_gap > 0.05  # seeds really differ by far more than the tolerance
+
+
+def test_killed_cli_run_resumes_to_the_uninterrupted_result(tiny_trainer, tmp_path):
+    """`ebt-jax train` killed (SIGKILL) after its first checkpoint, then resumed: same final state."""
+    import signal
+    import time
+
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "ebt_jax.cli", "train", "--preset", "tiny", "--config.num-seeds", "2",
+           "--config.out-dir", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "JAX_PLATFORMS": "cpu"})  # fmt: skip
+    ckpts = out / "checkpoints"
+    try:
+        deadline = time.time() + 600
+        while (
+            not checkpoint.complete_steps(str(ckpts))
+            and time.time() < deadline
+            and proc.poll() is None
+        ):
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert checkpoint.complete_steps(str(ckpts)) == [1], (
+        "the run was not killed between its two chunks"
+    )
+    resumed, history = tiny_trainer.with_host_options(out_dir=str(out)).fit(resume=True)
+    reference, _ = tiny_trainer.with_host_options(
+        out_dir=str(tmp_path / "ref"), checkpoint=False
+    ).fit()
+    _assert_trees_equal(reference, resumed)
+    assert [h["chunk"] for h in history] == [0, 1]
