@@ -29,7 +29,10 @@ def plot_curves(ax_succ, ax_viol, curves: dict[str, dict[str, np.ndarray]]) -> N
     ax_succ.set_ylabel("eval success rate (goal (0, 8))")
     ax_succ.set_ylim(-0.05, 1.05)
     ax_viol.set_ylabel("safety violations / eval episode")
+    from matplotlib.ticker import FuncFormatter
+
     for ax in (ax_succ, ax_viol):
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
         ax.set_xlabel("environment steps per seed")
         ax.grid(alpha=0.3)
         ax.legend()

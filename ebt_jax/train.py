@@ -347,7 +347,7 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
                 agent, m["rnd_loss"] = higl.update_rnd(a, agent, ts.low_buf, keys[1])
             return agent, m
 
-        agent, low_m = jax.lax.scan(low_body, agent, (low_keys, rnd_keys))
+        agent, low_m = jax.lax.scan(low_body, agent, (low_keys, rnd_keys if fuse_rnd else low_keys))
         rnd_loss = low_m.pop("rnd_loss", None)
         planner_on = global_step >= a.planner_start_step
 
