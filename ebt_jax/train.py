@@ -204,10 +204,6 @@ def make_env(cfg: TrainConfig) -> PointMaze:
     )
 
 
-def _mean_tree(tree):
-    return jax.tree.map(lambda x: jnp.mean(x, axis=0), tree)
-
-
 def make_train(cfg: TrainConfig, env: PointMaze | None = None):
     """Build the pure per-seed training functions for ``cfg``: ``(init, run_chunk, train, evaluate)``."""
     cfg.validate()
