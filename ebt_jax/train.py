@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from ebt_jax import checkpoint
 from ebt_jax.agents import higl
 from ebt_jax.agents.config import AgentConfig, agent_config
 from ebt_jax.envs import PointMaze
@@ -527,13 +528,9 @@ class Trainer:
         return json.dumps(dataclasses.asdict(self.cfg), sort_keys=True, default=str)
 
     def save(self, state: TrainState, next_chunk: int) -> None:
-        from ebt_jax import checkpoint
-
         checkpoint.save(self._ckpt_dir(), next_chunk, state, self.config_json())
 
     def restore(self) -> tuple[TrainState, int] | None:
-        from ebt_jax import checkpoint
-
         template = jax.eval_shape(self._init, seed_keys(self.cfg))
         out = checkpoint.restore_latest(self._ckpt_dir(), template, self.config_json())
         if out is None:
