@@ -22,6 +22,9 @@ class TrainCommand:
     config: TrainConfig  # the run; every field is a flag (--config.num-seeds, --config.env.backend, ...)
     resume: bool = False  # continue from the newest checkpoint in config.out_dir
     max_chunks: int | None = None  # stop after this many chunks (the run can be resumed later)
+    time_budget_s: float | None = (
+        None  # stop at the last chunk boundary within this wall-clock budget
+    )
 
 
 def _train(argv: list[str]) -> None:
@@ -41,7 +44,9 @@ def _train(argv: list[str]) -> None:
     print(f"ebt-jax train: agent={cfg.agent.name} backend={cfg.env.backend} seeds={cfg.num_seeds} "
           f"envs/seed={cfg.num_envs} steps/seed={cfg.total_steps} -> {cfg.out_dir}")  # fmt: skip
     trainer = Trainer(cfg)
-    state, history = trainer.fit(resume=cmd.resume, max_chunks=cmd.max_chunks)
+    state, history = trainer.fit(
+        resume=cmd.resume, max_chunks=cmd.max_chunks, time_budget_s=cmd.time_budget_s
+    )
     from ebt_jax import plots
 
     png = plots.training_curves(

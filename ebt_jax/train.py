@@ -496,6 +496,14 @@ class Trainer:
         self.log = log
         init, run_chunk, _, evaluate = make_train(cfg, self.env)
         self.sharding = seed_sharding(cfg.num_seeds)
+        n_dev = len(jax.devices())
+        if n_dev > 1:
+            used = 1 if self.sharding is None else len(self.sharding.mesh.devices.flat)
+            if used < n_dev:
+                log(
+                    f"note: {cfg.num_seeds} seeds shard over {used} of {n_dev} devices "
+                    f"(use a multiple of {n_dev} seeds to use them all)"
+                )
         self._init = jax.jit(jax.vmap(init))
         self._run_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, None)), donate_argnums=0)
         self.evaluate = evaluate
@@ -542,9 +550,17 @@ class Trainer:
 
     # ---- the run -----------------------------------------------------------------------------
     def fit(
-        self, resume: bool = False, max_chunks: int | None = None
+        self,
+        resume: bool = False,
+        max_chunks: int | None = None,
+        time_budget_s: float | None = None,
     ) -> tuple[TrainState, list[dict]]:
-        """Run (or continue) the sweep; returns the final state and per-chunk metrics (host numpy)."""
+        """Run (or continue) the sweep; returns the final state and per-chunk metrics (host numpy).
+
+        ``max_chunks`` and ``time_budget_s`` stop early at a chunk boundary (the run stays
+        resumable): the time budget skips the next chunk when the slowest chunk so far would not
+        fit in what is left of it.
+        """
         cfg = self.cfg
         os.makedirs(cfg.out_dir, exist_ok=True)
         state, start = None, 0
@@ -562,7 +578,15 @@ class Trainer:
         tb = _tensorboard(cfg)
         end = cfg.num_chunks if max_chunks is None else min(cfg.num_chunks, start + max_chunks)
         t0 = time.perf_counter()
+        slowest = 0.0
         for chunk in range(start, end):
+            elapsed = time.perf_counter() - t0
+            if time_budget_s is not None and chunk > start and elapsed + slowest > time_budget_s:
+                self.log(
+                    f"time budget of {time_budget_s:.0f}s reached: stopping before chunk {chunk}"
+                )
+                break
+            tc = time.perf_counter()
             state, metrics = self._run_chunk(state, jnp.int32(chunk))
             metrics = jax.device_get(metrics)
             steps = (chunk + 1) * cfg.eval_every_steps
@@ -579,6 +603,7 @@ class Trainer:
                     tb.add_scalar(n, float(np.mean(v)), steps)
             if cfg.checkpoint:
                 self.save(state, chunk + 1)
+            slowest = max(slowest, time.perf_counter() - tc) if chunk > start else 0.0
             elapsed = time.perf_counter() - t0
             done = chunk + 1 - start
             sps = done * cfg.eval_every_steps * cfg.num_seeds / elapsed

@@ -44,6 +44,13 @@ def main(argv=None) -> None:
     p.add_argument(
         "--resume", action="store_true", help="continue interrupted runs from their checkpoints"
     )
+    p.add_argument(
+        "--time-budget-s",
+        type=float,
+        default=None,
+        help="per agent: stop at the last chunk boundary within this wall-clock budget and write "
+        "the partial curve (marked complete: false); --resume continues it",
+    )
     args = p.parse_args(argv)
 
     os.makedirs(args.out, exist_ok=True)
@@ -70,7 +77,7 @@ def main(argv=None) -> None:
               f"device {jax.devices()[0].device_kind}", flush=True)  # fmt: skip
         t0 = time.perf_counter()
         trainer = Trainer(cfg, log=lambda s: print(s, flush=True))
-        _, history = trainer.fit(resume=args.resume)
+        _, history = trainer.fit(resume=args.resume, time_budget_s=args.time_budget_s)
         wall = time.perf_counter() - t0
         c = plots.curve_arrays(history)
         curves[agent] = c
@@ -86,6 +93,7 @@ def main(argv=None) -> None:
             "backend": cfg.env.backend,
             "device": jax.devices()[0].device_kind,
             "wall_clock_s": wall,
+            "complete": int(c["steps"][-1]) == cfg.total_steps,
         }
         best = float(np.max(c["success"].mean(1)))
         print(f"== {agent}: wall-clock {wall:.1f}s (compile included), best mean eval success {best:.2f}, "

@@ -99,6 +99,14 @@ def test_reruns_are_bit_identical_and_learning_moves_params(tiny_trainer, chunk0
         assert np.all(np.isfinite(np.asarray(v)) | (name == "adjacency/loss")), name
 
 
+def test_time_budget_stops_at_a_chunk_boundary(tiny_trainer, tmp_path):
+    t = tiny_trainer.with_host_options(out_dir=str(tmp_path / "budget"), checkpoint=False)
+    _, history = t.fit(time_budget_s=0.0)  # the first chunk always runs; then the budget is spent
+    assert [h["chunk"] for h in history] == [0]
+    _, history = t.with_host_options(out_dir=str(tmp_path / "ample")).fit(time_budget_s=1e6)
+    assert [h["chunk"] for h in history] == [0, 1]
+
+
 def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
     t = tiny_trainer
     full, _ = t.fit(resume=False)  # both chunks in one go
@@ -147,19 +155,23 @@ def test_nonfinite_metric_stops_with_name():
 SHARDED_SCRIPT = r"""
 import os, sys, numpy as np, jax, jax.numpy as jnp
 from ebt_jax.train import Trainer, preset
-cfg = preset("tiny", "higl", num_seeds=2, checkpoint=False, out_dir=sys.argv[1])
+n = int(sys.argv[2])
+cfg = preset("tiny", "higl", num_seeds=n, checkpoint=False, out_dir=sys.argv[1])
 t = Trainer(cfg, log=lambda s: None)
-assert len(jax.devices()) == 2, jax.devices()
+assert len(jax.devices()) == n, jax.devices()
 s = t.init_state()
-assert len(s.key.sharding.device_set) == 2, s.key.sharding
+assert len(s.key.sharding.device_set) == n, s.key.sharding
 s, m = t._run_chunk(s, jnp.int32(0))
-assert len(jax.tree.leaves(s.agent)[0].sharding.device_set) == 2
+assert len(jax.tree.leaves(s.agent)[0].sharding.device_set) == n
 np.savez(os.path.join(sys.argv[1], "out.npz"), *[np.asarray(x) for x in jax.tree.leaves(s.agent)])
 """
 
 
 def test_sharded_sweep_equals_unsharded(tiny_trainer, chunk0, tmp_path):
-    """The seed axis sharded over 2 (forced host) devices gives the unsharded sweep's result.
+    """A 4-seed sweep sharded over 4 (forced host) devices gives the unsharded sweep's result.
+
+    Seed i's key is ``fold_in(PRNGKey(seed), i)`` whatever the sweep size, so seeds 0 and 1 of the
+    sharded 4-seed sweep must match the unsharded 2-seed sweep of the shared fixture.
 
     Per-device batches change XLA's summation order, so after a chunk of training the two runs
     differ by float rounding amplified by learning; the tolerance is two orders of magnitude below
@@ -168,13 +180,13 @@ def test_sharded_sweep_equals_unsharded(tiny_trainer, chunk0, tmp_path):
     env = {
         **os.environ,
         "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
     }
     subprocess.run(
-        [sys.executable, "-c", SHARDED_SCRIPT, str(tmp_path), "2"], check=True, env=env, cwd=ROOT
+        [sys.executable, "-c", SHARDED_SCRIPT, str(tmp_path), "4"], check=True, env=env, cwd=ROOT
     )
     with np.load(tmp_path / "out.npz") as z:
-        sharded = [z[k] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))]
+        sharded = [z[k][:2] for k in sorted(z.files, key=lambda s: int(s.split("_")[1]))]
     unsharded = _leaves(chunk0[0].agent)
     assert len(sharded) == len(unsharded)
     for x, y in zip(sharded, unsharded, strict=True):
