@@ -22,7 +22,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -48,10 +48,10 @@ class EnvConfig:
     goal_sampling: str = (
         "higl"  # "higl": uniform in [-2,10]^2 without wall check; "free": free space only
     )
-    episode_length: int = 500  # training episode length (HIGL 500)
-    obs_velocity: str = (
-        "displacement"  # obs vx, vy, omega: step displacement / dt, or "zero" (HIGL's are ~0)
+    episode_length: int = (
+        500  # training episode length (SPEC/EBT paper 500; HIGL's gym limit is 200)
     )
+    obs_velocity: str = "zero"  # obs vx, vy, omega: "zero" (as HIGL's, which its teleport leaves ~0) or "displacement"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -253,7 +253,9 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None):
             k_sg, k_act = jax.random.split(seg_key)
             obs0, goal = env_state.obs, env_state.info["goal"]
             sg = higl.high_action(a, agent, obs0, goal)
-            sg = sg + a.high_noise * jax.random.normal(k_sg, sg.shape)
+            # HIGL takes an episode's first subgoal without exploration noise
+            noise = jnp.where(seg_idx == 0, 0.0, a.high_noise)
+            sg = sg + noise * jax.random.normal(k_sg, sg.shape)
             sg0 = jnp.clip(sg, -a.subgoal_scale, a.subgoal_scale)
             unsafe_sg = clearance_fn(obs0[:, :2] + sg0) < a.eps_sg
 
@@ -468,11 +470,19 @@ def seed_keys(cfg: TrainConfig) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(cfg.num_seeds))
 
 
-def seed_sharding(num_seeds: int):
-    """NamedSharding of the leading seed axis over all visible devices (None on one device)."""
-    devices = jax.devices()
-    if len(devices) == 1:
-        return None
+def seed_sharding(num_seeds: int, devices: Sequence[jax.Device] | None = None):
+    """NamedSharding of the leading seed axis over ``devices`` (default: all visible devices).
+
+    Uses the largest number of the devices that divides ``num_seeds``. Returns None when no
+    device list is given and only one device is visible (plain single-device placement).
+    """
+    if devices is None:
+        devices = jax.devices()
+        if len(devices) == 1:
+            return None
+    devices = list(devices)
+    if not devices:
+        raise ValueError("seed_sharding: the device list is empty")
     n = len(devices)
     while num_seeds % n:
         n -= 1
@@ -488,15 +498,20 @@ class Trainer:
     """Host driver: compiles the vmapped (and sharded) sweep, runs chunks, logs, checkpoints, resumes."""
 
     def __init__(
-        self, cfg: TrainConfig, env: PointMaze | None = None, log: Callable[[str], None] = print
+        self,
+        cfg: TrainConfig,
+        env: PointMaze | None = None,
+        log: Callable[[str], None] = print,
+        devices: Sequence[jax.Device] | None = None,
     ):
+        """``devices``: where the seed axis is sharded (default: every visible device)."""
         cfg.validate()
         self.cfg = cfg
         self.env = env if env is not None else make_env(cfg)
         self.log = log
         init, run_chunk, _, evaluate = make_train(cfg, self.env)
-        self.sharding = seed_sharding(cfg.num_seeds)
-        n_dev = len(jax.devices())
+        self.sharding = seed_sharding(cfg.num_seeds, devices)
+        n_dev = len(jax.devices() if devices is None else devices)
         if n_dev > 1:
             used = 1 if self.sharding is None else len(self.sharding.mesh.devices.flat)
             if used < n_dev:

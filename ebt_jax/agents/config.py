@@ -17,6 +17,7 @@ class AgentConfig:
     )
     subgoal_scale: float = 10.0  # subgoal range ±10 (HIGL man_scale for PointMaze)
     hidden: tuple[int, ...] = (300, 300)  # MLP widths of both TD3 learners (HIGL 300-300)
+    td3_init: str = "torch"  # TD3 nets: "torch" (nn.Linear's U(±1/sqrt(fan_in)), HIGL) or "flax"
     actor_lr: float = 1e-4  # Adam learning rate of both actors (HIGL man/ctrl_act_lr)
     critic_lr: float = 1e-3  # Adam learning rate of both critics (HIGL man/ctrl_crit_lr)
     low_discount: float = 0.95  # HIGL ctrl_discount
@@ -70,6 +71,8 @@ class AgentConfig:
     def __post_init__(self):
         if self.name not in AGENTS:
             raise ValueError(f"unknown agent {self.name!r}; choose one of {AGENTS}")
+        if self.td3_init not in ("torch", "flax"):
+            raise ValueError(f"td3_init must be 'torch' or 'flax', got {self.td3_init!r}")
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
         if self.batch_size < 1:

@@ -81,6 +81,7 @@ def low_td3_config(cfg: AgentConfig) -> td3.TD3Config:
         discount=cfg.low_discount,
         policy_freq=1,
         action_scale=1.0,
+        torch_init=cfg.td3_init == "torch",
     )
 
 
@@ -92,6 +93,7 @@ def high_td3_config(cfg: AgentConfig) -> td3.TD3Config:
         discount=cfg.high_discount,
         policy_freq=1,
         action_scale=cfg.subgoal_scale,
+        torch_init=cfg.td3_init == "torch",
     )
 
 

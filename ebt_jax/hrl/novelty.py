@@ -3,8 +3,8 @@
 RND (HIGL ``RandomNetworkDistillation``): a predictor MLP is trained to match a frozen, randomly
 initialised target MLP (both ``in -> 300 -> 300 -> 128``, ReLU); novelty of a state is
 ``0.5 * ||f(s) - f_target(s)||^2`` and the loss is the mean squared error over all outputs, Adam
-lr 1e-3, batch 128 of low-level replay states. Initialisation is flax's (lecun normal, zero bias)
-rather than torch's default uniform; novelty magnitudes differ, ranks and behaviour do not.
+lr 1e-3, batch 128 of low-level replay states. Initialisation is torch's ``nn.Linear`` default
+(uniform in ±1/sqrt(fan_in)), as in HIGL.
 
 Store (HIGL ``utils.PriorityQueue``): at the end of every episode all its states are scored;
 stored entries whose landmark (achieved goal) lies within ``close_thr = 0.2`` of *any* newly

@@ -17,8 +17,8 @@ original paper in a few places, kept on purpose (see the ``TD3Config`` comments)
 * no clipping of the target Q; actor loss ``-mean(Q1(s, g, pi(s, g)))`` uses the critic after
   this step's critic update; actor and critic see ``concat(obs, goal)`` (+ action).
 
-Deviation: flax default initialisers (lecun-normal kernels, zero biases) instead of torch's
-``U(±1/sqrt(fan_in))``.
+Networks are initialised like torch's ``nn.Linear`` (kernel and bias ``U(±1/sqrt(fan_in))``), as
+in HIGL; flax's lecun-normal init saturates the tanh actors at the start.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ class TD3Config:
     masked_obs_dims: int = (
         0  # zero the first n obs entries for actor/critic (HIGL no_xy: low 2, high 0)
     )
+    torch_init: bool = True  # torch nn.Linear init U(±1/sqrt(fan_in)) (HIGL); False: flax lecun
 
     def __post_init__(self) -> None:
         if not self.hidden or any(int(w) <= 0 for w in self.hidden):
@@ -155,11 +156,16 @@ def _action_dim(actor_params: Params, config: TD3Config) -> int:
 
 
 def _actor(config: TD3Config, action_dim: int) -> Actor:
-    return Actor(hidden=tuple(config.hidden), action_dim=action_dim, scale=config.action_scale)
+    return Actor(
+        hidden=tuple(config.hidden),
+        action_dim=action_dim,
+        scale=config.action_scale,
+        torch_init=config.torch_init,
+    )
 
 
 def _critic(config: TD3Config) -> TwinCritic:
-    return TwinCritic(hidden=tuple(config.hidden))
+    return TwinCritic(hidden=tuple(config.hidden), torch_init=config.torch_init)
 
 
 def _mask_obs(config: TD3Config, obs: Array) -> Array:

@@ -116,8 +116,9 @@ def test_training_separates_adjacent_from_far_pairs_by_the_margins(trained):
     far = pm & ~adj & (grid >= 4)
     assert far.sum() > 200 and (pm & adj).sum() > 200
     d0, d = pair_distances(st0.params), pair_distances(st.params)
-    # Untrained, adjacent pairs are not within the positive margin; trained they are.
-    assert np.mean(d0[pm & adj] < SMALL.margin) < 0.3
+    # Untrained (torch-style init: a contracted embedding), far pairs are not beyond the negative
+    # margin; trained they are, and adjacent pairs stay within the positive one.
+    assert np.mean(d0[far] > SMALL.margin_neg) < 0.3
     assert np.mean(d[pm & adj] < SMALL.margin) > 0.8
     assert np.mean(d[pm & adj]) < SMALL.margin_pos
     assert np.mean(d[far] > SMALL.margin_neg) > 0.99

@@ -38,7 +38,7 @@ def random_policy_success(env, episodes=64, seed=0):
 
 
 def test_higl_learns_open_room_goal(tmp_path):
-    env = PointMaze(layout=OPEN_ROOM, backend="kinematic", episode_length=T)
+    env = PointMaze(layout=OPEN_ROOM, backend="kinematic", episode_length=T, obs_velocity="zero")
     cfg = preset(
         "tiny",
         "higl",

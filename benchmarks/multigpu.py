@@ -1,0 +1,112 @@
+"""Scaling of the seed-sharded sweep over devices: the same ``Trainer`` code on 1, 2, 4, ... GPUs.
+
+For each device count G (up to every visible device) a sweep of ``seeds_per_device × G`` seeds of
+the chosen preset is sharded over the first G devices and one steady-state chunk (past the
+planner start, so every manager update plans) is timed after a first, compiling call. Weak
+scaling: the one-device run carries ``seeds_per_device`` seeds, and
+
+    scaling_efficiency_{G}gpu = throughput(G devices) / (G × throughput(1 device))
+
+with throughput in seed·env-steps/s. Results go to ``benchmarks/results/multigpu.json`` (SPEC §I).
+
+    python -m benchmarks.multigpu                          # every visible GPU, paper preset
+    XLA_FLAGS=--xla_force_host_platform_device_count=4 JAX_PLATFORMS=cpu \\
+        python -m benchmarks.multigpu --preset tiny --seeds-per-device 2 --chunk-steps 100  # CPU check
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks._common import device_name, print_table, row, write_results  # noqa: E402
+from ebt_jax.train import Trainer, preset  # noqa: E402
+
+
+def device_counts(available: int, requested: list[int] | None) -> list[int]:
+    """1, 2, 4, ... up to ``available`` (and ``available`` itself), or the requested counts."""
+    if requested:
+        bad = [g for g in requested if g < 1 or g > available]
+        if bad:
+            raise ValueError(f"device counts {bad} are not in 1..{available} (visible devices)")
+        return sorted(set(requested) | {1})
+    counts, g = [], 1
+    while g <= available:
+        counts.append(g)
+        g *= 2
+    if counts[-1] != available:
+        counts.append(available)
+    return counts
+
+
+def measure(agent: str, preset_name: str, seeds: int, devices, chunk_steps: int | None, backend):
+    over = dict(num_seeds=seeds, checkpoint=False, out_dir="/tmp/multigpu")
+    cfg = preset(preset_name, agent, **over)
+    if chunk_steps is not None:
+        cfg = dataclasses.replace(cfg, eval_every_steps=chunk_steps, total_steps=chunk_steps * 1000)
+    if backend is not None:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
+    t = Trainer(cfg, log=lambda s: None, devices=devices)
+    used = 1 if t.sharding is None else len(t.sharding.mesh.devices.flat)
+    if used != len(devices):
+        raise ValueError(f"{seeds} seeds do not shard evenly over {len(devices)} devices")
+    chunk = jnp.int32(cfg.agent.planner_start_step // cfg.eval_every_steps + 1)
+    t0 = time.perf_counter()
+    state, _ = t._run_chunk(t.init_state(), chunk)
+    jax.block_until_ready(state)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, _ = t._run_chunk(state, chunk + 1)
+    jax.block_until_ready(state)
+    dt = time.perf_counter() - t0
+    return cfg.eval_every_steps * seeds / dt, dt, first
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--agents", nargs="+", default=["higl"], choices=["higl", "higl_safe", "ebt"])
+    p.add_argument("--preset", default="paper", choices=["paper", "quick", "tiny"])
+    p.add_argument("--seeds-per-device", type=int, default=8)
+    p.add_argument("--devices", type=int, nargs="+", default=None, help="device counts to run")
+    p.add_argument("--chunk-steps", type=int, default=None, help="env steps per timed chunk")
+    p.add_argument("--backend", default=None, choices=["mjx", "kinematic"])
+    args = p.parse_args(argv)
+    all_devices = jax.devices()
+    counts = device_counts(len(all_devices), args.devices)
+    print(f"{len(all_devices)} x {device_name()}; device counts {counts}", flush=True)
+    rows, ratios = [], {}
+    for agent in args.agents:
+        thr = {}
+        for g in counts:
+            seeds = args.seeds_per_device * g
+            sps, dt, first = measure(
+                agent, args.preset, seeds, all_devices[:g], args.chunk_steps, args.backend
+            )
+            thr[g] = sps
+            print(f"{agent}: {g} devices, {seeds} seeds: {sps:10.0f} seed-env-steps/s "
+                  f"(chunk {dt:.2f}s, first call {first:.1f}s)", flush=True)  # fmt: skip
+            tag = f"{agent}_{args.preset}/devices{g}"
+            rows += [
+                row(f"{tag}/seed_env_steps_per_s", seeds, sps, "seed-env-steps/s"),
+                row(f"{tag}/chunk_seconds", seeds, dt, "s per chunk"),
+                row(f"{tag}/first_call_seconds", seeds, first, "s (compile + first chunk)"),
+            ]
+        suffix = "" if agent == "higl" else f"_{agent}"
+        for g in counts[1:]:
+            ratios[f"scaling_efficiency_{g}gpu{suffix}"] = thr[g] / (g * thr[1])
+    print_table(rows, ratios)
+    write_results("multigpu", rows, ratios)
+
+
+if __name__ == "__main__":
+    main()
