@@ -593,6 +593,7 @@ class Trainer:
         tb = _tensorboard(cfg)
         end = cfg.num_chunks if max_chunks is None else min(cfg.num_chunks, start + max_chunks)
         t0 = time.perf_counter()
+        wall0 = float(history[-1].get("wall_s", [0.0])[0]) if history else 0.0
         slowest = 0.0
         for chunk in range(start, end):
             elapsed = time.perf_counter() - t0
@@ -610,6 +611,8 @@ class Trainer:
                 "chunk": chunk,
                 "steps": steps,
                 **{n: np.asarray(v).tolist() for n, v in metrics.items()},
+                # wall-clock seconds of the whole run so far (resumed runs continue the count)
+                "wall_s": [wall0 + time.perf_counter() - t0] * cfg.num_seeds,
             }
             history.append(record)
             writers.write(record)
@@ -676,9 +679,14 @@ class _JsonlWriters:
 
 def _read_history(cfg: TrainConfig) -> list[dict]:
     """Rebuild the per-chunk history (all seeds) from the JSONL files of an interrupted run."""
+    return read_history(cfg.out_dir, cfg.num_seeds)
+
+
+def read_history(out_dir: str, num_seeds: int) -> list[dict]:
+    """Per-chunk history of a run directory (values are per-seed lists), from its JSONL files."""
     per_seed = []
-    for i in range(cfg.num_seeds):
-        path = os.path.join(cfg.out_dir, f"metrics_seed{i}.jsonl")
+    for i in range(num_seeds):
+        path = os.path.join(out_dir, f"metrics_seed{i}.jsonl")
         if not os.path.exists(path):
             return []
         with open(path) as f:

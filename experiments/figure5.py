@@ -7,6 +7,8 @@ Trains each agent with the ``paper`` preset (HIGL's budget: 500k env steps per s
 
     python experiments/figure5.py --agents higl --seeds 4            # GPU: the paper's run
     python experiments/figure5.py --agents higl --preset quick       # CPU: minutes, reduced scale
+    python experiments/figure5.py --from-run runs/paper_cpu --name figure5_paper_cpu  # a finished
+        # or interrupted `ebt-jax train` run directory -> curves (no training)
 """
 
 from __future__ import annotations
@@ -24,7 +26,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from ebt_jax import plots  # noqa: E402
-from ebt_jax.train import Trainer, preset  # noqa: E402
+from ebt_jax.train import Trainer, preset, read_history  # noqa: E402
+
+
+def _entry(c: dict, **info) -> dict:
+    """One agent's SPEC §H entry: curves (mean and std over seeds) plus how they were made."""
+    return {
+        "steps": c["steps"].tolist(),
+        "success_mean": c["success"].mean(1).tolist(),
+        "success_std": c["success"].std(1).tolist(),
+        "violations_mean": c["violations"].mean(1).tolist(),
+        "violations_std": c["violations"].std(1).tolist(),
+        **info,
+    }
 
 
 def main(argv=None) -> None:
@@ -51,16 +65,45 @@ def main(argv=None) -> None:
         help="per agent: stop at the last chunk boundary within this wall-clock budget and write "
         "the partial curve (marked complete: false); --resume continues it",
     )
+    p.add_argument(
+        "--from-run",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="read the curves of existing run directories (config.json + metrics JSONL) instead "
+        "of training",
+    )
+    p.add_argument("--name", default="figure5", help="basename of the JSON and PNG written")
+    p.add_argument("--device", default=None, help="with --from-run: the device the run used")
     args = p.parse_args(argv)
 
     os.makedirs(args.out, exist_ok=True)
-    json_path = os.path.join(args.out, "figure5.json")
+    json_path = os.path.join(args.out, f"{args.name}.json")
     result = {"agents": {}}
     if os.path.exists(json_path):
         with open(json_path) as f:
             result = json.load(f)
     curves = {}
-    for agent in args.agents:
+    for run_dir in args.from_run or []:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            rc = json.load(f)
+        history = read_history(run_dir, rc["num_seeds"])
+        if not history:
+            raise SystemExit(f"{run_dir}: no metrics JSONL for all {rc['num_seeds']} seeds")
+        agent = rc["agent"]["name"]
+        c = plots.curve_arrays(history)
+        curves[agent] = c
+        result["agents"][agent] = _entry(
+            c,
+            seeds=rc["num_seeds"],
+            eval_episodes=rc["eval_episodes"],
+            preset=os.path.basename(os.path.normpath(run_dir)),
+            backend=rc["env"]["backend"],
+            device=args.device or "unknown",
+            wall_clock_s=float(history[-1]["wall_s"][0]) if "wall_s" in history[-1] else None,
+            complete=int(c["steps"][-1]) == rc["total_steps"],
+        )
+    for agent in [] if args.from_run else args.agents:
         over = dict(
             num_seeds=args.seeds, out_dir=os.path.join(args.runs, f"figure5_{args.preset}_{agent}")
         )
@@ -81,20 +124,16 @@ def main(argv=None) -> None:
         wall = time.perf_counter() - t0
         c = plots.curve_arrays(history)
         curves[agent] = c
-        result["agents"][agent] = {
-            "steps": c["steps"].tolist(),
-            "success_mean": c["success"].mean(1).tolist(),
-            "success_std": c["success"].std(1).tolist(),
-            "violations_mean": c["violations"].mean(1).tolist(),
-            "violations_std": c["violations"].std(1).tolist(),
-            "seeds": cfg.num_seeds,
-            "eval_episodes": cfg.eval_episodes,
-            "preset": args.preset,
-            "backend": cfg.env.backend,
-            "device": jax.devices()[0].device_kind,
-            "wall_clock_s": wall,
-            "complete": int(c["steps"][-1]) == cfg.total_steps,
-        }
+        result["agents"][agent] = _entry(
+            c,
+            seeds=cfg.num_seeds,
+            eval_episodes=cfg.eval_episodes,
+            preset=args.preset,
+            backend=cfg.env.backend,
+            device=jax.devices()[0].device_kind,
+            wall_clock_s=wall,
+            complete=int(c["steps"][-1]) == cfg.total_steps,
+        )
         best = float(np.max(c["success"].mean(1)))
         print(f"== {agent}: wall-clock {wall:.1f}s (compile included), best mean eval success {best:.2f}, "
               f"final {c['success'].mean(1)[-1]:.2f}", flush=True)  # fmt: skip
@@ -118,7 +157,7 @@ def main(argv=None) -> None:
     plots.plot_curves(a1, a2, all_curves)
     fig.suptitle("Fig. 5: evaluation over training (mean ± std over seeds)")
     fig.tight_layout()
-    png = os.path.join(args.out, "figure5.png")
+    png = os.path.join(args.out, f"{args.name}.png")
     fig.savefig(png, dpi=120)
     print(f"wrote {json_path} and {png}")
 

@@ -121,6 +121,7 @@ def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
     with open(os.path.join(cfg2.out_dir, "metrics_seed1.jsonl")) as f:
         rows = [json.loads(line) for line in f]
     assert [r["chunk"] for r in rows] == [0, 1]
+    assert 0 < rows[0]["wall_s"] < rows[1]["wall_s"]  # the resumed run continues the clock
 
 
 def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
