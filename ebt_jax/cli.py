@@ -1,6 +1,7 @@
 """``ebt-jax`` command line: ``train | eval | demo | bench``.
 
 ``ebt-jax train --preset quick --agent higl [tyro overrides of TrainConfig ...] [--resume]``
+``ebt-jax eval runs/quick_higl [--goals X Y [X Y ...]] [--episodes N]``
 """
 
 from __future__ import annotations
@@ -63,6 +64,77 @@ def _train(argv: list[str]) -> None:
     print(f"evaluation trajectory: {traj_png}")
 
 
+def _eval(argv: list[str]) -> None:
+    import json
+
+    import numpy as np
+
+    from ebt_jax import evaluate
+    from ebt_jax.train import Trainer, config_from_json
+
+    p = argparse.ArgumentParser(
+        prog="ebt-jax eval",
+        description="Evaluate the newest checkpoint of a run directory on the paper's five goals "
+        "(or --goals), every seed, deterministic episodes; writes eval.json and trajectory.png.",
+    )
+    p.add_argument(
+        "run_dir", help="a directory written by `ebt-jax train` (config.json, checkpoints/)"
+    )
+    p.add_argument(
+        "--goals", type=float, nargs="+", default=None, help="x y pairs (default: paper's)"
+    )
+    p.add_argument("--episodes", type=int, default=20, help="episodes per goal and seed")
+    p.add_argument("--seed", type=int, default=1234, help="evaluation key (start jitter)")
+    args = p.parse_args(argv)
+    cfg_path = os.path.join(args.run_dir, "config.json")
+    if not os.path.exists(cfg_path):
+        raise SystemExit(f"{cfg_path} not found: is {args.run_dir!r} an `ebt-jax train` run?")
+    if args.episodes < 1:
+        raise SystemExit("--episodes must be >= 1")
+    goals = evaluate.PAPER_GOALS
+    if args.goals is not None:
+        if len(args.goals) % 2:
+            raise SystemExit(f"--goals takes x y pairs, got {len(args.goals)} numbers")
+        goals = tuple(zip(args.goals[::2], args.goals[1::2], strict=True))
+    with open(cfg_path) as f:
+        cfg = config_from_json(f.read())
+    trainer = Trainer(dataclasses.replace(cfg, out_dir=args.run_dir))
+    try:
+        trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
+    except ValueError as e:
+        raise SystemExit(f"ebt-jax eval: {e}") from None
+    restored = trainer.restore()
+    if restored is None:
+        raise SystemExit(f"no complete checkpoint in {os.path.join(args.run_dir, 'checkpoints')}")
+    state, chunk = restored
+    print(f"{args.run_dir}: {cfg.agent.name}, {cfg.num_seeds} seeds, checkpoint after chunk {chunk} "
+          f"({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
+    report = evaluate.evaluate_trainer(
+        trainer, state, goals, episodes=args.episodes, seed=args.seed
+    )
+    print(evaluate.format_report(report))
+    out = {
+        "run_dir": args.run_dir,
+        "env_steps_per_seed": chunk * cfg.eval_every_steps,
+        "episodes": args.episodes,
+        "goals": np.asarray(report["goals"]).tolist(),
+        "per_goal": [
+            evaluate.summarize(
+                {n: report[n][g : g + 1] for n in ("success", "violations", "steps")}
+            )
+            for g in range(len(goals))
+        ],
+        "all": evaluate.summarize(report),
+    }
+    path = os.path.join(args.run_dir, "eval.json")
+    with open(path, "w") as f:
+        json.dump(out, f, indent=1)
+    png = evaluate.plot_eval_trajectory(
+        trainer, state, os.path.join(args.run_dir, "trajectory.png"), goal=tuple(goals[0])
+    )
+    print(f"wrote {path} and {png}")
+
+
 def _demo(argv: list[str]) -> None:
     from ebt_jax.bt.demo import run_demo
 
@@ -81,7 +153,7 @@ def _bench(argv: list[str]) -> None:
     p = argparse.ArgumentParser(
         prog="ebt-jax bench", description="Run a benchmark script from benchmarks/."
     )
-    p.add_argument("name", choices=["bt_tick", "env_sps", "learners", "train_sps"])
+    p.add_argument("name", choices=["bt_tick", "env_sps", "learners", "train_sps", "multigpu"])
     args, rest = p.parse_known_args(argv)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     path = os.path.join(root, "benchmarks", f"{args.name}.py")
@@ -91,7 +163,7 @@ def _bench(argv: list[str]) -> None:
     runpy.run_path(path, run_name="__main__")
 
 
-COMMANDS = {"train": _train, "demo": _demo, "bench": _bench}
+COMMANDS = {"train": _train, "eval": _eval, "demo": _demo, "bench": _bench}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -99,6 +171,7 @@ def main(argv: list[str] | None = None) -> None:
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         print("usage: ebt-jax {" + ",".join(COMMANDS) + "} ...")
         print("  train  train an agent (presets quick/paper/tiny), then evaluate and plot")
+        print("  eval   evaluate a run directory's newest checkpoint on the paper's goals")
         print("  demo   tick the paper's Fig. 3 behavior tree batched under jit/vmap")
         print("  bench  run a benchmark from benchmarks/")
         raise SystemExit(0 if argv and argv[0] in ("-h", "--help") else 2)

@@ -182,6 +182,35 @@ def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
     return dataclasses.replace(cfg, **overrides) if overrides else cfg
 
 
+def _from_dict(cls, data: dict, where: str):
+    """Rebuild a (nested) frozen config dataclass from its ``dataclasses.asdict`` form."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown fields {unknown} (written by another ebt-jax version?)")
+    kwargs = {}
+    for name, value in data.items():
+        default = getattr(cls(), name) if name in ("agent", "env") else None
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
+        elif isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def config_from_json(text: str) -> TrainConfig:
+    """The :class:`TrainConfig` of a run directory's ``config.json`` (missing fields: defaults)."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"config.json is not valid JSON: {e}") from None
+    return _from_dict(TrainConfig, data, "config")
+
+
 @struct.dataclass
 class TrainState:
     """Everything one seed carries from chunk to chunk (checkpointed as is)."""

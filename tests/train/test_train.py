@@ -229,3 +229,32 @@ def test_killed_cli_run_resumes_to_the_uninterrupted_result(tiny_trainer, tmp_pa
     ).fit()
     _assert_trees_equal(reference, resumed)
     assert [h["chunk"] for h in history] == [0, 1]
+
+
+def test_config_json_round_trip():
+    from ebt_jax.train import config_from_json
+
+    for name in ("paper", "quick", "tiny"):
+        cfg = preset(name, "ebt", eval_goal=(3.0, 6.5))
+        t = json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str)
+        assert config_from_json(t) == cfg
+    with pytest.raises(ValueError, match="unknown fields"):
+        config_from_json(json.dumps({"agent": {"no_such_field": 1}}))
+    with pytest.raises(ValueError, match="not valid JSON"):
+        config_from_json("{")
+
+
+def test_eval_cli_reports_a_run_directory(tiny_trainer, tmp_path, capsys):
+    from ebt_jax import cli
+
+    out = tmp_path / "run"
+    tiny_trainer.with_host_options(out_dir=str(out)).fit(max_chunks=1)
+    cli.main(["eval", str(out), "--episodes", "2", "--goals", "0", "8", "8", "4"])
+    report = json.loads((out / "eval.json").read_text())
+    assert report["env_steps_per_seed"] == tiny_trainer.cfg.eval_every_steps
+    assert report["goals"] == [[0.0, 8.0], [8.0, 4.0]] and len(report["per_goal"]) == 2
+    assert 0.0 <= report["all"]["success_rate"] <= 1.0
+    assert (out / "trajectory.png").stat().st_size > 0
+    assert "checkpoint after chunk 1" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="wall"):
+        cli.main(["eval", str(out), "--goals", "2", "4"])  # inside the U-maze's inner wall
