@@ -13,7 +13,7 @@ run env_sps   90  python3 -m benchmarks.env_sps --batches 1,1024,16384,65536,262
 run learners  50  python3 -m benchmarks.learners --seeds 1 16 --updates 200 --repeats 3
 run train_sps 75  python3 -m benchmarks.train_sps --seeds 4 --envs 1 --chunk-steps 5000
 cp benchmarks/results/*.json "$OUT/" 2>/dev/null
-LEFT=$(( 565 - ($(date +%s) - T0) ))
+LEFT=$(( ${TOTAL:-565} - ($(date +%s) - T0) ))
 echo "== figure5 with ${LEFT}s ($(date +%T))"
 python3 experiments/figure5.py --agents higl --seeds 4 --time-budget-s "$LEFT" --out "$OUT/fig5" \
     --runs runs 2>&1 | grep -v "import warp\|mujoco_warp" | tee "$OUT/figure5.log" | tail -n 30
