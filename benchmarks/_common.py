@@ -54,6 +54,24 @@ def time_fn(fn: Callable[..., Any], *args: Any, repeats: int = 5, warmup: int = 
     return statistics.median(times)
 
 
+def time_steady_chunk(trainer) -> tuple[float, float]:
+    """(seconds of one steady-state training chunk, seconds of the first call incl. compile).
+
+    Both chunks lie just past ``planner_start_step`` (every manager update plans) and do not cross
+    an adjacency retraining boundary; ``trainer`` is an ``ebt_jax.train.Trainer``.
+    """
+    cfg = trainer.cfg
+    chunk = jax.numpy.int32(cfg.agent.planner_start_step // cfg.eval_every_steps + 1)
+    t0 = time.perf_counter()
+    state, _ = trainer._run_chunk(trainer.init_state(), chunk)
+    jax.block_until_ready(state)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, _ = trainer._run_chunk(state, chunk + 1)
+    jax.block_until_ready(state)
+    return time.perf_counter() - t0, first
+
+
 def row(name: str, batch: int, value: float, unit: str) -> dict[str, Any]:
     """One result row."""
     return {"name": name, "batch": int(batch), "value": float(value), "unit": unit}

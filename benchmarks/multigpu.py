@@ -20,14 +20,18 @@ import argparse
 import dataclasses
 import os
 import sys
-import time
 
 import jax
-import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._common import device_name, print_table, row, write_results  # noqa: E402
+from benchmarks._common import (  # noqa: E402
+    device_name,
+    print_table,
+    row,
+    time_steady_chunk,
+    write_results,
+)
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
@@ -55,18 +59,9 @@ def measure(agent: str, preset_name: str, seeds: int, devices, chunk_steps: int 
     if backend is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
     t = Trainer(cfg, log=lambda s: None, devices=devices)
-    used = 1 if t.sharding is None else len(t.sharding.mesh.devices.flat)
-    if used != len(devices):
+    if t.devices_used != len(devices):
         raise ValueError(f"{seeds} seeds do not shard evenly over {len(devices)} devices")
-    chunk = jnp.int32(cfg.agent.planner_start_step // cfg.eval_every_steps + 1)
-    t0 = time.perf_counter()
-    state, _ = t._run_chunk(t.init_state(), chunk)
-    jax.block_until_ready(state)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, _ = t._run_chunk(state, chunk + 1)
-    jax.block_until_ready(state)
-    dt = time.perf_counter() - t0
+    dt, first = time_steady_chunk(t)
     return cfg.eval_every_steps * seeds / dt, dt, first
 
 

@@ -16,14 +16,10 @@ import argparse
 import dataclasses
 import os
 import sys
-import time
-
-import jax
-import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._common import row, write_results  # noqa: E402
+from benchmarks._common import row, time_steady_chunk, write_results  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
@@ -39,18 +35,7 @@ def measure(
         eval_every_steps=chunk_steps,
         total_steps=chunk_steps * 100,
     )
-    t = Trainer(cfg, log=lambda s: None)
-    # a chunk index past planner_start_step and not crossing an adjacency retraining boundary
-    chunk = jnp.int32(cfg.agent.planner_start_step // chunk_steps + 1)
-    t0 = time.perf_counter()
-    state = t.init_state()
-    state, m = t._run_chunk(state, chunk)
-    jax.block_until_ready(state)
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, m = t._run_chunk(state, chunk + 1)
-    jax.block_until_ready(state)
-    dt = time.perf_counter() - t0
+    dt, compile_s = time_steady_chunk(Trainer(cfg, log=lambda s: None))
     ep = cfg.chunk_episodes
     n_low = round(cfg.low_updates_per_step * cfg.steps_per_episode) * ep
     n_high = -(-cfg.steps_per_episode // cfg.agent.k) * ep

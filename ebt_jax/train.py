@@ -192,7 +192,7 @@ def _from_dict(cls, data: dict, where: str):
         raise ValueError(f"{where}: unknown fields {unknown} (written by another ebt-jax version?)")
     kwargs = {}
     for name, value in data.items():
-        default = getattr(cls(), name) if name in ("agent", "env") else None
+        default = fields[name].default
         if dataclasses.is_dataclass(default):
             kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
         elif isinstance(value, list):
@@ -541,16 +541,19 @@ class Trainer:
         init, run_chunk, _, evaluate = make_train(cfg, self.env)
         self.sharding = seed_sharding(cfg.num_seeds, devices)
         n_dev = len(jax.devices() if devices is None else devices)
-        if n_dev > 1:
-            used = 1 if self.sharding is None else len(self.sharding.mesh.devices.flat)
-            if used < n_dev:
-                log(
-                    f"note: {cfg.num_seeds} seeds shard over {used} of {n_dev} devices "
-                    f"(use a multiple of {n_dev} seeds to use them all)"
-                )
+        if self.devices_used < n_dev:
+            log(
+                f"note: {cfg.num_seeds} seeds shard over {self.devices_used} of {n_dev} devices "
+                f"(use a multiple of {n_dev} seeds to use them all)"
+            )
         self._init = jax.jit(jax.vmap(init))
         self._run_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, None)), donate_argnums=0)
         self.evaluate = evaluate
+
+    @property
+    def devices_used(self) -> int:
+        """How many devices the seed axis is sharded over."""
+        return 1 if self.sharding is None else self.sharding.mesh.devices.size
 
     HOST_FIELDS = ("out_dir", "checkpoint", "tensorboard")
 
