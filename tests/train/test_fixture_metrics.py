@@ -1,0 +1,63 @@
+"""Behaviour pin: tiny-preset runs reproduce the recorded metrics bit-identically (CPU).
+
+``fixture_metrics.json`` holds every per-chunk metric (all seeds) of two runs: the tiny preset
+as one 2-seed ``higl`` sweep and one ``higl_safe`` seed, 2 chunks each. Refactors must leave them
+unchanged; an intended behaviour change re-records the file (``python -m
+tests.train.test_fixture_metrics``) in the same commit and says why.
+"""
+
+import json
+import os
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+FIXTURE = os.path.join(HERE, "fixture_metrics.json")
+# wall-clock seconds are not behaviour
+SKIP = ("wall_s",)
+
+
+def run_cases(out_dir: str | None = None) -> dict:
+    """Run both cases and return ``{case: [per-chunk record without wall_s]}`` (host JSON types)."""
+    import tempfile
+
+    from ebt_jax.train import Trainer, preset
+
+    out = {}
+    cases = {"higl_2seeds": ("higl", 2), "higl_safe_1seed": ("higl_safe", 1)}
+    for case, (agent, seeds) in cases.items():
+        d = out_dir or tempfile.mkdtemp(prefix=f"fixture_{case}_")
+        cfg = preset(
+            "tiny", agent, num_seeds=seeds, checkpoint=False, out_dir=os.path.join(d, case)
+        )
+        _, history = Trainer(cfg, log=lambda s: None).fit()
+        out[case] = [{n: v for n, v in h.items() if n not in SKIP} for h in history]
+    return out
+
+
+def _same(want, got, where: str) -> None:
+    if isinstance(want, dict):
+        assert sorted(want) == sorted(got), f"{where}: metric names differ"
+        for n in want:
+            _same(want[n], got[n], f"{where}/{n}")
+    elif isinstance(want, list) and want and isinstance(want[0], dict):
+        assert len(want) == len(got), f"{where}: number of chunks differs"
+        for i, (w, g) in enumerate(zip(want, got, strict=True)):
+            _same(w, g, f"{where}[{i}]")
+    else:
+        w = np.asarray(want, np.float64)
+        g = np.asarray(got, np.float64)
+        np.testing.assert_array_equal(w, g, err_msg=where)
+
+
+def test_tiny_runs_reproduce_recorded_metrics(tmp_path):
+    with open(FIXTURE) as f:
+        want = json.load(f)
+    got = json.loads(json.dumps(run_cases(str(tmp_path))))
+    _same(want, got, "metrics")
+
+
+if __name__ == "__main__":
+    with open(FIXTURE, "w") as f:
+        json.dump(run_cases(), f, indent=1, sort_keys=True)
+    print(f"wrote {FIXTURE}")
