@@ -52,7 +52,7 @@ def device_counts(available: int, requested: list[int] | None) -> list[int]:
 
 
 def measure(agent: str, preset_name: str, seeds: int, devices, chunk_steps: int | None, backend):
-    over = dict(num_seeds=seeds, checkpoint=False, out_dir="/tmp/multigpu")
+    over = dict(num_seeds=seeds)
     cfg = preset(preset_name, agent, **over)
     if chunk_steps is not None:
         cfg = dataclasses.replace(cfg, eval_every_steps=chunk_steps, total_steps=chunk_steps * 1000)

@@ -26,9 +26,7 @@ from ebt_jax.train import Trainer, preset  # noqa: E402
 def measure(
     seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, name: str
 ) -> list[dict]:
-    cfg = preset(
-        "paper", agent, num_seeds=seeds, num_envs=envs, checkpoint=False, out_dir="/tmp/train_sps"
-    )
+    cfg = preset("paper", agent, num_seeds=seeds, num_envs=envs)
     cfg = dataclasses.replace(
         cfg,
         env=dataclasses.replace(cfg.env, backend=backend),

@@ -1,15 +1,15 @@
-"""Orbax checkpoints of training state (no pickle), checked against the run on load.
+"""Orbax checkpoints of training state (no pickle), checked against the run on load (SPEC §F).
 
-Layout: ``<dir>/chunk_<n>/state`` (orbax PyTree), ``<dir>/chunk_<n>/meta.json`` (config, array
-shapes and dtypes, written last: a checkpoint without it is incomplete and is ignored).
+One ``ocp.CheckpointManager`` per run directory (``<out_dir>/checkpoints/<step>/``), keeping the
+newest ``max_to_keep``. Each checkpoint holds three items: ``state`` (the PyTree), ``config``
+(the run's config as JSON) and ``leaves`` (shapes and dtypes of every array). Orbax finalises a
+checkpoint only once it is completely written, so an interrupted save is never the latest step.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
-import shutil
 
 import jax
 import numpy as np
@@ -21,82 +21,90 @@ class CheckpointError(ValueError):
 
 
 def _signature(tree) -> list[list]:
-    return [[list(np.shape(x)), str(np.asarray(x).dtype) if not hasattr(x, "dtype") else str(x.dtype)]
-            for x in jax.tree.leaves(tree)]  # fmt: skip
+    """``[[shape, dtype], ...]`` of every leaf of ``tree`` (arrays or ShapeDtypeStructs)."""
+    return [[list(np.shape(x)), str(np.dtype(x.dtype))] for x in jax.tree.leaves(tree)]
 
 
-def save(directory: str, step: int, state, config_json: str, keep: int = 2) -> str:
-    """Write ``state`` as checkpoint ``step``; keep the newest ``keep`` complete checkpoints."""
-    path = os.path.join(directory, f"chunk_{step}")
-    if os.path.exists(path):
-        shutil.rmtree(path)
-    os.makedirs(path)
-    ckptr = ocp.StandardCheckpointer()
-    ckptr.save(os.path.join(path, "state"), state)
-    ckptr.wait_until_finished()
-    meta = {"step": step, "config": json.loads(config_json), "leaves": _signature(state)}
-    tmp = os.path.join(path, "meta.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(meta, f)
-    os.replace(tmp, os.path.join(path, "meta.json"))
-    for old in complete_steps(directory)[:-keep]:
-        shutil.rmtree(os.path.join(directory, f"chunk_{old}"), ignore_errors=True)
-    return path
+class Checkpoints:
+    """The checkpoints of one run: ``save(step, state)``, ``latest_step()``, ``restore(template)``."""
 
-
-def complete_steps(directory: str) -> list[int]:
-    """Steps of the complete checkpoints under ``directory``, ascending."""
-    if not os.path.isdir(directory):
-        return []
-    steps = []
-    for name in os.listdir(directory):
-        m = re.fullmatch(r"chunk_(\d+)", name)
-        if m and os.path.exists(os.path.join(directory, name, "meta.json")):
-            steps.append(int(m.group(1)))
-    return sorted(steps)
-
-
-def restore(path: str, template, config_json: str):
-    """Load the checkpoint at ``path`` into the structure of ``template`` (arrays or ShapeDtypeStructs).
-
-    Raises ``CheckpointError`` naming the problem when the config differs from this run's, the array
-    shapes differ, or the files are truncated/corrupt.
-    """
-    meta_path = os.path.join(path, "meta.json")
-    try:
-        with open(meta_path) as f:
-            meta = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"checkpoint {path} has no readable meta.json ({e})") from e
-    want = json.loads(config_json)
-    if meta.get("config") != want:
-        diff = sorted(
-            k
-            for k in set(want) | set(meta.get("config", {}))
-            if want.get(k) != meta.get("config", {}).get(k)
+    def __init__(self, directory: str, config_json: str, max_to_keep: int = 2):
+        self.directory = os.path.abspath(directory)
+        self.config = json.loads(config_json)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
         )
-        raise CheckpointError(
-            f"checkpoint {path} was written by a different config (fields differ: {diff})"
+        self.manager = ocp.CheckpointManager(
+            self.directory, options=options, item_names=("state", "config", "leaves")
         )
-    sig = _signature(template)
-    if meta.get("leaves") != sig:
-        raise CheckpointError(
-            f"checkpoint {path} holds {len(meta.get('leaves', []))} arrays whose shapes/dtypes do not match "
-            f"this run's {len(sig)} arrays"
+
+    def save(self, step: int, state) -> None:
+        """Write ``state`` as checkpoint ``step`` (blocking: the state's buffers may be donated next)."""
+        self.manager.save(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(state),
+                config=ocp.args.JsonSave(self.config),
+                leaves=ocp.args.JsonSave(_signature(state)),
+            ),
+            force=True,
         )
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), template)
-    try:
-        return ocp.StandardCheckpointer().restore(os.path.join(path, "state"), abstract)
-    except Exception as e:  # orbax/tensorstore raise many types for truncated files
-        raise CheckpointError(
-            f"checkpoint {path} is truncated or corrupt: {type(e).__name__}: {e}"
-        ) from e
+        self.manager.wait_until_finished()
 
+    def steps(self) -> list[int]:
+        """Steps of the complete checkpoints, ascending."""
+        self.manager.reload()
+        return sorted(self.manager.all_steps())
 
-def restore_latest(directory: str, template, config_json: str):
-    """``(state, step)`` of the newest complete checkpoint, or None when there is none."""
-    steps = complete_steps(directory)
-    if not steps:
-        return None
-    step = steps[-1]
-    return restore(os.path.join(directory, f"chunk_{step}"), template, config_json), step
+    def latest_step(self) -> int | None:
+        self.manager.reload()
+        return self.manager.latest_step()
+
+    def restore(self, template, step: int | None = None):
+        """Load checkpoint ``step`` (default: the newest) into the structure of ``template``.
+
+        Raises ``CheckpointError`` naming the problem when there is no checkpoint, the config
+        differs from this run's, the array shapes differ, or the files are truncated/corrupt.
+        """
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no complete checkpoint in {self.directory}")
+        where = f"checkpoint {step} in {self.directory}"
+        try:
+            meta = self.manager.restore(
+                step,
+                args=ocp.args.Composite(
+                    config=ocp.args.JsonRestore(), leaves=ocp.args.JsonRestore()
+                ),
+            )
+        except Exception as e:  # orbax raises many types for missing or corrupt items
+            raise CheckpointError(
+                f"{where} has no readable config ({type(e).__name__}: {e})"
+            ) from e
+        have = meta["config"]
+        if have != self.config:
+            diff = sorted(
+                k for k in set(self.config) | set(have) if self.config.get(k) != have.get(k)
+            )
+            raise CheckpointError(
+                f"{where} was written by a different config (fields differ: {diff})"
+            )
+        sig = _signature(template)
+        if meta["leaves"] != sig:
+            raise CheckpointError(
+                f"{where} holds {len(meta['leaves'])} arrays whose shapes/dtypes do not match "
+                f"this run's {len(sig)} arrays"
+            )
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype), template)
+        try:
+            out = self.manager.restore(
+                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+            )
+        except Exception as e:  # orbax/tensorstore raise many types for truncated files
+            raise CheckpointError(
+                f"{where} is truncated or corrupt: {type(e).__name__}: {e}"
+            ) from e
+        return out["state"]
+
+    def close(self) -> None:
+        self.manager.close()

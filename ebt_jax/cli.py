@@ -1,181 +1,163 @@
-"""``ebt-jax`` command line: ``train | eval | demo | bench``.
+"""``ebt-jax`` command line (SPEC §J): one tyro CLI, every subcommand from :data:`COMMANDS`.
 
-``ebt-jax train --preset quick --agent higl [tyro overrides of TrainConfig ...] [--resume]``
-``ebt-jax eval runs/quick_higl [--goals X Y [X Y ...]] [--episodes N]``
+    ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
+    ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N]
+    ebt-jax demo [--batch 8 --ticks 12]
+    ebt-jax bench NAME [--args "..."]
+
+Adding a subcommand is one entry: ``COMMANDS["explain"] = explain`` where ``explain`` is a
+function whose typed, defaulted parameters are its options and whose docstring is its help
+(import heavy modules inside the function, so ``ebt-jax --help`` stays quick).
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
+import contextlib
+import io
 import os
 import sys
+from collections.abc import Callable
+from typing import Literal
 
 import tyro
 
-from ebt_jax.train import TrainConfig
+with contextlib.redirect_stdout(io.StringIO()):
+    # MJX prints "Failed to import warp" for its optional Warp backend; users need not see it.
+    import mujoco.mjx  # noqa: F401
+
+from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
+
+# `ebt-jax train` without a preset runs the quick preset of higl.
+DEFAULT_TRAIN = preset("quick", "higl")
 
 
-@dataclasses.dataclass(frozen=True)
-class TrainCommand:
-    """Train an agent (a sweep when ``config.num_seeds > 1``), then evaluate it and draw its curves."""
+def train(
+    config: PresetConfig = DEFAULT_TRAIN,
+    out_dir: str | None = None,
+    checkpoint: bool = True,
+    tensorboard: bool = False,
+    resume: bool = False,
+    max_chunks: int | None = None,
+    time_budget_s: float | None = None,
+) -> None:
+    """Train an agent (a sweep when --num-seeds > 1), then evaluate it and draw its curves.
 
-    config: TrainConfig  # the run; every field is a flag (--config.num-seeds, --config.env.backend, ...)
-    resume: bool = False  # continue from the newest checkpoint in config.out_dir
-    max_chunks: int | None = None  # stop after this many chunks (the run can be resumed later)
-    time_budget_s: float | None = (
-        None  # stop at the last chunk boundary within this wall-clock budget
-    )
+    Args:
+        config: the run: a preset (paper, quick, tiny) for an agent, then any field override.
+        out_dir: metrics, config.json, checkpoints and figures (default: runs/<agent>).
+        checkpoint: write an orbax checkpoint after every chunk.
+        tensorboard: also write TensorBoard scalars.
+        resume: continue from the newest checkpoint in out_dir.
+        max_chunks: stop after this many chunks (the run can be resumed later).
+        time_budget_s: stop at the last chunk boundary within this wall-clock budget.
+    """
+    from ebt_jax import evaluate, plots
+    from ebt_jax.train import HostConfig, Trainer
 
-
-def _train(argv: list[str]) -> None:
-    from ebt_jax.train import Trainer, preset
-
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="quick", choices=["quick", "paper", "tiny"])
-    pre.add_argument("--agent", default="higl", choices=["higl", "higl_safe", "ebt"])
-    known, rest = pre.parse_known_args(argv)
-    if "-h" in rest or "--help" in rest:
-        print(
-            "ebt-jax train --preset {quick,paper,tiny} --agent {higl,higl_safe,ebt} [overrides] [--resume]\n"
-        )
-    default = TrainCommand(config=preset(known.preset, known.agent))
-    cmd = tyro.cli(TrainCommand, args=rest, default=default, prog="ebt-jax train")
-    cfg = cmd.config
+    cfg = config
+    host = HostConfig(out_dir=out_dir or f"runs/{cfg.agent.name}", checkpoint=checkpoint,
+                      tensorboard=tensorboard)  # fmt: skip
     print(f"ebt-jax train: agent={cfg.agent.name} backend={cfg.env.backend} seeds={cfg.num_seeds} "
-          f"envs/seed={cfg.num_envs} steps/seed={cfg.total_steps} -> {cfg.out_dir}")  # fmt: skip
-    trainer = Trainer(cfg)
-    state, history = trainer.fit(
-        resume=cmd.resume, max_chunks=cmd.max_chunks, time_budget_s=cmd.time_budget_s
-    )
-    from ebt_jax import plots
-
-    png = plots.training_curves(
-        history, os.path.join(cfg.out_dir, "curves.png"), title=cfg.agent.name
-    )
+          f"envs/seed={cfg.num_envs} steps/seed={cfg.total_steps} -> {host.out_dir}")  # fmt: skip
+    trainer = Trainer(cfg, host)
+    state, history = trainer.fit(resume=resume, max_chunks=max_chunks, time_budget_s=time_budget_s)
+    png = plots.training_curves(history, os.path.join(host.out_dir, "curves.png"), cfg.agent.name)
     print(f"training curves: {png}")
-    from ebt_jax import evaluate
-
     report = evaluate.evaluate_trainer(trainer, state, episodes=cfg.eval_episodes)
     print(evaluate.format_report(report))
-    traj_png = evaluate.plot_eval_trajectory(
-        trainer, state, os.path.join(cfg.out_dir, "trajectory.png")
-    )
-    print(f"evaluation trajectory: {traj_png}")
+    traj_png = os.path.join(host.out_dir, "trajectory.png")
+    print(f"evaluation trajectory: {evaluate.plot_eval_trajectory(trainer, state, traj_png)}")
 
 
-def _eval(argv: list[str]) -> None:
-    import json
+def eval(  # noqa: A001 (the subcommand's name)
+    run_dir: tyro.conf.Positional[str],
+    goals: tuple[float, ...] | None = None,
+    episodes: int = 20,
+    seed: int = 1234,
+) -> None:
+    """Evaluate the newest checkpoint of a run directory on the paper's five goals (or --goals),
+    every seed, deterministic episodes; writes eval.json and trajectory.png into it.
 
-    import numpy as np
-
+    Args:
+        run_dir: a directory written by `ebt-jax train` (config.json, checkpoints/); it may
+            have been moved since.
+        goals: x y pairs (default: the paper's five goals).
+        episodes: episodes per goal and seed.
+        seed: evaluation key (start jitter).
+    """
     from ebt_jax import evaluate
-    from ebt_jax.train import Trainer, config_from_json
 
-    p = argparse.ArgumentParser(
-        prog="ebt-jax eval",
-        description="Evaluate the newest checkpoint of a run directory on the paper's five goals "
-        "(or --goals), every seed, deterministic episodes; writes eval.json and trajectory.png.",
-    )
-    p.add_argument(
-        "run_dir", help="a directory written by `ebt-jax train` (config.json, checkpoints/)"
-    )
-    p.add_argument(
-        "--goals", type=float, nargs="+", default=None, help="x y pairs (default: paper's)"
-    )
-    p.add_argument("--episodes", type=int, default=20, help="episodes per goal and seed")
-    p.add_argument("--seed", type=int, default=1234, help="evaluation key (start jitter)")
-    args = p.parse_args(argv)
-    cfg_path = os.path.join(args.run_dir, "config.json")
-    if not os.path.exists(cfg_path):
-        raise SystemExit(f"{cfg_path} not found: is {args.run_dir!r} an `ebt-jax train` run?")
-    if args.episodes < 1:
-        raise SystemExit("--episodes must be >= 1")
-    goals = evaluate.PAPER_GOALS
-    if args.goals is not None:
-        if len(args.goals) % 2:
-            raise SystemExit(f"--goals takes x y pairs, got {len(args.goals)} numbers")
-        goals = tuple(zip(args.goals[::2], args.goals[1::2], strict=True))
-    with open(cfg_path) as f:
-        cfg = config_from_json(f.read())
-    trainer = Trainer(dataclasses.replace(cfg, out_dir=args.run_dir))
     try:
-        trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
-    except ValueError as e:
+        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed)
+    except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"ebt-jax eval: {e}") from None
-    restored = trainer.restore()
-    if restored is None:
-        raise SystemExit(f"no complete checkpoint in {os.path.join(args.run_dir, 'checkpoints')}")
-    state, chunk = restored
-    print(f"{args.run_dir}: {cfg.agent.name}, {cfg.num_seeds} seeds, checkpoint after chunk {chunk} "
-          f"({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
-    report = evaluate.evaluate_trainer(
-        trainer, state, goals, episodes=args.episodes, seed=args.seed
-    )
-    print(evaluate.format_report(report))
-    out = {
-        "run_dir": args.run_dir,
-        "env_steps_per_seed": chunk * cfg.eval_every_steps,
-        "episodes": args.episodes,
-        "goals": np.asarray(report["goals"]).tolist(),
-        "per_goal": [
-            evaluate.summarize(
-                {n: report[n][g : g + 1] for n in ("success", "violations", "steps")}
-            )
-            for g in range(len(goals))
-        ],
-        "all": evaluate.summarize(report),
-    }
-    path = os.path.join(args.run_dir, "eval.json")
-    with open(path, "w") as f:
-        json.dump(out, f, indent=1)
-    png = evaluate.plot_eval_trajectory(
-        trainer, state, os.path.join(args.run_dir, "trajectory.png"), goal=tuple(goals[0])
-    )
-    print(f"wrote {path} and {png}")
+    print(out["text"])
+    print(f"wrote {out['json']} and {out['png']}")
 
 
-def _demo(argv: list[str]) -> None:
+def demo(batch: int = 8, ticks: int = 12) -> None:
+    """Tick the paper's Fig. 3 behavior tree batched under jit/vmap.
+
+    Args:
+        batch: trees ticked side by side.
+        ticks: ticks to run.
+    """
     from ebt_jax.bt.demo import run_demo
 
-    p = argparse.ArgumentParser(
-        prog="ebt-jax demo", description="Tick the paper's Fig. 3 tree batched."
+    print(run_demo(batch=batch, ticks=ticks))
+
+
+def _benchmark_names() -> tuple[str, ...]:
+    """Modules of the ``benchmarks`` package (installed with ebt-jax), private ones excluded."""
+    import pkgutil
+
+    try:
+        import benchmarks
+    except ImportError:
+        return ()
+    return tuple(
+        sorted(
+            m.name for m in pkgutil.iter_modules(benchmarks.__path__) if not m.name.startswith("_")
+        )
     )
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--ticks", type=int, default=12)
-    args = p.parse_args(argv)
-    print(run_demo(batch=args.batch, ticks=args.ticks))
 
 
-def _bench(argv: list[str]) -> None:
-    import runpy
-
-    p = argparse.ArgumentParser(
-        prog="ebt-jax bench", description="Run a benchmark script from benchmarks/."
-    )
-    p.add_argument("name", choices=["bt_tick", "env_sps", "learners", "train_sps", "multigpu"])
-    args, rest = p.parse_known_args(argv)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    path = os.path.join(root, "benchmarks", f"{args.name}.py")
-    if not os.path.exists(path):
-        raise SystemExit(f"benchmark script not found: {path} (run from a source checkout)")
-    sys.argv = [path, *rest]
-    runpy.run_path(path, run_name="__main__")
+BenchName = Literal[_benchmark_names()] if _benchmark_names() else str  # type: ignore[valid-type]
 
 
-COMMANDS = {"train": _train, "eval": _eval, "demo": _demo, "bench": _bench}
+def bench(name: tyro.conf.Positional[BenchName], args: str = "") -> None:
+    """Run a benchmark of the ``benchmarks`` package (prints a table, writes its JSON).
+
+    Args:
+        name: the benchmark module.
+        args: the benchmark's own options, as one string (e.g. "--seeds 4").
+    """
+    import importlib
+    import shlex
+
+    module = importlib.import_module(f"benchmarks.{name}")
+    argv = shlex.split(args)
+    sys.argv = [f"ebt-jax bench {name}", *argv]
+    module.main(argv)
+
+
+# name -> function; tyro turns each function's parameters into the subcommand's options.
+COMMANDS: dict[str, Callable[..., None]] = {
+    "train": train,
+    "eval": eval,
+    "demo": demo,
+    "bench": bench,
+}
 
 
 def main(argv: list[str] | None = None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        print("usage: ebt-jax {" + ",".join(COMMANDS) + "} ...")
-        print("  train  train an agent (presets quick/paper/tiny), then evaluate and plot")
-        print("  eval   evaluate a run directory's newest checkpoint on the paper's goals")
-        print("  demo   tick the paper's Fig. 3 behavior tree batched under jit/vmap")
-        print("  bench  run a benchmark from benchmarks/")
-        raise SystemExit(0 if argv and argv[0] in ("-h", "--help") else 2)
-    COMMANDS[argv[0]](argv[1:])
+    tyro.extras.subcommand_cli_from_dict(
+        COMMANDS,
+        prog="ebt-jax",
+        description="Evolving Behavior Trees trained with HIGL, end to end in JAX.",
+        args=sys.argv[1:] if argv is None else argv,
+        config=(tyro.conf.CascadeSubcommandArgs,),
+    )
 
 
 if __name__ == "__main__":

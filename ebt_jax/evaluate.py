@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import jax
@@ -24,8 +25,8 @@ def evaluate_trainer(
     trainer.env.check_goals(goals)
 
     def one(agent, key, goal):
-        stats, _ = trainer.evaluate(agent, key, goal=goal, num_episodes=episodes)
-        return stats
+        episodes_, _ = trainer.evaluate(agent, key, goal=goal, num_episodes=episodes)
+        return episodes_
 
     per_goal = jax.vmap(one, in_axes=(None, None, 0))  # goals
     per_seed = jax.jit(jax.vmap(per_goal, in_axes=(0, 0, None)))  # seeds
@@ -35,6 +36,58 @@ def evaluate_trainer(
     out = {n: np.swapaxes(np.asarray(v), 0, 1) for n, v in stats.items()}  # [G, S, E]
     out["goals"] = goals
     return out
+
+
+def evaluate_run_dir(run_dir: str, goals=None, episodes: int = 20, seed: int = 1234) -> dict:
+    """Evaluate the newest checkpoint of a run directory (which may have been moved) on ``goals``
+    (default: the paper's five); writes ``eval.json`` and ``trajectory.png`` into it.
+
+    Returns ``{"text": report table, "json": path, "png": path, "result": eval.json content}``.
+    Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
+    in a wall, bad arguments) before anything is compiled.
+    """
+    from ebt_jax.train import HostConfig, Trainer, config_from_json
+
+    cfg_path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(cfg_path):
+        raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
+    if episodes < 1:
+        raise ValueError("episodes must be >= 1")
+    if goals is None:
+        goals = PAPER_GOALS
+    elif not isinstance(goals[0], tuple | list):
+        if len(goals) % 2:
+            raise ValueError(f"goals are x y pairs, got {len(goals)} numbers")
+        goals = tuple(zip(goals[::2], goals[1::2], strict=True))
+    with open(cfg_path) as f:
+        cfg = config_from_json(f.read())
+    trainer = Trainer(cfg, HostConfig(out_dir=run_dir, checkpoint=False), log=lambda s: None)
+    trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
+    restored = trainer.restore()
+    if restored is None:
+        raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
+    state, chunk = restored
+    report = evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
+    head = (f"{run_dir}: {cfg.agent.name}, {cfg.num_seeds} seeds, checkpoint after chunk {chunk} "
+            f"({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
+    result = {
+        "run_dir": run_dir,
+        "env_steps_per_seed": chunk * cfg.eval_every_steps,
+        "episodes": episodes,
+        "goals": np.asarray(report["goals"]).tolist(),
+        "per_goal": [
+            summarize({n: report[n][g : g + 1] for n in ("success", "violations", "steps")})
+            for g in range(len(goals))
+        ],
+        "all": summarize(report),
+    }
+    path = os.path.join(run_dir, "eval.json")
+    with open(path, "w") as f:
+        json.dump(result, f, indent=1)
+    png = plot_eval_trajectory(
+        trainer, state, os.path.join(run_dir, "trajectory.png"), goal=tuple(goals[0])
+    )
+    return {"text": head + "\n" + format_report(report), "json": path, "png": png, "result": result}
 
 
 def summarize(report: dict) -> dict:

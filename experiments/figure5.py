@@ -5,15 +5,15 @@ Trains each agent with the ``paper`` preset (HIGL's budget: 500k env steps per s
 ``experiments/results/figure5.json`` (SPEC §H format, merged with agents already in the file) and
 ``experiments/results/figure5.png``.
 
-    python experiments/figure5.py --agents higl --seeds 4            # GPU: the paper's run
-    python experiments/figure5.py --agents higl --preset quick       # CPU: minutes, reduced scale
+    python experiments/figure5.py paper-higl --agents higl higl_safe --num-seeds 4   # GPU: the paper's run
+    python experiments/figure5.py quick-higl --agents higl --num-seeds 2             # CPU: minutes
     python experiments/figure5.py --from-run runs/paper_cpu --name figure5_paper_cpu  # a finished
         # or interrupted `ebt-jax train` run directory -> curves (no training)
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -21,12 +21,39 @@ import time
 
 import jax
 import numpy as np
+import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from ebt_jax import plots  # noqa: E402
-from ebt_jax.train import Trainer, preset, read_history  # noqa: E402
+from ebt_jax.train import HostConfig, Trainer, preset, read_history, with_agent  # noqa: E402
+from ebt_jax.train.config import PresetConfig  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure5:
+    """Train each agent with one run config (all seeds of an agent in one program), or read
+    finished run directories, and draw Fig. 5."""
+
+    # the run of every agent: a preset, then any TrainConfig override (--num-seeds, --env.backend)
+    config: PresetConfig = preset("paper", "higl", num_seeds=4)
+    # agents trained with that config (the agent-specific fields follow each agent)
+    agents: tuple[str, ...] = ("higl",)
+    # where figure5.json / .png go
+    out: str = os.path.join(ROOT, "experiments", "results")
+    # run directories go under here (one per agent)
+    runs: str = os.path.join(ROOT, "runs")
+    # continue interrupted runs from their checkpoints
+    resume: bool = False
+    # per agent: stop at the last chunk boundary within this budget (partial curve, complete: false)
+    time_budget_s: float | None = None
+    # read the curves of existing run directories (config.json + metrics JSONL) instead of training
+    from_run: tuple[str, ...] = ()
+    # basename of the JSON and PNG written
+    name: str = "figure5"
+    # with --from-run: the device the run used
+    device: str | None = None
 
 
 def _entry(c: dict, **info) -> dict:
@@ -42,41 +69,12 @@ def _entry(c: dict, **info) -> dict:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    args = tyro.cli(
+        Figure5,
+        args=argv,
+        description=__doc__,
+        config=(tyro.conf.CascadeSubcommandArgs,),
     )
-    p.add_argument("--agents", nargs="+", default=["higl"], choices=["higl", "higl_safe", "ebt"])
-    p.add_argument("--preset", default="paper", choices=["paper", "quick", "tiny"])
-    p.add_argument("--seeds", type=int, default=4)
-    p.add_argument(
-        "--total-steps", type=int, default=None, help="override the preset's env steps per seed"
-    )
-    p.add_argument("--num-envs", type=int, default=None, help="override parallel envs per seed")
-    p.add_argument("--backend", default=None, choices=["mjx", "kinematic"])
-    p.add_argument("--out", default=os.path.join(ROOT, "experiments", "results"))
-    p.add_argument("--runs", default=os.path.join(ROOT, "runs"))
-    p.add_argument(
-        "--resume", action="store_true", help="continue interrupted runs from their checkpoints"
-    )
-    p.add_argument(
-        "--time-budget-s",
-        type=float,
-        default=None,
-        help="per agent: stop at the last chunk boundary within this wall-clock budget and write "
-        "the partial curve (marked complete: false); --resume continues it",
-    )
-    p.add_argument(
-        "--from-run",
-        nargs="+",
-        default=None,
-        metavar="DIR",
-        help="read the curves of existing run directories (config.json + metrics JSONL) instead "
-        "of training",
-    )
-    p.add_argument("--name", default="figure5", help="basename of the JSON and PNG written")
-    p.add_argument("--device", default=None, help="with --from-run: the device the run used")
-    args = p.parse_args(argv)
-
     os.makedirs(args.out, exist_ok=True)
     json_path = os.path.join(args.out, f"{args.name}.json")
     result = {"agents": {}}
@@ -84,7 +82,7 @@ def main(argv=None) -> None:
         with open(json_path) as f:
             result = json.load(f)
     curves = {}
-    for run_dir in args.from_run or []:
+    for run_dir in args.from_run:
         with open(os.path.join(run_dir, "config.json")) as f:
             rc = json.load(f)
         history = read_history(run_dir, rc["num_seeds"])
@@ -104,22 +102,13 @@ def main(argv=None) -> None:
             complete=int(c["steps"][-1]) == rc["total_steps"],
         )
     for agent in [] if args.from_run else args.agents:
-        over = dict(
-            num_seeds=args.seeds, out_dir=os.path.join(args.runs, f"figure5_{args.preset}_{agent}")
-        )
-        if args.total_steps is not None:
-            over["total_steps"] = args.total_steps
-        if args.num_envs is not None:
-            over["num_envs"] = args.num_envs
-        cfg = preset(args.preset, agent, **over)
-        if args.backend is not None:
-            import dataclasses
-
-            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=args.backend))
+        cfg = with_agent(args.config, agent)
+        preset_name = f"{cfg.env.backend}_{cfg.total_steps}"
+        host = HostConfig(out_dir=os.path.join(args.runs, f"figure5_{preset_name}_{agent}"))
         print(f"== {agent}: {cfg.num_seeds} seeds x {cfg.total_steps} steps, backend {cfg.env.backend}, "
               f"device {jax.devices()[0].device_kind}", flush=True)  # fmt: skip
         t0 = time.perf_counter()
-        trainer = Trainer(cfg, log=lambda s: print(s, flush=True))
+        trainer = Trainer(cfg, host, log=lambda s: print(s, flush=True))
         _, history = trainer.fit(resume=args.resume, time_budget_s=args.time_budget_s)
         wall = time.perf_counter() - t0
         c = plots.curve_arrays(history)
@@ -128,7 +117,7 @@ def main(argv=None) -> None:
             c,
             seeds=cfg.num_seeds,
             eval_episodes=cfg.eval_episodes,
-            preset=args.preset,
+            preset=preset_name,
             backend=cfg.env.backend,
             device=jax.devices()[0].device_kind,
             wall_clock_s=wall,

@@ -1,5 +1,11 @@
-"""The paper's agents: ``higl``, ``higl_safe`` and ``ebt`` share one trainer and differ by config (SPEC §E)."""
+"""The paper's agents (SPEC §E): one interface (``types.Agent``), one registry (``AGENTS``).
 
-from ebt_jax.agents.config import AGENTS, AgentConfig, agent_config
+``higl`` and ``higl_safe`` live in ``agents/higl``; ``ebt`` is trained as ``higl_safe`` until
+``agents/ebt`` adds its own entry to ``AGENTS``.
+"""
 
-__all__ = ["AGENTS", "AgentConfig", "agent_config"]
+from ebt_jax.agents.config import AgentConfig, agent_config
+from ebt_jax.agents.registry import AGENTS, AgentEntry, make_agent
+from ebt_jax.agents.types import Agent, Episode
+
+__all__ = ["AGENTS", "Agent", "AgentConfig", "AgentEntry", "Episode", "agent_config", "make_agent"]

@@ -1,10 +1,10 @@
 """Hierarchy rewards and the HIGL landmark loss (SPEC §D, paper eqs. for r^low and r^sg).
 
 * ``low_level_reward``: HIGL ``controller_reward`` (dense, relative subgoal, scale 1):
-  ``-||ag + sg - ag'||``; HIGL Safe adds ``-C_low`` when the agent's clearance is below ``eps``.
+  ``-||ag + sg - ag'||``; HIGL Safe adds ``-C_low`` on a step the environment calls a violation.
 * ``high_level_reward``: HIGL ``manager_transition['reward'] += man_rew_scale * r_env`` summed over
-  the k steps (scale 0.1); HIGL Safe adds ``-C_sg`` when the subgoal's clearance is below
-  ``eps_sg``. The paper writes ``-r_sg,sum - C_sg`` without saying whether C_sg is scaled; the
+  the k steps (scale 0.1); HIGL Safe adds ``-C_sg`` when the environment calls the subgoal
+  unsafe. The paper writes ``-r_sg,sum - C_sg`` without saying whether C_sg is scaled; the
   penalty is added unscaled here (``scale_penalty=True`` scales it too).
 * ``landmark_loss``: HIGL ``Manager.actor_loss`` (``ld_loss``): the pseudo-landmark
   ``l~ = ag + delta * (l - ag) / ||l - ag||`` and ``coef * mean(max(0, ||phi(l~) - phi(ag + sg)|| - margin))``
@@ -30,27 +30,25 @@ def low_level_reward(
     ag: jax.Array,
     subgoal: jax.Array,
     next_ag: jax.Array,
-    clearance: jax.Array,
+    violation: jax.Array,
     C_low: float = 10.0,
-    eps: float = 0.02,
     safe: bool = False,
 ) -> jax.Array:
-    """Low-level reward ``[...]``: ``-||ag + sg - ag'||`` minus ``C_low`` if ``safe`` and ``clearance < eps``.
+    """Low-level reward ``[...]``: ``-||ag + sg - ag'||`` minus ``C_low`` if ``safe`` and the step is a violation.
 
-    ``ag, subgoal, next_ag [..., G]``; ``clearance [...]`` is the agent's wall clearance after the
-    step (only read when ``safe``).
+    ``ag, subgoal, next_ag [..., G]``; ``violation [...]`` (0/1 or bool) is the environment's
+    verdict on the state after the step (``env.violation``; only read when ``safe``).
     """
     r = -jnp.linalg.norm(ag + subgoal - next_ag, axis=-1)
     if safe:
-        r = r - C_low * (jnp.asarray(clearance) < eps).astype(r.dtype)
+        r = r - C_low * jnp.asarray(violation).astype(r.dtype)
     return r
 
 
 def high_level_reward(
     env_rewards: jax.Array,
-    subgoal_clearance: jax.Array,
+    subgoal_unsafe: jax.Array,
     C_sg: float = 10.0,
-    eps_sg: float = 0.03,
     scale: float = 0.1,
     safe: bool = False,
     *,
@@ -59,14 +57,14 @@ def high_level_reward(
 ) -> jax.Array:
     """High-level reward ``[...]``: ``scale * sum_k r_env`` minus ``C_sg`` if ``safe`` and the subgoal is unsafe.
 
-    ``env_rewards [..., k]``; ``subgoal_clearance [...]`` is the clearance of the (absolute) subgoal
-    point chosen at the start of the interval; ``step_mask [..., k]`` drops steps after an
-    episode end.
+    ``env_rewards [..., k]``; ``subgoal_unsafe [...]`` (bool or 0/1) is the environment's verdict
+    on the (absolute) subgoal chosen at the start of the interval (``env.subgoal_unsafe``);
+    ``step_mask [..., k]`` drops steps after an episode end.
     """
     r_env = env_rewards if step_mask is None else jnp.where(step_mask, env_rewards, 0.0)
     r = scale * jnp.sum(r_env, axis=-1)
     if safe:
-        pen = C_sg * (jnp.asarray(subgoal_clearance) < eps_sg).astype(r.dtype)
+        pen = C_sg * jnp.asarray(subgoal_unsafe).astype(r.dtype)
         r = r - (scale * pen if scale_penalty else pen)
     return r
 

@@ -49,6 +49,23 @@ class Segment(NamedTuple):
     action_seq: Array  # [k, A] low-level actions taken
     ag_seq: Array  # [k + 1, S] achieved goals, start to end
 
+    @classmethod
+    def zeros(cls, obs_dim: int, goal_dim: int, action_dim: int, k: int) -> Segment:
+        """An all-zero segment (no batch axis) of ``k`` steps: the example item of a buffer."""
+        z = jnp.zeros((), jnp.float32)
+        o, g = jnp.zeros((obs_dim,), jnp.float32), jnp.zeros((goal_dim,), jnp.float32)
+        return cls(
+            obs=o,
+            goal=g,
+            subgoal=g,
+            reward=z,
+            next_obs=o,
+            done=z,
+            obs_seq=jnp.zeros((k, obs_dim), jnp.float32),
+            action_seq=jnp.zeros((k, action_dim), jnp.float32),
+            ag_seq=jnp.zeros((k + 1, goal_dim), jnp.float32),
+        )
+
     @property
     def ag(self) -> Array:
         """Achieved goal at the segment start: ``[..., S]``."""

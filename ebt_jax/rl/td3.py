@@ -88,6 +88,14 @@ class Transition(NamedTuple):
     next_goal: Array  # [G] goal for the bootstrap (HIGL low level: transitioned subgoal)
     done: Array  # [] float, 1 = terminal (no bootstrap)
 
+    @classmethod
+    def zeros(cls, obs_dim: int, goal_dim: int, action_dim: int) -> Transition:
+        """An all-zero transition (no batch axis): the example item of a replay buffer."""
+        z = jnp.zeros((), jnp.float32)
+        o, g = jnp.zeros((obs_dim,), jnp.float32), jnp.zeros((goal_dim,), jnp.float32)
+        a = jnp.zeros((action_dim,), jnp.float32)
+        return cls(obs=o, goal=g, action=a, reward=z, next_obs=o, next_goal=g, done=z)
+
 
 @flax.struct.dataclass
 class TD3State:

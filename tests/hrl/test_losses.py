@@ -25,23 +25,23 @@ def test_low_level_reward_distance_and_safety_penalty():
     ag = jnp.asarray([[0.0, 0.0], [0.0, 0.0]])
     sg = jnp.asarray([[3.0, 4.0], [3.0, 4.0]])
     nxt = jnp.zeros((2, 2))
-    clearance = jnp.asarray([0.01, 0.5])
-    np.testing.assert_allclose(np.asarray(low_level_reward(ag, sg, nxt, clearance)), [-5.0, -5.0])
+    violation = jnp.asarray([1.0, 0.0])  # the env's verdict: the first step violates
+    np.testing.assert_allclose(np.asarray(low_level_reward(ag, sg, nxt, violation)), [-5.0, -5.0])
     np.testing.assert_allclose(
-        np.asarray(low_level_reward(ag, sg, nxt, clearance, safe=True)), [-15.0, -5.0]
+        np.asarray(low_level_reward(ag, sg, nxt, violation, safe=True)), [-15.0, -5.0]
     )
 
 
 def test_high_level_reward_scale_penalty_and_mask():
     r = -jnp.arange(10.0)[None].repeat(2, 0)  # sum -45
-    clear = jnp.asarray([0.01, 1.0])
-    np.testing.assert_allclose(np.asarray(high_level_reward(r, clear)), [-4.5, -4.5], rtol=1e-6)
+    unsafe = jnp.asarray([True, False])
+    np.testing.assert_allclose(np.asarray(high_level_reward(r, unsafe)), [-4.5, -4.5], rtol=1e-6)
     np.testing.assert_allclose(
-        np.asarray(high_level_reward(r, clear, safe=True)), [-14.5, -4.5], rtol=1e-6
+        np.asarray(high_level_reward(r, unsafe, safe=True)), [-14.5, -4.5], rtol=1e-6
     )
     mask = jnp.arange(10)[None] < 3  # sum of first 3 = -3
     np.testing.assert_allclose(
-        np.asarray(high_level_reward(r, clear, step_mask=mask)), [-0.3, -0.3], rtol=1e-5
+        np.asarray(high_level_reward(r, unsafe, step_mask=mask)), [-0.3, -0.3], rtol=1e-5
     )
 
 

@@ -21,16 +21,15 @@ def run_cases(out_dir: str | None = None) -> dict:
     """Run both cases and return ``{case: [per-chunk record without wall_s]}`` (host JSON types)."""
     import tempfile
 
-    from ebt_jax.train import Trainer, preset
+    from ebt_jax.train import HostConfig, Trainer, preset
 
     out = {}
     cases = {"higl_2seeds": ("higl", 2), "higl_safe_1seed": ("higl_safe", 1)}
     for case, (agent, seeds) in cases.items():
         d = out_dir or tempfile.mkdtemp(prefix=f"fixture_{case}_")
-        cfg = preset(
-            "tiny", agent, num_seeds=seeds, checkpoint=False, out_dir=os.path.join(d, case)
-        )
-        _, history = Trainer(cfg, log=lambda s: None).fit()
+        cfg = preset("tiny", agent, num_seeds=seeds)
+        host = HostConfig(out_dir=os.path.join(d, case), checkpoint=False)
+        _, history = Trainer(cfg, host, log=lambda s: None).fit()
         out[case] = [{n: v for n, v in h.items() if n not in SKIP} for h in history]
     return out
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax.envs import PointMaze
-from ebt_jax.train import EnvConfig, Trainer, preset
+from ebt_jax.train import HostConfig, Trainer, preset
 
 OPEN_ROOM = ("11111", "1r001", "10001", "10001", "11111")
 GOAL = (4.0, 4.0)
@@ -38,16 +38,12 @@ def random_policy_success(env, episodes=64, seed=0):
 
 
 def test_higl_learns_open_room_goal(tmp_path):
-    env = PointMaze(layout=OPEN_ROOM, backend="kinematic", episode_length=T, obs_velocity="zero")
     cfg = preset(
         "tiny",
         "higl",
-        checkpoint=False,
-        out_dir=str(tmp_path),
         total_steps=36_000,
         eval_every_steps=2_000,
         eval_episodes=10,
-        eval_goal=GOAL,
         num_envs=4,
         low_updates_per_step=0.5,
         high_updates_per_subgoal=4.0,
@@ -55,7 +51,7 @@ def test_higl_learns_open_room_goal(tmp_path):
     )
     cfg = dataclasses.replace(
         cfg,
-        env=EnvConfig(backend="kinematic", episode_length=T),
+        env=dataclasses.replace(cfg.env, layout=OPEN_ROOM, episode_length=T, eval_goal=GOAL),
         agent=dataclasses.replace(
             cfg.agent,
             hidden=(64, 64),
@@ -70,7 +66,9 @@ def test_higl_learns_open_room_goal(tmp_path):
             n_landmark_novelty=0,
         ),
     )
-    _, history = Trainer(cfg, env=env, log=lambda s: None).fit()
+    env = PointMaze.from_config(cfg.env)
+    host = HostConfig(out_dir=str(tmp_path), checkpoint=False)
+    _, history = Trainer(cfg, host, env=env, log=lambda s: None).fit()
     success = np.array([np.mean(h["eval/success"]) for h in history])
     baseline = random_policy_success(env)
     assert success[0] <= 0.3, f"the untrained agent already succeeds: {success}"

@@ -12,15 +12,17 @@ import numpy as np
 import pytest
 
 from ebt_jax import checkpoint
-from ebt_jax.train import NonFiniteError, Trainer, _check_finite, make_train, preset
+from ebt_jax.train import HostConfig, NonFiniteError, Trainer, check_finite, make_train, preset
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")
 def tiny_trainer(tmp_path_factory):
-    cfg = preset("tiny", "higl", num_seeds=2, out_dir=str(tmp_path_factory.mktemp("tiny")))
-    return Trainer(cfg, log=lambda s: None)
+    cfg = preset("tiny", "higl", num_seeds=2)
+    return Trainer(
+        cfg, HostConfig(out_dir=str(tmp_path_factory.mktemp("tiny"))), log=lambda s: None
+    )
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +33,13 @@ def chunk0(tiny_trainer):
 
 def _leaves(tree):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def _complete_steps(directory) -> list[int]:
+    """Finalised orbax checkpoint steps under ``directory`` (unfinished saves carry a tmp suffix)."""
+    if not os.path.isdir(directory):
+        return []
+    return sorted(int(n) for n in os.listdir(directory) if n.isdigit())
 
 
 def _assert_trees_equal(a, b):
@@ -112,13 +121,13 @@ def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
     full, _ = t.fit(resume=False)  # both chunks in one go
     # interrupted run: stop after one chunk, then resume from its checkpoint
     t2 = t.with_host_options(out_dir=str(tmp_path / "resumed"))  # same compiled program
-    cfg2 = t2.cfg
+    out_dir = t2.host.out_dir
     t2.fit(resume=False, max_chunks=1)
-    assert checkpoint.complete_steps(os.path.join(cfg2.out_dir, "checkpoints")) == [1]
+    assert t2.checkpoints().steps() == [1]
     resumed, history = t2.fit(resume=True)
     _assert_trees_equal(full, resumed)
     assert [h["chunk"] for h in history] == [0, 1]
-    with open(os.path.join(cfg2.out_dir, "metrics_seed1.jsonl")) as f:
+    with open(os.path.join(out_dir, "metrics_seed1.jsonl")) as f:
         rows = [json.loads(line) for line in f]
     assert [r["chunk"] for r in rows] == [0, 1]
     assert 0 < rows[0]["wall_s"] < rows[1]["wall_s"]  # the resumed run continues the clock
@@ -128,37 +137,43 @@ def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
     t = tiny_trainer
     state = t.init_state()
     d = str(tmp_path / "ck")
-    checkpoint.save(d, 1, state, t.config_json())
+    checkpoint.Checkpoints(d, t.config_json()).save(1, state)
     template = jax.eval_shape(t._init, jax.random.split(jax.random.PRNGKey(0), 2))
     other = json.dumps({**json.loads(t.config_json()), "seed": 99}, sort_keys=True)
     with pytest.raises(checkpoint.CheckpointError, match="different config"):
-        checkpoint.restore(os.path.join(d, "chunk_1"), template, other)
+        checkpoint.Checkpoints(d, other).restore(template)
+    other_agent = dataclasses.replace(t.cfg, agent=dataclasses.replace(t.cfg.agent, hidden=(8, 8)))
+    small = Trainer(other_agent, log=lambda s: None)
+    with pytest.raises(checkpoint.CheckpointError, match="shapes/dtypes"):
+        checkpoint.Checkpoints(d, t.config_json()).restore(
+            jax.eval_shape(small._init, template.key)
+        )
     # truncate every data file of the checkpoint
-    for root, _, files in os.walk(os.path.join(d, "chunk_1", "state")):
+    for root, _, files in os.walk(os.path.join(d, "1", "state")):
         for name in files:
             p = os.path.join(root, name)
             if os.path.getsize(p) > 16:
                 with open(p, "r+b") as f:
                     f.truncate(8)
     with pytest.raises(checkpoint.CheckpointError):
-        checkpoint.restore(os.path.join(d, "chunk_1"), template, t.config_json())
+        checkpoint.Checkpoints(d, t.config_json()).restore(template)
 
 
 def test_nonfinite_metric_stops_with_name():
     with pytest.raises(NonFiniteError, match="low/critic_loss"):
-        _check_finite(
+        check_finite(
             {"low/critic_loss": np.array([0.1, np.nan]), "nonfinite_params": np.zeros(2)}, 400
         )
     with pytest.raises(NonFiniteError, match="non-finite parameters"):
-        _check_finite({"nonfinite_params": np.array([0.0, 3.0])}, 400)
+        check_finite({"nonfinite_params": np.array([0.0, 3.0])}, 400)
 
 
 SHARDED_SCRIPT = r"""
 import os, sys, numpy as np, jax, jax.numpy as jnp
-from ebt_jax.train import Trainer, preset
+from ebt_jax.train import HostConfig, Trainer, preset
 n = int(sys.argv[2])
-cfg = preset("tiny", "higl", num_seeds=n, checkpoint=False, out_dir=sys.argv[1])
-t = Trainer(cfg, log=lambda s: None)
+cfg = preset("tiny", "higl", num_seeds=n)
+t = Trainer(cfg, HostConfig(out_dir=sys.argv[1], checkpoint=False), log=lambda s: None)
 assert len(jax.devices()) == n, jax.devices()
 s = t.init_state()
 assert len(s.key.sharding.device_set) == n, s.key.sharding
@@ -202,27 +217,21 @@ def test_killed_cli_run_resumes_to_the_uninterrupted_result(tiny_trainer, tmp_pa
     import time
 
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "ebt_jax.cli", "train", "--preset", "tiny", "--config.num-seeds", "2",
-           "--config.out-dir", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "ebt_jax.cli", "train", "tiny-higl", "--num-seeds", "2",
+           "--out-dir", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "JAX_PLATFORMS": "cpu"})  # fmt: skip
     ckpts = out / "checkpoints"
     try:
         deadline = time.time() + 600
-        while (
-            not checkpoint.complete_steps(str(ckpts))
-            and time.time() < deadline
-            and proc.poll() is None
-        ):
+        while not _complete_steps(ckpts) and time.time() < deadline and proc.poll() is None:
             time.sleep(0.01)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert checkpoint.complete_steps(str(ckpts)) == [1], (
-        "the run was not killed between its two chunks"
-    )
+    assert _complete_steps(ckpts) == [1], "the run was not killed between its two chunks"
     resumed, history = tiny_trainer.with_host_options(out_dir=str(out)).fit(resume=True)
     reference, _ = tiny_trainer.with_host_options(
         out_dir=str(tmp_path / "ref"), checkpoint=False
@@ -232,12 +241,13 @@ def test_killed_cli_run_resumes_to_the_uninterrupted_result(tiny_trainer, tmp_pa
 
 
 def test_config_json_round_trip():
-    from ebt_jax.train import config_from_json
+    from ebt_jax.train import config_from_json, config_json
 
     for name in ("paper", "quick", "tiny"):
-        cfg = preset(name, "ebt", eval_goal=(3.0, 6.5))
-        t = json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str)
-        assert config_from_json(t) == cfg
+        cfg = preset(name, "ebt")
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, eval_goal=(3.0, 6.5)))
+        assert config_from_json(config_json(cfg)) == cfg
+    assert "out_dir" not in config_json(cfg)  # host options are not part of the run config
     with pytest.raises(ValueError, match="unknown fields"):
         config_from_json(json.dumps({"agent": {"no_such_field": 1}}))
     with pytest.raises(ValueError, match="not valid JSON"):
@@ -247,8 +257,11 @@ def test_config_json_round_trip():
 def test_eval_cli_reports_a_run_directory(tiny_trainer, tmp_path, capsys):
     from ebt_jax import cli
 
-    out = tmp_path / "run"
-    tiny_trainer.with_host_options(out_dir=str(out)).fit(max_chunks=1)
+    first = tmp_path / "run"
+    tiny_trainer.with_host_options(out_dir=str(first)).fit(max_chunks=1)
+    out = tmp_path / "moved" / "elsewhere"
+    os.makedirs(out.parent)
+    os.rename(first, out)  # a run directory can move and still be evaluated
     cli.main(["eval", str(out), "--episodes", "2", "--goals", "0", "8", "8", "4"])
     report = json.loads((out / "eval.json").read_text())
     assert report["env_steps_per_seed"] == tiny_trainer.cfg.eval_every_steps
@@ -258,3 +271,46 @@ def test_eval_cli_reports_a_run_directory(tiny_trainer, tmp_path, capsys):
     assert "checkpoint after chunk 1" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="wall"):
         cli.main(["eval", str(out), "--goals", "2", "4"])  # inside the U-maze's inner wall
+
+
+def test_make_train_and_fit_fit_on_one_screen():
+    import inspect
+
+    from ebt_jax.train import Trainer as T
+    from ebt_jax.train import make_train as mt
+
+    for fn in (mt, T.fit):
+        lines, _ = inspect.getsourcelines(fn)
+        assert len(lines) <= 80, f"{fn.__qualname__} has {len(lines)} lines"
+
+
+# The parts of the compiled step a benchmark attributes HLO ops to (jax.named_scope names).
+PARTS = ("low_update", "rnd", "high_update", "planner", "env_actor", "adjacency", "evaluation")
+
+
+def test_compiled_chunk_names_every_part(tiny_trainer):
+    program = make_train(tiny_trainer.cfg, tiny_trainer.env)
+    ts = jax.eval_shape(program.init, jax.random.PRNGKey(0))
+    text = jax.jit(program.run_chunk).lower(ts, jnp.int32(0)).as_text(debug_info=True)
+    for part in PARTS:
+        assert f"/{part}/" in text, f"named scope {part!r} missing from the compiled chunk"
+
+
+def test_cli_help_lists_every_subcommand():
+    from ebt_jax import cli
+
+    out = subprocess.run(
+        [sys.executable, "-m", "ebt_jax.cli", "--help"], capture_output=True, text=True, cwd=ROOT,
+        env={**os.environ, "COLUMNS": "200"},
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    for name in cli.COMMANDS:
+        assert name in out.stdout
+    assert "warp" not in out.stdout + out.stderr  # MJX's optional-backend messages are hidden
+    train_help = subprocess.run(
+        [sys.executable, "-m", "ebt_jax.cli", "train", "--help"], capture_output=True, text=True,
+        cwd=ROOT, env={**os.environ, "COLUMNS": "400"},
+    ).stdout  # fmt: skip
+    for p in ("paper", "quick", "tiny"):
+        for a in ("higl", "higl_safe", "ebt"):
+            assert f"{p}-{a}" in train_help

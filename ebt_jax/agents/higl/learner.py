@@ -1,0 +1,222 @@
+"""HIGL learning: storing an episode, the controller / manager / RND / novelty / adjacency updates
+and HIGL's episode-end schedule (``higl/train.py``), as pure per-seed functions.
+
+- both TD3 learners update actor and targets every step (HIGL has no actor delay);
+- the manager is trained on HIRO-relabelled subgoals with the landmark loss (pseudo-landmark δ
+  from ag towards the planner's landmark; before the planner starts the pseudo-landmark is ag
+  itself, which is what HIGL's NaN-masking of an infinite landmark amounts to).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+
+from ebt_jax.agents.higl import acting
+from ebt_jax.agents.higl.types import HIGLState, achieved_goal
+from ebt_jax.agents.types import Episode
+from ebt_jax.hrl import adjacency, losses, novelty, relabel
+from ebt_jax.rl import replay, td3
+
+if TYPE_CHECKING:
+    from ebt_jax.agents.higl.agent import HIGLAgent
+
+
+def _flat(tree):
+    """``[T, N, ...] -> [T * N, ...]`` (time-major: env order kept within a step)."""
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
+
+
+def store_episode(agent: HIGLAgent, state: HIGLState, ep: Episode):
+    """Write an episode's low-level transitions and k-step segments to the replay buffers.
+
+    Returns ``(state, stats)`` with the episode's mean low-level reward and unsafe-subgoal rate.
+    """
+    cfg = agent.config
+    T, N = ep.reward.shape
+    k, n_seg = cfg.k, T // cfg.k
+    ag, next_ag, sg = achieved_goal(ep.obs), achieved_goal(ep.next_obs), ep.extras
+    r_low = losses.low_level_reward(ag, sg, next_ag, ep.violation, C_low=cfg.C_low, safe=cfg.safe)
+    last_step = jnp.broadcast_to((jnp.arange(T) == T - 1)[:, None], (T, N)).astype(jnp.float32)
+    low = td3.Transition(
+        obs=ep.obs,
+        goal=sg,
+        action=ep.action,
+        reward=r_low,
+        next_obs=ep.next_obs,
+        next_goal=losses.subgoal_transition(ag, sg, next_ag),
+        done=last_step,
+    )
+
+    def segments(x):  # [T, N, ...] -> [n_seg, k, N, ...]
+        return x.reshape((n_seg, k) + x.shape[1:])
+
+    obs, act, rew, nxt = (
+        segments(ep.obs),
+        segments(ep.action),
+        segments(ep.reward),
+        segments(ep.next_obs),
+    )
+    ag_s, next_ag_s, sg0 = segments(ag), segments(next_ag), segments(sg)[:, 0]
+    unsafe = agent.env.subgoal_unsafe(ag_s[:, 0] + sg0)  # [n_seg, N]
+    last_seg = jnp.broadcast_to((jnp.arange(n_seg) == n_seg - 1)[:, None], (n_seg, N))
+    high = replay.Segment(
+        obs=obs[:, 0],
+        goal=segments(ep.goal)[:, 0],
+        subgoal=sg0,
+        reward=losses.high_level_reward(
+            jnp.moveaxis(rew, 1, -1),
+            unsafe,
+            C_sg=cfg.C_sg,
+            scale=cfg.high_reward_scale,
+            safe=cfg.safe,
+        ),
+        next_obs=nxt[:, -1],
+        done=last_seg.astype(jnp.float32),
+        obs_seq=jnp.swapaxes(obs, 1, 2),
+        action_seq=jnp.swapaxes(act, 1, 2),
+        ag_seq=jnp.swapaxes(jnp.concatenate([ag_s[:, :1], next_ag_s], 1), 1, 2),
+    )
+    state = state.replace(
+        low_buf=replay.add(state.low_buf, _flat(low)),
+        high_buf=replay.add(state.high_buf, _flat(high)),
+    )
+    stats = {
+        # mean over the episode's steps and envs
+        "train/low_reward": r_low.mean(),
+        "train/unsafe_subgoals": unsafe.astype(jnp.float32).mean(),
+    }
+    return state, stats
+
+
+def update_low(agent: HIGLAgent, state: HIGLState, key):
+    """One controller TD3 step on a uniform replay batch (the config masks xy)."""
+    k_s, k_u = jax.random.split(key)
+    batch = replay.sample(state.low_buf, k_s, agent.config.batch_size)
+    low, metrics = td3.update(agent.configs.low, state.low, batch, k_u)
+    return state.replace(low=low), metrics
+
+
+def update_high(agent: HIGLAgent, state: HIGLState, key, planner_on):
+    """One manager TD3 step: HIRO relabelling, planner landmark (once ``planner_on``), landmark loss."""
+    cfg = agent.config
+    k_s, k_rel, k_lm, k_u = jax.random.split(key, 4)
+    b = replay.sample(state.high_buf, k_s, cfg.batch_size)
+    subgoal = relabel.off_policy_correction(
+        k_rel,
+        lambda obs, sg: acting.low_action(agent, state, obs, sg),
+        b.obs_seq,
+        b.action_seq,
+        b.ag_seq,
+        b.subgoal,
+        n_candidates=cfg.candidate_goals,
+        subgoal_scale=cfg.subgoal_scale,
+    )
+    ag = b.ag
+
+    def with_planner():
+        with jax.named_scope("planner"):
+            lm_obs, lm_xy = acting.training_landmarks(agent, state, k_lm)
+            return acting.plan(agent, state, lm_obs, lm_xy, b.obs, b.goal)
+
+    landmark = jax.lax.cond(planner_on, with_planner, lambda: ag)
+
+    def extra(actions):
+        return losses.landmark_loss(
+            lambda xy: adjacency.embed(state.adj.params, xy),
+            ag,
+            actions,
+            landmark,
+            delta=cfg.delta,
+            margin=0.5 * (cfg.r_margin_pos + cfg.r_margin_neg),
+            coef=cfg.landmark_loss_coeff,
+        )
+
+    batch = b.to_transition(subgoal)
+    high, metrics = td3.update(agent.configs.high, state.high, batch, k_u, actor_extra_loss=extra)
+    return state.replace(high=high), metrics
+
+
+def update_rnd(agent: HIGLAgent, state: HIGLState, key):
+    """One RND predictor step on replay observations (HIGL trains RND on the controller buffer)."""
+    b = replay.sample(state.low_buf, key, agent.config.batch_size)
+    rnd, metrics = novelty.rnd_update(agent.configs.rnd, state.rnd, b.obs)
+    return state.replace(rnd=rnd), metrics["rnd/loss"]
+
+
+def update_novel_store(agent: HIGLAgent, state: HIGLState, ep_obs):
+    """Score an episode's states ``[M, O]`` by RND novelty and merge them into the top-N store."""
+    scores = novelty.rnd_novelty(agent.configs.rnd, state.rnd, ep_obs)
+    novel = novelty.novel_store_update(
+        state.novel, achieved_goal(ep_obs), scores, close_thr=agent.config.close_thr, new_obs=ep_obs
+    )
+    return state.replace(novel=novel)
+
+
+def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
+    """HIGL's episode-end schedule: store, novelty store, controller, manager, adjacency, RND."""
+    cfg, n = agent.config, agent.schedule
+    state, stats = store_episode(agent, state, ep)
+    k_low, k_high, k_adj, k_rnd = jax.random.split(key, 4)
+    use_novelty = cfg.n_landmark_novelty > 0
+    if use_novelty:
+        with jax.named_scope("rnd"):
+            state = update_novel_store(agent, state, ep.obs.reshape(-1, ep.obs.shape[-1]))
+    low_keys, rnd_keys = jax.random.split(k_low, n.low), jax.random.split(k_rnd, n.rnd)
+    # RND reads the same replay but shares no parameters with the controller, so when both run
+    # equally often (HIGL: once per env step each) one loop does both: half the sequential steps.
+    fuse_rnd = use_novelty and n.rnd == n.low
+
+    def low_body(state, keys):
+        state, m = update_low(agent, state, keys[0])
+        if fuse_rnd:
+            with jax.named_scope("rnd"):
+                state, m["rnd_loss"] = update_rnd(agent, state, keys[1])
+        return state, m
+
+    with jax.named_scope("low_update"):
+        state, low_m = jax.lax.scan(low_body, state, (low_keys, rnd_keys if fuse_rnd else low_keys))
+    rnd_loss = low_m.pop("rnd_loss", None)
+    planner_on = global_step >= cfg.planner_start_step
+    with jax.named_scope("high_update"):
+        state, high_m = jax.lax.scan(
+            lambda s, kk: update_high(agent, s, kk, planner_on),
+            state,
+            jax.random.split(k_high, n.high),
+        )
+    with jax.named_scope("adjacency"):
+        ag_traj = jnp.concatenate([achieved_goal(ep.obs[:1]), achieved_goal(ep.next_obs)])
+        adj = adjacency.adjacency_add_trajectories(state.adj, jnp.swapaxes(ag_traj, 0, 1))
+        retrain = (global_step // cfg.adj_every_steps) > (
+            (global_step - n.steps_per_episode) // cfg.adj_every_steps
+        )
+        adj, adj_loss = jax.lax.cond(
+            retrain,
+            lambda a, kk: _retrain_adjacency(agent, a, kk),
+            lambda a, kk: (a, jnp.float32(jnp.nan)),
+            adj,
+            k_adj,
+        )
+        state = state.replace(adj=adj)
+    if use_novelty and not fuse_rnd:
+        with jax.named_scope("rnd"):
+            state, rnd_loss = jax.lax.scan(lambda s, kk: update_rnd(agent, s, kk), state, rnd_keys)
+    elif not use_novelty:
+        rnd_loss = jnp.zeros((1,))
+    metrics = {
+        **stats,
+        **{f"low/{name}": v.mean() for name, v in low_m.items()},
+        **{f"high/{name}": v.mean() for name, v in high_m.items()},
+        # NaN on episodes without a retraining (the chunk metric is the nanmean)
+        "adjacency/loss": adj_loss,
+        "rnd/loss": rnd_loss.mean(),
+    }
+    return state, metrics
+
+
+def _retrain_adjacency(agent: HIGLAgent, adj, key):
+    """HRAC retraining: ``adj_epochs`` passes over all visited cell pairs; the last epoch's loss."""
+    adj, m = adjacency.adjacency_train_epochs(agent.configs.adjacency, adj, key)
+    return adj, m["adjacency/loss"]

@@ -1,0 +1,46 @@
+"""The agent registry: the one list of agent names (SPEC §E).
+
+Adding an agent is one entry: ``AGENTS["name"] = AgentEntry(make=..., defaults=...)`` where
+``make(train_config, env) -> Agent`` builds it once for a run and ``defaults`` are the
+``AgentConfig`` field values that make it what it is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentEntry:
+    """How to build one named agent."""
+
+    # make(train_config, env) -> an object implementing ebt_jax.agents.types.Agent
+    make: Callable[[Any, Any], Any]
+    # AgentConfig fields this agent sets (e.g. safe=True)
+    defaults: dict = dataclasses.field(default_factory=dict)
+
+
+def _higl(cfg, env):
+    from ebt_jax.agents.higl import make_higl
+
+    return make_higl(cfg, env)
+
+
+_SAFE = dict(safe=True, landmark_clearance=0.5)
+
+AGENTS: dict[str, AgentEntry] = {
+    "higl": AgentEntry(make=_higl),
+    "higl_safe": AgentEntry(make=_higl, defaults=_SAFE),
+    # until agents/ebt lands: trained as higl_safe (its learned components are higl_safe's)
+    "ebt": AgentEntry(make=_higl, defaults=_SAFE),
+}
+
+
+def make_agent(cfg, env):
+    """The agent named by ``cfg.agent.name`` for run config ``cfg`` in ``env``."""
+    name = cfg.agent.name
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
+    return AGENTS[name].make(cfg, env)

@@ -1,0 +1,266 @@
+"""Run configuration (SPEC §F): the compiled ``TrainConfig``, the host-only ``HostConfig``, presets.
+
+The environment config *is* the env's own :class:`~ebt_jax.envs.PointMazeConfig` (every env
+field is a run field, recorded in ``config.json`` and checked on resume); the trainer only
+changes its defaults (:data:`TRAIN_ENV`). Host-only options (where files go, whether to
+checkpoint) live in :class:`HostConfig`, outside the compiled config, so a run directory can be
+moved and still be evaluated or resumed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from typing import Annotated, Union
+
+import tyro
+
+from ebt_jax.agents.config import AgentConfig, agent_config
+from ebt_jax.agents.registry import AGENTS
+from ebt_jax.envs import PointMazeConfig
+
+# The environment config of a run is the env's own config.
+EnvConfig = PointMazeConfig
+
+# Training defaults of the env: HIGL's observation velocities (its teleport leaves them ~0).
+TRAIN_ENV = PointMazeConfig(obs_velocity="zero")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run (or a sweep over ``num_seeds`` seeds in one compiled program)."""
+
+    # the agent and its HIGL hyperparameters
+    agent: AgentConfig = AgentConfig()
+    # the maze, physics, safety thresholds and evaluation goal (the env's own config)
+    env: PointMazeConfig = TRAIN_ENV
+    # base seed; seed i of a sweep uses fold_in(PRNGKey(seed), i)
+    seed: int = 0
+    # seeds trained side by side in one compiled program (vmapped, sharded)
+    num_seeds: int = 1
+    # parallel environments per seed, in lockstep (HIGL: 1)
+    num_envs: int = 1
+    # environment steps per seed (HIGL 500k = 1000 episodes of 500)
+    total_steps: int = 500_000
+    # environment steps between evaluations (HIGL eval_freq 5000)
+    eval_every_steps: int = 5_000
+    # deterministic evaluation episodes per evaluation on env.eval_goal (paper: 5)
+    eval_episodes: int = 20
+    # controller TD3 updates per env step (HIGL: 1)
+    low_updates_per_step: float = 1.0
+    # manager updates per high-level transition (HIGL: 1)
+    high_updates_per_subgoal: float = 1.0
+    # RND updates per env step (HIGL: 1)
+    rnd_updates_per_step: float = 1.0
+
+    @property
+    def steps_per_episode(self) -> int:
+        """Env steps per seed in one lockstep episode of all ``num_envs`` environments."""
+        return self.num_envs * self.env.episode_length
+
+    @property
+    def chunk_episodes(self) -> int:
+        return self.eval_every_steps // self.steps_per_episode
+
+    @property
+    def num_chunks(self) -> int:
+        return self.total_steps // self.eval_every_steps
+
+    def validate(self) -> None:
+        """Fail fast, before anything is compiled, on configs that cannot run as asked."""
+        a, T = self.agent, self.env.episode_length
+        if self.num_seeds < 1 or self.num_envs < 1:
+            raise ValueError("num_seeds and num_envs must be >= 1")
+        if T % a.k:
+            raise ValueError(f"episode_length ({T}) must be a multiple of k ({a.k})")
+        if self.env.sensors != a.safe:
+            raise ValueError(
+                f"agent {a.name!r} (safe={a.safe}) needs env.sensors={a.safe}: the safe agents "
+                f"observe the 8 proximity readings, the others do not"
+            )
+        if self.eval_every_steps % self.steps_per_episode:
+            raise ValueError(
+                f"eval_every_steps ({self.eval_every_steps}) must be a multiple of the steps per "
+                f"lockstep episode (num_envs * episode_length = {self.steps_per_episode})"
+            )
+        if self.total_steps % self.eval_every_steps or self.total_steps <= 0:
+            raise ValueError(
+                f"total_steps ({self.total_steps}) must be a positive multiple of eval_every_steps "
+                f"({self.eval_every_steps}): the run is a whole number of evaluation chunks"
+            )
+        if a.low_buffer_size < max(a.batch_size, self.steps_per_episode):
+            raise ValueError(
+                f"low_buffer_size ({a.low_buffer_size}) must hold a batch ({a.batch_size}) and one "
+                f"lockstep episode ({self.steps_per_episode} transitions)"
+            )
+        if a.high_buffer_size < max(a.batch_size, self.steps_per_episode // a.k):
+            raise ValueError(
+                f"high_buffer_size ({a.high_buffer_size}) must hold a batch ({a.batch_size}) and "
+                f"one lockstep episode ({self.steps_per_episode // a.k} segments)"
+            )
+        if self.steps_per_episode < a.batch_size:
+            raise ValueError(
+                f"one episode ({self.steps_per_episode} low-level transitions) must fill at least one "
+                f"batch ({a.batch_size}) before the first update"
+            )
+        if (
+            self.steps_per_episode < a.initial_sample
+            and a.planner_start_step < self.steps_per_episode
+        ):
+            raise ValueError(
+                "the planner would start before the buffer holds initial_sample states"
+            )
+        if self.eval_episodes < 1:
+            raise ValueError("eval_episodes must be >= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class HostConfig:
+    """Host-side options of a run: not compiled, not part of config.json (a run dir can move)."""
+
+    # metrics (JSONL), config.json, checkpoints and figures go here
+    out_dir: str = "runs/default"
+    # write an orbax checkpoint after every chunk
+    checkpoint: bool = True
+    # newest checkpoints kept
+    max_to_keep: int = 2
+    # also write TensorBoard scalars
+    tensorboard: bool = False
+
+
+def _paper(agent: str) -> TrainConfig:
+    """HIGL's budget and nets, MJX physics (a GPU run)."""
+    return TrainConfig(agent=agent_config(agent))
+
+
+def _quick(agent: str) -> TrainConfig:
+    """CPU minutes: the kinematic twin, small nets, 4 lockstep envs, and more manager updates per
+    transition with higher learning rates than HIGL so that something is learned in the budget."""
+    return TrainConfig(
+        agent=agent_config(
+            agent,
+            hidden=(64, 64),
+            batch_size=64,
+            actor_lr=3e-4,
+            critic_lr=3e-3,
+            planner_start_step=10_000,
+            adj_every_steps=10_000,
+            adj_epochs=5,
+            initial_sample=256,
+            low_buffer_size=50_000,
+            high_buffer_size=10_000,
+        ),
+        env=dataclasses.replace(TRAIN_ENV, backend="kinematic", episode_length=200),
+        num_envs=4,
+        total_steps=40_000,
+        eval_every_steps=4_000,
+        eval_episodes=10,
+        low_updates_per_step=0.5,
+        high_updates_per_subgoal=4.0,
+        rnd_updates_per_step=0.05,
+    )
+
+
+def _tiny(agent: str) -> TrainConfig:
+    """Seconds on a CPU: the tests' run."""
+    return TrainConfig(
+        agent=agent_config(
+            agent,
+            hidden=(32, 32),
+            batch_size=32,
+            planner_start_step=200,
+            adj_every_steps=400,
+            adj_epochs=1,
+            initial_sample=64,
+            n_landmark_coverage=8,
+            n_landmark_novelty=4,
+            low_buffer_size=2_000,
+            high_buffer_size=500,
+        ),
+        env=dataclasses.replace(TRAIN_ENV, backend="kinematic", episode_length=50),
+        num_envs=2,
+        total_steps=400,
+        eval_every_steps=200,
+        eval_episodes=4,
+        low_updates_per_step=0.2,
+        rnd_updates_per_step=0.2,
+    )
+
+
+# Named configurations: name -> (agent name -> TrainConfig).
+PRESETS: dict[str, Callable[[str], TrainConfig]] = {"paper": _paper, "quick": _quick, "tiny": _tiny}
+
+
+def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
+    """Preset ``name`` for ``agent`` with TrainConfig field ``overrides``; the env's sensors follow
+    the agent (the safe agents observe the proximity readings)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {tuple(PRESETS)}")
+    cfg = PRESETS[name](agent)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sensors=cfg.agent.safe))
+    host = sorted(set(overrides) & {f.name for f in dataclasses.fields(HostConfig)})
+    if host:
+        raise TypeError(f"{host} are host options: pass them as HostConfig, not TrainConfig fields")
+    return dataclasses.replace(cfg, **overrides) if overrides else cfg
+
+
+def with_agent(cfg: TrainConfig, name: str) -> TrainConfig:
+    """``cfg`` for agent ``name``: the hyperparameters stay, the fields any agent sets (e.g.
+    ``safe``) take ``name``'s values, and the env's sensors follow the agent."""
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
+    base = AgentConfig()
+    agent_fields = {f for entry in AGENTS.values() for f in entry.defaults}
+    changes = {f: getattr(base, f) for f in agent_fields}
+    agent = dataclasses.replace(cfg.agent, name=name, **{**changes, **AGENTS[name].defaults})
+    env = dataclasses.replace(cfg.env, sensors=agent.safe)
+    return dataclasses.replace(cfg, agent=agent, env=env)
+
+
+# A TrainConfig on the command line: every preset for every agent as a tyro subcommand named
+# "<preset>-<agent>" (listed by --help), then any field as a flag (--num-seeds, --env.backend).
+PresetConfig = Annotated[
+    Union[  # noqa: UP007 (tyro needs a runtime Union of subcommands)
+        tuple(
+            Annotated[TrainConfig, tyro.conf.subcommand(f"{p}-{a}", default=preset(p, a))]
+            for p in PRESETS
+            for a in AGENTS
+        )
+    ],
+    tyro.conf.OmitSubcommandPrefixes,
+]
+
+
+def config_json(cfg: TrainConfig) -> str:
+    """The canonical JSON of a run config (config.json, and the config item of checkpoints)."""
+    return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str)
+
+
+def _from_dict(cls, data: dict, where: str):
+    """Rebuild a (nested) frozen config dataclass from its ``dataclasses.asdict`` form."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown fields {unknown} (written by another ebt-jax version?)")
+    kwargs = {}
+    for name, value in data.items():
+        default = fields[name].default
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
+        elif isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def config_from_json(text: str) -> TrainConfig:
+    """The :class:`TrainConfig` of a run directory's ``config.json`` (missing fields: defaults)."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"config.json is not valid JSON: {e}") from None
+    return _from_dict(TrainConfig, data, "config")

@@ -1,0 +1,105 @@
+"""The compiled training program (SPEC §F): pure per-seed functions over a ``TrainState``.
+
+``make_train(cfg)`` returns ``Program(init, run_chunk, train, evaluate)``:
+
+- ``init(key) -> TrainState``;
+- ``run_chunk(state, chunk) -> (state, metrics)``: ``chunk_episodes`` lockstep training episodes
+  (each: the training unroll, then the agent's episode-end updates), then one evaluation on the
+  env's evaluation goal. ``chunk`` must be unbatched, so schedule decisions (planner start,
+  adjacency retraining) stay real branches under the seed ``vmap``;
+- ``train(key) -> (state, metrics [num_chunks])``: the whole run as a scan over chunks;
+- ``evaluate(agent_state, key, goal, num_episodes) -> (episodes, traj)``.
+
+A sweep is ``jax.vmap`` over the seed axis (``Trainer`` does this and shards the axis).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from ebt_jax.agents import make_agent
+from ebt_jax.agents.types import AgentState
+from ebt_jax.envs import PointMaze
+from ebt_jax.train.acting import evaluation_unroll, training_unroll
+from ebt_jax.train.config import TrainConfig
+
+
+@struct.dataclass
+class TrainState:
+    """Everything one seed carries from chunk to chunk (checkpointed as is)."""
+
+    # the agent's learned state, replay buffers included
+    agent: AgentState
+    # the seed's key for the next episode / evaluation
+    key: jax.Array
+
+
+class Program(NamedTuple):
+    """The pure per-seed functions of one run config."""
+
+    init: Callable
+    run_chunk: Callable
+    train: Callable
+    evaluate: Callable
+
+
+def make_env(cfg: TrainConfig) -> PointMaze:
+    """The run's environment (its config is ``cfg.env``)."""
+    return PointMaze.from_config(cfg.env)
+
+
+def _chunk_metrics(ep_metrics: dict, ev: dict, nonfinite: jax.Array) -> dict:
+    """Chunk means of the episodes' metrics (adjacency: over episodes that retrained) and the
+    evaluation's means."""
+    metrics = {
+        n: jnp.nanmean(v) if n == "adjacency/loss" else v.mean() for n, v in ep_metrics.items()
+    }
+    metrics.update({f"eval/{n}": ev[n].mean() for n in ("success", "violations", "steps")})
+    metrics["nonfinite_params"] = nonfinite
+    return metrics
+
+
+def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
+    """Build the pure per-seed training functions for ``cfg`` (validated before anything compiles)."""
+    cfg.validate()
+    env = env if env is not None else make_env(cfg)
+    env.check_goals(np.asarray([cfg.env.eval_goal], np.float32))
+    agent = make_agent(cfg, env)
+    eval_goal = jnp.asarray(cfg.env.eval_goal, jnp.float32)
+
+    def init(key: jax.Array) -> TrainState:
+        k_agent, k_run = jax.random.split(key)
+        return TrainState(agent=agent.init(k_agent), key=k_run)
+
+    def evaluate(agent_state, key, goal=eval_goal, num_episodes: int = cfg.eval_episodes):
+        with jax.named_scope("evaluation"):
+            return evaluation_unroll(agent, env, agent_state, key, goal, num_episodes)
+
+    def episode(ts: TrainState, index: jax.Array):
+        key, k_roll, k_learn = jax.random.split(ts.key, 3)
+        with jax.named_scope("env_actor"):
+            ep = training_unroll(agent, env, ts.agent, k_roll, cfg.num_envs)
+        global_step = (index + 1) * cfg.steps_per_episode
+        agent_state, metrics = agent.learn(ts.agent, ep, k_learn, global_step)
+        # safety violations per training episode, mean over the lockstep envs
+        metrics["train/violations"] = ep.violation.sum(0).mean()
+        return TrainState(agent=agent_state, key=key), metrics
+
+    def run_chunk(ts: TrainState, chunk: jax.Array):
+        indices = chunk * cfg.chunk_episodes + jnp.arange(cfg.chunk_episodes)
+        ts, ep_metrics = jax.lax.scan(episode, ts, indices)
+        key, k_eval = jax.random.split(ts.key)
+        ev, _ = evaluate(ts.agent, k_eval)
+        metrics = _chunk_metrics(ep_metrics, ev, agent.count_nonfinite(ts.agent))
+        return ts.replace(key=key), metrics
+
+    def train(key: jax.Array):
+        return jax.lax.scan(run_chunk, init(key), jnp.arange(cfg.num_chunks))
+
+    return Program(init=init, run_chunk=run_chunk, train=train, evaluate=evaluate)

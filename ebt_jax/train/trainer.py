@@ -1,0 +1,287 @@
+"""The host runner (SPEC §F): compiles the vmapped, sharded sweep; runs chunks; reports progress
+through a callback; writes metrics and orbax checkpoints; resumes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebt_jax.checkpoint import Checkpoints
+from ebt_jax.envs import PointMaze
+from ebt_jax.train.config import HostConfig, TrainConfig, config_json
+from ebt_jax.train.program import TrainState, make_env, make_train
+
+
+def seed_keys(cfg: TrainConfig) -> jax.Array:
+    """One key per seed of the sweep: ``[num_seeds, 2]``."""
+    base = jax.random.PRNGKey(cfg.seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(cfg.num_seeds))
+
+
+def seed_sharding(num_seeds: int, devices: Sequence[jax.Device] | None = None):
+    """NamedSharding of the leading seed axis over ``devices`` (default: all visible devices).
+
+    Uses the largest number of the devices that divides ``num_seeds``. Returns None when no
+    device list is given and only one device is visible (plain single-device placement).
+    """
+    if devices is None:
+        devices = jax.devices()
+        if len(devices) == 1:
+            return None
+    devices = list(devices)
+    if not devices:
+        raise ValueError("seed_sharding: the device list is empty")
+    n = len(devices)
+    while num_seeds % n:
+        n -= 1
+    mesh = jax.sharding.Mesh(np.asarray(devices[:n]), ("seed",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seed"))
+
+
+class NonFiniteError(RuntimeError):
+    """A loss, metric or parameter became NaN/inf; the last good checkpoint is kept."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Progress:
+    """What the progress callback hears after every chunk."""
+
+    # chunks done (1-based) and in the whole run
+    chunk: int
+    num_chunks: int
+    # env steps per seed so far
+    steps: int
+    # env steps per second over all seeds, since this fit() started
+    steps_per_s: float
+    # estimated seconds until this fit() ends
+    eta_s: float
+    # the chunk's metrics, per seed (host numpy)
+    metrics: dict
+
+
+def progress_line(p: Progress) -> str:
+    """One human-readable line per chunk."""
+    m = p.metrics
+    return (
+        f"[{p.chunk:4d}/{p.num_chunks}] steps {p.steps:>8d}/seed  {p.steps_per_s:9.0f} env-steps/s  "
+        f"ETA {p.eta_s:6.0f}s  eval success {np.mean(m['eval/success']):5.2f}  "
+        f"eval viol {np.mean(m['eval/violations']):6.2f}  "
+        f"train viol/ep {np.mean(m['train/violations']):6.1f}"
+    )
+
+
+class Trainer:
+    """Host driver of one run: the compiled sweep, chunks, progress, metrics, checkpoints, resume."""
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        host: HostConfig | None = None,
+        env: PointMaze | None = None,
+        log: Callable[[str], None] = print,
+        progress: Callable[[Progress], None] | None = None,
+        devices: Sequence[jax.Device] | None = None,
+    ):
+        """``host`` (default: ``HostConfig()``); ``progress`` (default: ``log(progress_line(p))``);
+        ``devices``: where the seed axis is sharded (default: every visible device)."""
+        cfg.validate()
+        self.cfg, self.host, self.log = cfg, host if host is not None else HostConfig(), log
+        self.progress = progress if progress is not None else (lambda p: log(progress_line(p)))
+        self.env = env if env is not None else make_env(cfg)
+        program = make_train(cfg, self.env)
+        self.sharding = seed_sharding(cfg.num_seeds, devices)
+        n_dev = len(jax.devices() if devices is None else devices)
+        if self.devices_used < n_dev:
+            log(
+                f"note: {cfg.num_seeds} seeds shard over {self.devices_used} of {n_dev} devices "
+                f"(use a multiple of {n_dev} seeds to use them all)"
+            )
+        self._init = jax.jit(jax.vmap(program.init))
+        self._run_chunk = jax.jit(jax.vmap(program.run_chunk, in_axes=(0, None)), donate_argnums=0)
+        self.evaluate = program.evaluate
+
+    @property
+    def devices_used(self) -> int:
+        """How many devices the seed axis is sharded over."""
+        return 1 if self.sharding is None else self.sharding.mesh.devices.size
+
+    def with_host_options(self, **changes) -> Trainer:
+        """The same compiled program with other host-side options (``out_dir``, ...)."""
+        other = object.__new__(Trainer)
+        other.__dict__.update(self.__dict__)
+        other.host = dataclasses.replace(self.host, **changes)
+        return other
+
+    def init_state(self) -> TrainState:
+        keys = seed_keys(self.cfg)
+        if self.sharding is not None:
+            keys = jax.device_put(keys, self.sharding)
+        return self._init(keys)
+
+    # ---- checkpoints -------------------------------------------------------------------------
+    def config_json(self) -> str:
+        return config_json(self.cfg)
+
+    def checkpoints(self) -> Checkpoints:
+        """The run directory's checkpoint manager."""
+        path = os.path.join(self.host.out_dir, "checkpoints")
+        return Checkpoints(path, self.config_json(), self.host.max_to_keep)
+
+    def restore(self) -> tuple[TrainState, int] | None:
+        """``(state, chunks done)`` of the newest checkpoint, or None when there is none."""
+        ckpts = self.checkpoints()
+        step = ckpts.latest_step()
+        if step is None:
+            return None
+        state = ckpts.restore(jax.eval_shape(self._init, seed_keys(self.cfg)), step)
+        if self.sharding is not None:
+            state = jax.device_put(state, self.sharding)
+        return state, step
+
+    # ---- the run -----------------------------------------------------------------------------
+    def fit(
+        self,
+        resume: bool = False,
+        max_chunks: int | None = None,
+        time_budget_s: float | None = None,
+    ) -> tuple[TrainState, list[dict]]:
+        """Run (or continue) the sweep; returns the final state and per-chunk records (host numpy).
+
+        ``max_chunks`` and ``time_budget_s`` stop early at a chunk boundary (the run stays
+        resumable): the time budget skips the next chunk when the slowest chunk so far would not
+        fit in what is left of it.
+        """
+        cfg, host = self.cfg, self.host
+        state, start, history = self._start(resume)
+        ckpts = self.checkpoints() if host.checkpoint else None
+        writers = _Writers(cfg, host, truncate_after=start)
+        end = cfg.num_chunks if max_chunks is None else min(cfg.num_chunks, start + max_chunks)
+        t0 = time.perf_counter()
+        wall0 = float(history[-1].get("wall_s", [0.0])[0]) if history else 0.0
+        slowest = 0.0
+        for chunk in range(start, end):
+            elapsed = time.perf_counter() - t0
+            if time_budget_s is not None and chunk > start and elapsed + slowest > time_budget_s:
+                self.log(
+                    f"time budget of {time_budget_s:.0f}s reached: stopping before chunk {chunk}"
+                )
+                break
+            tc = time.perf_counter()
+            state, metrics = self._run_chunk(state, jnp.int32(chunk))
+            metrics = jax.device_get(metrics)
+            steps = (chunk + 1) * cfg.eval_every_steps
+            check_finite(metrics, steps)
+            record = {
+                "chunk": chunk,
+                "steps": steps,
+                **{n: np.asarray(v).tolist() for n, v in metrics.items()},
+                # wall-clock seconds of the whole run so far (resumed runs continue the count)
+                "wall_s": [wall0 + time.perf_counter() - t0] * cfg.num_seeds,
+            }
+            history.append(record)
+            writers.write(record, metrics, steps)
+            if ckpts is not None:
+                ckpts.save(chunk + 1, state)
+            slowest = max(slowest, time.perf_counter() - tc) if chunk > start else 0.0
+            elapsed, done = time.perf_counter() - t0, chunk + 1 - start
+            self.progress(
+                Progress(
+                    chunk=chunk + 1,
+                    num_chunks=cfg.num_chunks,
+                    steps=steps,
+                    steps_per_s=done * cfg.eval_every_steps * cfg.num_seeds / elapsed,
+                    eta_s=(end - chunk - 1) * elapsed / done,
+                    metrics=metrics,
+                )
+            )
+        writers.close()
+        return state, history
+
+    def _start(self, resume: bool) -> tuple[TrainState, int, list[dict]]:
+        """``(state, first chunk, history so far)``: from the newest checkpoint when resuming."""
+        os.makedirs(self.host.out_dir, exist_ok=True)
+        restored = self.restore() if resume else None
+        if restored is not None:
+            state, start = restored
+            self.log(f"resumed from chunk {start} of {self.cfg.num_chunks}")
+            return state, start, read_history(self.host.out_dir, self.cfg.num_seeds)[:start]
+        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
+            f.write(self.config_json())
+        return self.init_state(), 0, []
+
+
+def check_finite(metrics: dict[str, Any], steps: int) -> None:
+    """Raise :class:`NonFiniteError` naming the first non-finite metric (or parameter count)."""
+    for name, value in metrics.items():
+        v = np.asarray(value)
+        if name == "adjacency/loss":
+            v = v[~np.isnan(v)]
+        if name == "nonfinite_params":
+            if np.any(v > 0):
+                raise NonFiniteError(
+                    f"non-finite parameters after step {steps} ({int(v.max())} entries)"
+                )
+            continue
+        if not np.all(np.isfinite(v)):
+            raise NonFiniteError(f"metric {name!r} is not finite at step {steps}: {v}")
+
+
+class _Writers:
+    """metrics_seed{i}.jsonl (one line per chunk per seed) and, when asked, TensorBoard scalars."""
+
+    def __init__(self, cfg: TrainConfig, host: HostConfig, truncate_after: int):
+        self.files = []
+        for i in range(cfg.num_seeds):
+            path = os.path.join(host.out_dir, f"metrics_seed{i}.jsonl")
+            lines = []
+            if truncate_after > 0 and os.path.exists(path):
+                with open(path) as f:
+                    lines = [ln for ln in f if json.loads(ln)["chunk"] < truncate_after]
+            f = open(path, "w")
+            f.writelines(lines)
+            self.files.append(f)
+        self.tb = None
+        if host.tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.tb = SummaryWriter(os.path.join(host.out_dir, "tb"))
+
+    def write(self, record: dict, metrics: dict, steps: int) -> None:
+        for i, f in enumerate(self.files):
+            row = {n: (v[i] if isinstance(v, list) else v) for n, v in record.items()}
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+        if self.tb is not None:
+            for n, v in metrics.items():
+                self.tb.add_scalar(n, float(np.mean(v)), steps)
+
+    def close(self) -> None:
+        for f in self.files:
+            f.close()
+
+
+def read_history(out_dir: str, num_seeds: int) -> list[dict]:
+    """Per-chunk history of a run directory (values are per-seed lists), from its JSONL files."""
+    per_seed = []
+    for i in range(num_seeds):
+        path = os.path.join(out_dir, f"metrics_seed{i}.jsonl")
+        if not os.path.exists(path):
+            return []
+        with open(path) as f:
+            per_seed.append([json.loads(ln) for ln in f])
+    history = []
+    for rows in zip(*per_seed, strict=False):
+        rec = {"chunk": rows[0]["chunk"], "steps": rows[0]["steps"]}
+        for n in rows[0]:
+            if n not in ("chunk", "steps"):
+                rec[n] = [r[n] for r in rows]
+        history.append(rec)
+    return history
