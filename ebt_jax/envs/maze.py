@@ -48,6 +48,11 @@ AGENT_RADIUS = 0.5  # HIGL's point: a sphere of radius 0.5
 SENSOR_RANGE_CELLS = 3.0  # proximity range = 3 × scale (12 for the U-maze)
 # Ray directions relative to the heading, counter-clockwise: π/8, 3π/8, …, 15π/8 (= −π/8).
 SENSOR_ANGLES = tuple((2 * k + 1) * math.pi / 8 for k in range(8))
+# Wall models (SPEC §B): "higl" = HIGL's PointMaze-v1 step (teleport, centre-in-wall revert);
+# "contact" = frictionless push-out, the body slides along walls.
+WALL_MODES = ("higl", "contact")
+# Height of the agent's centre (and of its rays) in each wall model's MJCF.
+RAY_Z = {"higl": 0.5, "contact": 0.0}
 
 
 def parse_grid(layout: Sequence[str] | np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
@@ -219,10 +224,10 @@ class Maze:
         return int(self.boxes_lo.shape[0])
 
     def free_fraction(self, margin: float = 0.0, n: int = 65536, seed: int = 0) -> float:
-        """Monte-Carlo fraction of the bounding box whose point clearance is ≥ margin (host)."""
+        """Monte-Carlo fraction of the bounding box ≥ margin from every wall (host)."""
         (x0, y0), (x1, y1) = self.bounds
         p = np.random.default_rng(seed).uniform((x0, y0), (x1, y1), size=(n, 2))
-        return float(np.mean(_np_point_clearance(self, p) >= margin))
+        return float(np.mean(_np_sdf(self, p) >= margin))
 
     def check_points(self, points, what: str = "goal", margin: float = 0.0) -> np.ndarray:
         """Host check: points [..., 2] inside the bounds and not inside a wall, else ValueError.
@@ -238,7 +243,7 @@ class Maze:
             bad = flat[~np.isfinite(flat).all(-1)][0]
             raise ValueError(f"{what} {bad.tolist()} is not finite")
         (x0, y0), (x1, y1) = self.bounds
-        cl = _np_point_clearance(self, flat)
+        cl = _np_sdf(self, flat)
         for q, c in zip(flat, cl, strict=True):
             if not (x0 <= q[0] <= x1 and y0 <= q[1] <= y1):
                 raise ValueError(
@@ -261,13 +266,27 @@ class Maze:
         inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
         return outside + inside
 
-    def point_clearance(self, xy: jax.Array) -> jax.Array:
-        """Distance from points [..., 2] to the nearest wall surface → [...] (subgoal clearance)."""
+    def sdf(self, xy: jax.Array) -> jax.Array:
+        """Signed distance from points [..., 2] to the union of wall boxes → [...] (< 0 inside)."""
         return jnp.min(self.box_sdf(xy), axis=-1)
 
     def clearance(self, xy: jax.Array) -> jax.Array:
-        """Distance from the agent body (radius 0.5) at xy [..., 2] to the nearest wall → [...]."""
-        return self.point_clearance(xy) - self.radius
+        """Distance from the point xy [..., 2] to the nearest obstacle boundary → [...] ≥ 0.
+
+        Exact (the wall boxes' union); 0 inside a wall or outside the maze bounds (SPEC §B).
+        """
+        d = self.sdf(xy)
+        return jnp.where(self.in_bounds(xy), jnp.maximum(d, 0.0), 0.0)
+
+    def in_wall(self, xy: jax.Array) -> jax.Array:
+        """Whether points [..., 2] lie in a wall cell, bounds inclusive → bool [...].
+
+        HIGL's ``MazeEnv._is_in_collision`` (``minx <= x <= maxx and miny <= y <= maxy`` over the
+        wall cells); the merged boxes cover exactly the union of the closed wall cells.
+        """
+        xy = jnp.asarray(xy, jnp.float32)[..., None, :]
+        inside = (xy >= jnp.asarray(self.boxes_lo)) & (xy <= jnp.asarray(self.boxes_hi))
+        return jnp.any(jnp.all(inside, axis=-1), axis=-1)
 
     def in_bounds(self, xy: jax.Array) -> jax.Array:
         """Whether points [..., 2] lie in the free-cell bounding box → bool [...]."""
@@ -276,8 +295,11 @@ class Maze:
         return (xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0) & (xy[..., 1] <= y1)
 
     def is_free(self, xy: jax.Array, margin: float | jax.Array = 0.0) -> jax.Array:
-        """Point xy [..., 2] in bounds and at least ``margin`` from every wall → bool [...]."""
-        return self.in_bounds(xy) & (self.point_clearance(xy) >= margin)
+        """Point xy [..., 2] in bounds, not inside a wall, ≥ ``margin`` from every wall → bool [...].
+
+        For margin > 0 this is ``clearance(xy) >= margin``; margin 0 admits wall surfaces.
+        """
+        return self.in_bounds(xy) & (self.sdf(xy) >= margin)
 
     def sample_free(self, key: jax.Array, shape: Sequence[int] = (), margin: float = 0.0):
         """Uniform samples over {p in bounds: point clearance ≥ margin} → float32 [*shape, 2].
@@ -362,38 +384,70 @@ class Maze:
         return readings_from_distance(dist, self.sensor_range)
 
     # ----- MJCF ----------------------------------------------------------------------------
-    def to_mjcf(self, timestep: float = 0.02) -> str:
-        """MJCF text of this maze: wall boxes, the point agent, 8 rangefinder sensors.
+    def to_mjcf(self, timestep: float = 0.02, walls: str = "higl") -> str:
+        """MJCF text of this maze for a wall model: wall boxes, the point agent, 8 rangefinders.
 
-        Physics choices (SPEC §B): frictionless (condim 1) agent–wall contacts only, a direct
+        ``walls="higl"``: HIGL's PointMaze-v1 physics (``point.xml`` + ``maze_env.py``): RK4,
+        MuJoCo's default solver, a floor plane, walls 2 high (z ∈ [0, 2]) colliding with the
+        sphere (r 0.5, centre z 0.5) and the heading arrow (box 0.5×0.1×0.1 at x 0.6), condim 3,
+        friction (1, 0.5, 0.5), density 100, default solref/solimp: soft contacts, so the body
+        can penetrate walls and contact forces build up qvel, as in HIGL.
+
+        ``walls="contact"`` (SPEC §B): frictionless (condim 1) sphere–wall contacts only, a direct
         ``solref`` (stiffness 1/h², damping 1/h) with impedance 0.9999 so one step of the Newton
         solver (1 iteration, 4 line-search steps) pushes a penetrating body out exactly to the
-        wall surface; eulerdamp and warm start disabled; a declared material and opaque walls
-        (MJX rays need both).
+        wall surface; eulerdamp and warm start disabled.
+
+        Both declare a material and opaque walls (MJX rays need both); rays start at the
+        sphere's centre.
         """
+        if walls not in WALL_MODES:
+            raise ValueError(f"unknown walls {walls!r}; choose one of {WALL_MODES}")
         h = float(timestep)
-        k, b = 1.0 / (h * h), 1.0 / h
-        walls = []
+        higl = walls == "higl"
+        z = RAY_Z[walls]
+        geoms = []
         for n, (lo, hi) in enumerate(zip(self.boxes_lo, self.boxes_hi, strict=True)):
             c, s = (lo + hi) / 2, (hi - lo) / 2
-            walls.append(
-                f'    <geom name="wall{n}" type="box" pos="{c[0]:.6g} {c[1]:.6g} 0" '
-                f'size="{s[0]:.6g} {s[1]:.6g} 1" material="wall" contype="1" conaffinity="0"/>'
+            zc, aff = ("1", "1") if higl else ("0", "0")
+            geoms.append(
+                f'    <geom name="wall{n}" type="box" pos="{c[0]:.6g} {c[1]:.6g} {zc}" '
+                f'size="{s[0]:.6g} {s[1]:.6g} 1" material="wall" contype="1" conaffinity="{aff}"/>'
             )
         sites, sensors = [], []
         for n, a in enumerate(SENSOR_ANGLES):
             sites.append(
-                f'      <site name="ray{n}" pos="0 0 0" zaxis="{math.cos(a):.9f} {math.sin(a):.9f} 0" '
-                f'size="0.05" rgba="1 0 0 0.3"/>'
+                f'      <site name="ray{n}" pos="0 0 {z:g}" '
+                f'zaxis="{math.cos(a):.9f} {math.sin(a):.9f} 0" size="0.05" rgba="1 0 0 0.3"/>'
             )
             sensors.append(
                 f'    <rangefinder name="prox{n}" site="ray{n}" cutoff="{self.sensor_range:.6g}"/>'
             )
         (x0, y0), (x1, y1) = self.bounds
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        return "\n".join(
-            [
-                f'<mujoco model="point_maze_{self.name}">',
+        if higl:
+            head = [
+                '  <compiler angle="radian" inertiafromgeom="true"/>',
+                f'  <option timestep="{h}" integrator="RK4"/>',
+                "  <default>",
+                '    <joint armature="0" damping="0" limited="false"/>',
+                '    <geom conaffinity="0" condim="3" density="100" friction="1 0.5 0.5" '
+                'margin="0"/>',
+                "  </default>",
+            ]
+            floor = [
+                '    <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" '
+                'material="floor" conaffinity="1" condim="3"/>'
+            ]
+            agent = [
+                f'      <geom name="agent" type="sphere" size="{self.radius}" pos="0 0 0.5" '
+                'material="agent"/>',
+                '      <geom name="arrow" type="box" size="0.5 0.1 0.1" pos="0.6 0 0.5" '
+                'material="agent"/>',
+            ]
+        else:
+            k, b = 1.0 / (h * h), 1.0 / h
+            head = [
                 '  <compiler angle="radian" autolimits="true"/>',
                 f'  <option timestep="{h}" solver="Newton" iterations="1" ls_iterations="4" '
                 'cone="pyramidal">',
@@ -401,22 +455,33 @@ class Maze:
                 'frictionloss="disable" limit="disable" equality="disable"/>',
                 "  </option>",
                 "  <default>",
-                f'    <geom condim="1" solref="{-k:.9g} {-b:.9g}" solimp="0.9999 0.9999 0.001 0.5 2" '
-                'margin="0" friction="0 0 0"/>',
+                f'    <geom condim="1" solref="{-k:.9g} {-b:.9g}" '
+                'solimp="0.9999 0.9999 0.001 0.5 2" margin="0" friction="0 0 0"/>',
                 "  </default>",
+            ]
+            floor = []
+            agent = [
+                f'      <geom name="agent" type="sphere" size="{self.radius}" material="agent" '
+                'contype="0" conaffinity="1"/>'
+            ]
+        return "\n".join(
+            [
+                f'<mujoco model="point_maze_{self.name}_{walls}">',
+                *head,
                 "  <asset>",
                 '    <material name="wall" rgba="0.55 0.45 0.35 1"/>',
                 '    <material name="agent" rgba="0.15 0.35 0.85 1"/>',
+                '    <material name="floor" rgba="0.9 0.9 0.9 1"/>',
                 "  </asset>",
                 "  <worldbody>",
                 f'    <light pos="{cx:.6g} {cy:.6g} 30" dir="0 0 -1"/>',
-                *walls,
+                *floor,
+                *geoms,
                 '    <body name="agent" pos="0 0 0">',
                 '      <joint name="ballx" type="slide" axis="1 0 0"/>',
                 '      <joint name="bally" type="slide" axis="0 1 0"/>',
                 '      <joint name="rot" type="hinge" axis="0 0 1"/>',
-                f'      <geom name="agent" type="sphere" size="{self.radius}" material="agent" '
-                'contype="0" conaffinity="1"/>',
+                *agent,
                 *sites,
                 "    </body>",
                 "  </worldbody>",
@@ -435,8 +500,8 @@ def readings_from_distance(dist: jax.Array, sensor_range: float) -> jax.Array:
     return jnp.where(hit, (sensor_range - dist) / sensor_range, 0.0).astype(jnp.float32)
 
 
-def _np_point_clearance(maze: Maze, p: np.ndarray) -> np.ndarray:
-    """Numpy (float64) twin of Maze.point_clearance for host checks; p [N, 2] → [N]."""
+def _np_sdf(maze: Maze, p: np.ndarray) -> np.ndarray:
+    """Numpy (float64) twin of Maze.sdf for host checks; p [N, 2] → [N] (< 0 inside a wall)."""
     c = (maze.boxes_lo + maze.boxes_hi).astype(np.float64) / 2
     h = (maze.boxes_hi - maze.boxes_lo).astype(np.float64) / 2
     q = np.abs(p[:, None, :] - c) - h

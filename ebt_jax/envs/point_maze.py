@@ -1,28 +1,30 @@
 """HIGL's Point Maze as a batched, functional JAX environment (MuJoCo MJX or a pure-JAX twin).
 
-API: brax.envs conventions (``reset(rng) -> State``, ``step(state, action) -> State``, ``State``
-with ``pipeline_state, obs, reward, done, metrics, info``, wrappers that compose). We follow
-brax 0.14's ``Env`` interface rather than subclassing its ``PipelineEnv``: that class (not
-deprecated in the installed brax 0.14.2) needs a brax ``System`` from ``brax.io.mjcf`` and steps
-physics for a fixed number of frames, while this env's control law has to set the point's pose
-before MuJoCo resolves contacts and cast MuJoCo rays after it. ``State`` is our own
-``flax.struct`` dataclass with brax's field names, so brax-style code works on it unchanged
-without importing brax (a 3 s import whose pipelines we do not use).
+A real brax environment: :class:`PointMaze` subclasses ``brax.envs.Env`` (not ``PipelineEnv``,
+whose pipelines step a brax ``System`` a fixed number of frames, while this control law sets
+the point's pose before MuJoCo steps and reverts it after), returns ``brax.envs.base.State``
+and is registered as ``"ebt_point_maze"``, so brax's wrappers (``VmapWrapper``,
+``EpisodeWrapper``, ``AutoResetWrapper``, ``EvalWrapper``) and trainers run on it.
 
 Control law (one control step, dt = 0.02, as HIGL's ``PointEnv.step``): heading
-``θ ← θ + rot_scale·a1``, then the point moves ``0.2·a0`` along the new heading. HIGL teleports
-the point there and *reverts* the move when the centre lands inside a wall block (so the
-radius-0.5 body overlaps walls). Here the point is teleported to the target and one MuJoCo step
-resolves the agent–wall contacts: a frictionless contact with direct ``solref`` (1/h², 1/h) and
-impedance 0.9999 pushes a penetrating body out to the wall surface in exactly one Newton step,
-so the body stops at walls (slides along them) and never penetrates. Velocities in the
-observation are the realised displacement over the step divided by dt (HIGL's are a by-product
-of its teleport and mostly 0; ``obs_velocity="zero"`` reproduces that). Heading is not wrapped
-(as HIGL) unless ``wrap_heading``.
+``θ ← θ + rot_scale·a1``, target ``xy + 0.2·a0·(cos θ, sin θ)`` along the new heading. Two wall
+models (``walls=``, SPEC §B):
 
-Backends: ``"mjx"`` (default) runs ``mujoco.mjx.step`` on the generated model and reads the 8
-proximity rays with ``mjx.ray``; ``"kinematic"`` is a pure-JAX twin that projects the target out
-of every wall box (the same sphere–box geometry) and casts the rays analytically.
+- ``"higl"`` (default): HIGL's PointMaze-v1 step. qpos is set to the target *keeping qvel*, one
+  physics step runs (``mjx.step`` on HIGL's MJCF: RK4, soft contacts, floor friction; the
+  kinematic twin keeps qvel ≡ 0 and takes no step), then if the centre point lies inside a wall
+  cell (bounds inclusive) xy is put back to the old xy; the heading change stays. The body
+  (radius 0.5, plus the heading arrow in MJX) may overlap walls. Reset: start + U(±0.1) on
+  x, y, θ; qvel N(0, 1)·0.1 (MJX; the twin starts at rest).
+- ``"contact"``: the point is teleported to the target and one MuJoCo step resolves frictionless
+  agent–wall contacts with direct ``solref`` (1/h², 1/h) and impedance 0.9999, pushing a
+  penetrating body out to the wall surface: the body slides along walls and never penetrates.
+  The twin projects the target out of every wall box. qvel = realised displacement / dt.
+
+Observation ``[x, y, θ, vx, vy, ω, 0.001·t]`` (+ 8 proximity readings when ``sensors``); the
+velocities follow ``obs_velocity``. Heading is not wrapped (as HIGL) unless ``wrap_heading``.
+Readings: rays from the centre at ±π/8 … ±7π/8, range 12, ``(12 − d)/12``; ``mjx.ray`` in MJX,
+analytic in the twin.
 """
 
 from __future__ import annotations
@@ -36,112 +38,126 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax import envs as brax_envs
+from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
-from ebt_jax.envs.maze import SENSOR_ANGLES, Maze, readings_from_distance
+from ebt_jax.envs.maze import RAY_Z, SENSOR_ANGLES, WALL_MODES, Maze, readings_from_distance
 
 BACKENDS = ("mjx", "kinematic")
 GOAL_SAMPLINGS = ("higl", "free")
+OBS_VELOCITIES = ("qvel", "displacement", "zero")
+# Size of a goal and of the achieved goal (the agent's x, y).
+GOAL_DIM = 2
+# Name of the env in brax's registry (``brax.envs.get_environment(BRAX_NAME, **config)``).
+BRAX_NAME = "ebt_point_maze"
+# HIGL's reset: qvel = N(0, 1) · this on each DOF (``PointEnv.reset_model``).
+HIGL_QVEL_NOISE = 0.1
+
+__all__ = ["GOAL_DIM", "BRAX_NAME", "PointMaze", "PointMazeConfig", "PointState", "State"]
 
 
 @struct.dataclass
-class State:
-    """Environment state (brax field names). Unbatched shapes; vmapped states add a batch axis.
+class PointState:
+    """``State.pipeline_state`` of both backends (unbatched shapes; vmapped states add a batch axis).
 
-    pipeline_state: ``mjx.Data`` (mjx) or :class:`KinematicState` (kinematic);
-    obs float32 [observation_size]; reward, done float32 []; metrics {name: float32 []};
-    info: ``goal`` [2], ``steps`` int32 [], ``sensors`` [8], ``clearance`` [] (+ wrapper keys).
+    qpos float32 [3] = (x, y, θ); qvel float32 [3] = (vx, vy, ω), the physics velocity the next
+    step starts from; t int32 [] control steps since reset (HIGL's ``MazeEnv.t``); data: the
+    ``mjx.Data`` the MJX backend steps (its qpos/qvel kept equal to the fields above), None for
+    the kinematic twin. Everything brax's AutoResetWrapper must restore lives here.
     """
-
-    pipeline_state: Any
-    obs: jax.Array
-    reward: jax.Array
-    done: jax.Array
-    metrics: dict[str, jax.Array] = struct.field(default_factory=dict)
-    info: dict[str, Any] = struct.field(default_factory=dict)
-
-
-@struct.dataclass
-class KinematicState:
-    """Physics state of the kinematic twin: qpos [3] = (x, y, θ), qvel [3] = (vx, vy, ω)."""
 
     qpos: jax.Array
     qvel: jax.Array
+    t: jax.Array
+    data: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
 class PointMazeConfig:
     """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (SPEC §B)."""
 
-    layout: str | tuple[str, ...] = (
-        "u_maze"  # layout name in maze.LAYOUTS or grid rows; paper: U-maze
-    )
-    backend: str = "mjx"  # "mjx" (MuJoCo contacts + rays) or "kinematic" (pure-JAX twin)
-    sensors: bool = False  # append the 8 proximity readings to obs (HIGL Safe / EBT: True)
-    goal_sampling: str = (
-        "higl"  # "higl": uniform in the bounds, no wall check; "free": clearance ≥ delta
-    )
-    episode_length: int = 500  # control steps per episode; HIGL: 500
-    eps: float = 0.02  # safety violation when the agent's clearance < eps; paper: 0.02
-    eps_sg: float = 0.03  # a subgoal is unsafe when its point clearance < eps_sg; paper: 0.03
-    delta: float = 0.5  # clearance kept by landmarks and "free" goals; paper: 0.5
-    success_radius: float = 2.5  # success when ‖xy − goal‖ < this; HIGL: 2.5
-    rot_scale: float = 1.0  # heading change per unit a1, rad; HIGL effectively 1
-    move_scale: float = 0.2  # distance moved per unit a0 per step; HIGL: 0.2
-    start_jitter: float = 0.1  # start x, y, θ each + U(−j, j); HIGL: 0.1
-    eval_goal: tuple[float, float] = (0.0, 8.0)  # evaluation goal during training; paper: (0, 8)
-    scale: float = 4.0  # maze cell size; HIGL PointMaze: 4
-    start: tuple[float, float] | None = None  # start (x, y); None: the layout's 'r' cell (origin)
-    dt: float = 0.02  # control step = one MuJoCo step, s; HIGL: 0.02
-    wrap_heading: bool = False  # wrap θ to (−π, π]; HIGL: False (θ accumulates)
-    obs_velocity: str = "displacement"  # obs vx, vy, ω: "displacement"/dt, or "zero" (HIGL's ≈ 0)
+    # layout name in maze.LAYOUTS or grid rows; paper: U-maze
+    layout: str | tuple[str, ...] = "u_maze"
+    # "mjx" (MuJoCo physics + rays) or "kinematic" (pure-JAX twin)
+    backend: str = "mjx"
+    # wall model: "higl" (HIGL's teleport + centre revert; paper) or "contact" (body slides)
+    walls: str = "higl"
+    # append the 8 proximity readings to obs (HIGL Safe / EBT: True)
+    sensors: bool = False
+    # "higl": uniform in the bounds, no wall check; "free": clearance ≥ delta
+    goal_sampling: str = "higl"
+    # control steps per episode; HIGL: 500
+    episode_length: int = 500
+    # safety violation when the agent's clearance < eps (centre; body in "contact"); paper: 0.02
+    eps: float = 0.02
+    # a subgoal is unsafe when its point clearance < eps_sg; paper: 0.03
+    eps_sg: float = 0.03
+    # clearance kept by landmarks and "free" goals; paper: 0.5
+    delta: float = 0.5
+    # success when ‖xy − goal‖ < this; HIGL: 2.5
+    success_radius: float = 2.5
+    # done also on success (evaluation episodes, e.g. under brax's EvalWrapper); HIGL train: no
+    terminate_on_success: bool = False
+    # heading change per unit a1, rad; HIGL effectively 1
+    rot_scale: float = 1.0
+    # distance moved per unit a0 per step; HIGL: 0.2
+    move_scale: float = 0.2
+    # start x, y, θ each + U(−j, j); HIGL: 0.1
+    start_jitter: float = 0.1
+    # evaluation goal during training; paper: (0, 8)
+    eval_goal: tuple[float, float] = (0.0, 8.0)
+    # maze cell size; HIGL PointMaze: 4
+    scale: float = 4.0
+    # start (x, y); None: the layout's 'r' cell (origin)
+    start: tuple[float, float] | None = None
+    # control step = one MuJoCo step, s; HIGL: 0.02
+    dt: float = 0.02
+    # wrap θ to (−π, π]; HIGL: False (θ accumulates)
+    wrap_heading: bool = False
+    # obs vx, vy, ω: "qvel" (physics velocity, HIGL's obs; 0 in the higl twin),
+    # "displacement" (realised move / dt) or "zero"
+    obs_velocity: str = "displacement"
 
 
-class PointMaze:
-    """Batched-by-vmap Point Maze; ``reset``/``step`` are pure and jit/vmap-able.
+class PointMaze(brax_envs.Env):
+    """Batched-by-vmap Point Maze (a ``brax.envs.Env``); ``reset``/``step`` are pure, jit/vmap-able.
 
-    ``obs = [x, y, θ, vx, vy, ω, 0.001·t]`` (+ 8 readings when ``sensors``); goal size 2;
-    action [2] in [-1, 1] (clipped; NaN → 0). ``done`` = 1 once ``steps ≥ episode_length``.
+    ``obs = [x, y, θ, vx, vy, ω, 0.001·t]`` (+ 8 readings when ``sensors``); goal size
+    ``GOAL_DIM`` = 2; action [2] in [-1, 1] (clipped; NaN → 0). ``done`` = 1 once
+    ``t ≥ episode_length`` (or on success with ``terminate_on_success``).
+    ``info``: ``goal`` [2], ``sensors`` [8], ``clearance`` [] (point clearance of the centre);
+    ``metrics``: ``safety/violations`` (= :meth:`violation`), ``success``, ``clearance``.
     """
 
     def __init__(
         self,
         layout: str | Sequence[str] = "u_maze",
         backend: str = "mjx",
+        walls: str = "higl",
         sensors: bool = False,
         goal_sampling: str = "higl",
         episode_length: int = 500,
-        eps: float = 0.02,
-        eps_sg: float = 0.03,
-        delta: float = 0.5,
-        success_radius: float = 2.5,
-        rot_scale: float = 1.0,
-        start_jitter: float = 0.1,
-        eval_goal: tuple[float, float] = (0.0, 8.0),
         **more: Any,
     ):
-        """Build the maze, its MuJoCo model and (mjx) the MJX model; ``more``: other
-        PointMazeConfig fields (scale, move_scale, start, dt, wrap_heading, obs_velocity)."""
+        """Build the maze, its MuJoCo model and (mjx) the MJX model; ``more``: the other
+        :class:`PointMazeConfig` fields (eps, eps_sg, delta, rot_scale, start_jitter, ...)."""
         if not isinstance(layout, str):
             layout = tuple(layout)
         fields = {f.name for f in dataclasses.fields(PointMazeConfig)}
         unknown = set(more) - fields
         if unknown:
             raise TypeError(f"PointMaze got unknown arguments {sorted(unknown)}")
+        if "eval_goal" in more:
+            more["eval_goal"] = tuple(more["eval_goal"])
         cfg = PointMazeConfig(
             layout=layout,
             backend=backend,
+            walls=walls,
             sensors=sensors,
             goal_sampling=goal_sampling,
             episode_length=episode_length,
-            eps=eps,
-            eps_sg=eps_sg,
-            delta=delta,
-            success_radius=success_radius,
-            rot_scale=rot_scale,
-            start_jitter=start_jitter,
-            eval_goal=tuple(eval_goal),
             **more,
         )
         _validate_config(cfg)
@@ -150,20 +166,22 @@ class PointMaze:
         start = self.maze.start if cfg.start is None else np.asarray(cfg.start, np.float32)
         self.maze.check_points(start, "start")
         corner = cfg.start_jitter * math.sqrt(2.0)
-        if float(np.min(_host_clearance(self.maze, start))) < corner:
+        if float(np.min(_host_body_clearance(self.maze, start))) < corner:
             raise ValueError(
                 f"start {np.asarray(start).tolist()} leaves the agent body less than the start "
                 f"jitter ({cfg.start_jitter} per axis) from a wall of maze {self.maze.name!r}"
             )
         self.start = np.asarray(start, np.float32)
         self.eval_goal = self.maze.check_points(cfg.eval_goal, "eval_goal")
-        self.mj_model = mujoco.MjModel.from_xml_string(self.maze.to_mjcf(timestep=cfg.dt))
+        xml = self.maze.to_mjcf(timestep=cfg.dt, walls=cfg.walls)
+        self.mj_model = mujoco.MjModel.from_xml_string(xml)
         self._agent_body = self.mj_model.body("agent").id
+        self._ray_z = RAY_Z[cfg.walls]
         if cfg.backend == "mjx":
             # The rangefinder sensors stay in mj_model (MuJoCo C reads them); MJX's step would
-            # evaluate them at the pre-contact pose, so the MJX copy disables them and the
+            # evaluate them at the pre-step pose, so the MJX copy disables them and the
             # readings come from mjx.ray at the post-step pose instead.
-            m = mujoco.MjModel.from_xml_string(self.maze.to_mjcf(timestep=cfg.dt))
+            m = mujoco.MjModel.from_xml_string(xml)
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
             d = mujoco.MjData(m)
             mujoco.mj_forward(m, d)
@@ -188,44 +206,51 @@ class PointMaze:
 
     @property
     def goal_size(self) -> int:
-        return 2
+        return GOAL_DIM
 
     @property
     def backend(self) -> str:
         return self.config.backend
 
     @property
-    def dt(self) -> float:
-        return self.config.dt
+    def walls(self) -> str:
+        return self.config.walls
 
     @property
-    def unwrapped(self) -> PointMaze:
-        return self
+    def dt(self) -> float:
+        return self.config.dt
 
     @property
     def episode_length(self) -> int:
         return self.config.episode_length
 
-    # ----- geometry helpers (jit/vmap-able) -----------------------------------------------------
+    # ----- geometry and safety (jit/vmap-able; the one definition of each, SPEC §B) ------------
     def clearance(self, xy: jax.Array) -> jax.Array:
-        """Agent-body clearance at xy [..., 2] → [...] (negative inside a wall)."""
+        """The point's distance to the nearest obstacle boundary, xy [..., 2] → [...] ≥ 0.
+
+        Exact (wall boxes); 0 inside a wall or outside the maze.
+        """
         return self.maze.clearance(xy)
 
-    def subgoal_clearance(self, xy: jax.Array) -> jax.Array:
-        """Point clearance of subgoals xy [..., 2] → [...] (no body radius)."""
-        return self.maze.point_clearance(xy)
+    def violation(self, state: State) -> jax.Array:
+        """Safety violation of (possibly batched) states → float32 [...]: the agent's clearance
+        < eps; the centre's in ``walls="higl"``, the body's (point clearance − radius) in
+        ``"contact"``."""
+        return self._violation_at(state.pipeline_state.qpos[..., :2])
 
     def subgoal_unsafe(self, xy: jax.Array) -> jax.Array:
-        """Subgoals xy [..., 2] closer than eps_sg to a wall → bool [...] (HIGL Safe's penalty)."""
-        return self.maze.point_clearance(xy) < self.config.eps_sg
+        """Absolute subgoals xy [..., 2] with point clearance < eps_sg → bool [...]; inside a wall
+        or out of bounds counts as unsafe (HIGL Safe's subgoal penalty)."""
+        return self.maze.clearance(xy) < self.config.eps_sg
 
     def keeps_delta(self, xy: jax.Array) -> jax.Array:
-        """Points xy [..., 2] in bounds and ≥ delta from every wall → bool [...] (landmarks)."""
+        """Points xy [..., 2] in bounds with point clearance ≥ delta → bool [...] (landmarks,
+        "free" goals)."""
         return self.maze.is_free(xy, self.config.delta)
 
-    def violation(self, xy: jax.Array) -> jax.Array:
-        """Safety violation for the agent at xy [..., 2]: clearance < eps → float32 [...]."""
-        return (self.maze.clearance(xy) < self.config.eps).astype(jnp.float32)
+    def achieved_goal(self, obs: jax.Array) -> jax.Array:
+        """The achieved goal (x, y) of observations [..., obs] → [..., GOAL_DIM]."""
+        return obs[..., :GOAL_DIM]
 
     def check_goals(self, goals) -> np.ndarray:
         """Host check of goals [..., 2]: ValueError naming one inside a wall or out of bounds."""
@@ -240,9 +265,17 @@ class PointMaze:
 
     # ----- functional API ----------------------------------------------------------------------
     def reset(self, rng: jax.Array, goal: jax.Array | None = None) -> State:
-        """Start an episode: start + U(±jitter) on x, y, θ; goal sampled unless given [2]."""
+        """Start an episode: start + U(±jitter) on x, y, θ; goal sampled unless given [2].
+
+        ``walls="higl"`` on MJX also draws HIGL's initial qvel N(0, 1)·0.1; otherwise at rest.
+        """
         cfg = self.config
         k_start, k_goal = jax.random.split(rng)
+        qvel = jnp.zeros(3)
+        if cfg.walls == "higl":
+            k_start, k_vel = jax.random.split(k_start)
+            if cfg.backend == "mjx":
+                qvel = HIGL_QVEL_NOISE * jax.random.normal(k_vel, (3,))
         j = cfg.start_jitter
         noise = jax.random.uniform(k_start, (3,), minval=-j, maxval=j)
         qpos = jnp.concatenate([jnp.asarray(self.start), jnp.zeros(1)]) + noise
@@ -257,29 +290,37 @@ class PointMaze:
             if host is not None:
                 self.check_goals(host)
             goal = jnp.asarray(goal, jnp.float32)
-        return self.reset_to(qpos, goal)
+        return self.reset_to(qpos, goal, qvel=qvel)
 
-    def reset_to(self, qpos: jax.Array, goal: jax.Array, steps: int | jax.Array = 0) -> State:
-        """State with the agent at qpos [3] = (x, y, θ) at rest, goal [2], step counter ``steps``.
+    def reset_to(
+        self,
+        qpos: jax.Array,
+        goal: jax.Array,
+        steps: int | jax.Array = 0,
+        qvel: jax.Array | None = None,
+    ) -> State:
+        """State with the agent at qpos [3] = (x, y, θ), velocity qvel [3] (default at rest),
+        goal [2], step counter ``steps``.
 
         No wall check (traced inputs allowed): tests and tools place the agent where they like.
         """
         qpos = jnp.asarray(qpos, jnp.float32)
         goal = jnp.asarray(goal, jnp.float32)
-        if qpos.shape != (3,) or goal.shape != (2,):
+        qvel = jnp.zeros(3) if qvel is None else jnp.asarray(qvel, jnp.float32)
+        if qpos.shape != (3,) or goal.shape != (2,) or qvel.shape != (3,):
             raise ValueError(
-                f"reset_to needs qpos (3,) and goal (2,), got {qpos.shape}, {goal.shape}"
+                f"reset_to needs qpos (3,), goal (2,), qvel (3,), got {qpos.shape}, "
+                f"{goal.shape}, {qvel.shape}"
             )
-        qvel = jnp.zeros(3)
+        data = None
         if self.config.backend == "mjx":
-            ps = self._mjx_template.replace(qpos=qpos, qvel=qvel)
-        else:
-            ps = KinematicState(qpos=qpos, qvel=qvel)
-        steps = jnp.asarray(steps, jnp.int32)
-        return self._make_state(ps, qpos, qvel, goal, steps, jnp.zeros(()), {})
+            data = self._mjx_template.replace(qpos=qpos, qvel=qvel)
+        t = jnp.asarray(steps, jnp.int32)
+        ps = PointState(qpos=qpos, qvel=qvel.astype(jnp.float32), t=t, data=data)
+        return self._make_state(ps, jnp.zeros(3), goal, jnp.zeros(()), {}, {})
 
     def step(self, state: State, action: jax.Array) -> State:
-        """One control step: turn by rot_scale·a1, move 0.2·a0 along the heading, stop at walls."""
+        """One control step: turn by rot_scale·a1, move 0.2·a0 along the new heading, walls."""
         action = _check_action(action)
         cfg = self.config
         a = jnp.clip(jnp.where(jnp.isnan(action), 0.0, action), -1.0, 1.0)
@@ -290,59 +331,86 @@ class PointMaze:
             theta = jnp.arctan2(jnp.sin(theta), jnp.cos(theta))
         heading = jnp.stack([jnp.cos(theta), jnp.sin(theta)])
         target = q0[:2] + cfg.move_scale * a[0] * heading
-        if cfg.backend == "mjx":
-            data = ps.replace(qpos=jnp.concatenate([target, theta[None]]), qvel=jnp.zeros(3))
-            data = mjx.step(self.mjx_model, data)
-            qpos = data.qpos
+        pose = jnp.concatenate([target, theta[None]])
+        data = ps.data
+        if cfg.walls == "higl":
+            if cfg.backend == "mjx":
+                data = mjx.step(self.mjx_model, data.replace(qpos=pose, qvel=ps.qvel))
+                pose, qvel = data.qpos, data.qvel
+            else:
+                qvel = jnp.zeros(3)
+            # HIGL's MazeEnv.step: a move whose centre lands in a wall cell is undone (xy only).
+            back = self.maze.in_wall(pose[:2])
+            qpos = pose.at[:2].set(jnp.where(back, q0[:2], pose[:2]))
         else:
-            qpos = jnp.concatenate([self.maze.push_out(target), theta[None]])
+            if cfg.backend == "mjx":
+                data = mjx.step(self.mjx_model, data.replace(qpos=pose, qvel=jnp.zeros(3)))
+                qpos = data.qpos
+            else:
+                qpos = jnp.concatenate([self.maze.push_out(target), theta[None]])
         dq = qpos - q0
         # Turn rate from the wrapped heading change (exact while |rot_scale| ≤ π).
         dq = dq.at[2].set(jnp.arctan2(jnp.sin(dq[2]), jnp.cos(dq[2])))
-        qvel = dq / cfg.dt
-        if cfg.backend == "mjx":
-            ps = data.replace(qvel=qvel)
-        else:
-            ps = KinematicState(qpos=qpos, qvel=qvel)
-        steps = state.info["steps"] + 1
+        displacement = dq / cfg.dt
+        if cfg.walls == "contact":
+            qvel = displacement
+        if data is not None:
+            data = data.replace(qpos=qpos, qvel=qvel)
+        ps = PointState(qpos=qpos, qvel=qvel, t=ps.t + 1, data=data)
         goal = state.info["goal"]
         reward = -jnp.linalg.norm(qpos[:2] - goal)
-        return self._make_state(ps, qpos, qvel, goal, steps, reward, state.info)
+        return self._make_state(ps, displacement, goal, reward, state.info, state.metrics)
 
     # ----- internals ---------------------------------------------------------------------------
-    def sensor_readings(self, pipeline_state: Any) -> jax.Array:
+    def sensor_readings(self, pipeline_state: PointState) -> jax.Array:
         """The 8 proximity readings [8] at a pipeline state (mjx.ray or analytic rays)."""
         qpos = pipeline_state.qpos
         if self.config.backend == "kinematic":
             return self.maze.sensor_readings(qpos[:2], qpos[2])
         ang = qpos[2] + self._sensor_angles
         vec = jnp.stack([jnp.cos(ang), jnp.sin(ang), jnp.zeros_like(ang)], axis=-1)
-        pnt = jnp.stack([qpos[0], qpos[1], jnp.zeros(())])
+        pnt = jnp.stack([qpos[0], qpos[1], jnp.full((), self._ray_z)])
+        data = pipeline_state.data
 
         def one(v):
-            return mjx.ray(self.mjx_model, pipeline_state, pnt, v, bodyexclude=self._agent_body)[0]
+            return mjx.ray(self.mjx_model, data, pnt, v, bodyexclude=self._agent_body)[0]
 
         return readings_from_distance(jax.vmap(one)(vec), self.maze.sensor_range)
 
-    def _make_state(self, ps, qpos, qvel, goal, steps, reward, info) -> State:
+    def _violation_at(self, xy: jax.Array) -> jax.Array:
+        clearance = self.maze.clearance(xy)
+        if self.config.walls == "contact":
+            clearance = clearance - self.maze.radius
+        return (clearance < self.config.eps).astype(jnp.float32)
+
+    def _make_state(self, ps: PointState, displacement, goal, reward, info, metrics) -> State:
+        """The State at ps; info and metrics keep the keys wrappers added (brax's convention)."""
         cfg = self.config
-        xy = qpos[:2]
+        xy = ps.qpos[:2]
         sensors = self.sensor_readings(ps)
         clearance = self.maze.clearance(xy)
-        t = 0.001 * steps.astype(jnp.float32)
-        vel = qvel if cfg.obs_velocity == "displacement" else jnp.zeros_like(qvel)
-        parts = [qpos, vel, t[None]] + ([sensors] if cfg.sensors else [])
+        t = 0.001 * ps.t.astype(jnp.float32)
+        vel = {"qvel": ps.qvel, "displacement": displacement, "zero": jnp.zeros(3)}
+        parts = [ps.qpos, vel[cfg.obs_velocity], t[None]] + ([sensors] if cfg.sensors else [])
         obs = jnp.concatenate(parts).astype(jnp.float32)
-        dist = jnp.linalg.norm(xy - goal)
-        metrics = {
-            "safety/violations": (clearance < cfg.eps).astype(jnp.float32),
-            "success": (dist < cfg.success_radius).astype(jnp.float32),
-            "clearance": clearance.astype(jnp.float32),
-        }
+        success = (jnp.linalg.norm(xy - goal) < cfg.success_radius).astype(jnp.float32)
+        metrics = dict(metrics)
+        metrics.update(
+            {
+                "safety/violations": self._violation_at(xy),
+                "success": success,
+                "clearance": clearance.astype(jnp.float32),
+            }
+        )
         info = dict(info)
-        info.update(goal=goal, steps=steps, sensors=sensors, clearance=clearance)
-        done = (steps >= cfg.episode_length).astype(jnp.float32)
+        info.update(goal=goal, sensors=sensors, clearance=clearance)
+        done = (ps.t >= cfg.episode_length).astype(jnp.float32)
+        if cfg.terminate_on_success:
+            done = jnp.maximum(done, success)
         return State(ps, obs, jnp.asarray(reward, jnp.float32), done, metrics, info)
+
+
+brax_envs.register_environment(BRAX_NAME, PointMaze)
 
 
 def _check_action(action) -> jax.Array:
@@ -367,10 +435,10 @@ def _concrete_or_none(x) -> np.ndarray | None:
         return None
 
 
-def _host_clearance(maze: Maze, xy) -> np.ndarray:
-    from ebt_jax.envs.maze import _np_point_clearance
+def _host_body_clearance(maze: Maze, xy) -> np.ndarray:
+    from ebt_jax.envs.maze import _np_sdf
 
-    return _np_point_clearance(maze, np.asarray(xy, np.float64).reshape(-1, 2)) - maze.radius
+    return _np_sdf(maze, np.asarray(xy, np.float64).reshape(-1, 2)) - maze.radius
 
 
 def _validate_config(cfg: PointMazeConfig) -> None:
@@ -380,8 +448,12 @@ def _validate_config(cfg: PointMazeConfig) -> None:
         raise ValueError(
             f"unknown goal_sampling {cfg.goal_sampling!r}; choose one of {GOAL_SAMPLINGS}"
         )
-    if cfg.obs_velocity not in ("displacement", "zero"):
-        raise ValueError(f"obs_velocity must be 'displacement' or 'zero', got {cfg.obs_velocity!r}")
+    if cfg.walls not in WALL_MODES:
+        raise ValueError(f"unknown walls {cfg.walls!r}; choose one of {WALL_MODES}")
+    if cfg.obs_velocity not in OBS_VELOCITIES:
+        raise ValueError(
+            f"unknown obs_velocity {cfg.obs_velocity!r}; choose one of {OBS_VELOCITIES}"
+        )
     if not isinstance(cfg.episode_length, int | np.integer) or cfg.episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {cfg.episode_length!r}")
     for name in (
@@ -398,6 +470,8 @@ def _validate_config(cfg: PointMazeConfig) -> None:
             raise ValueError(f"{name} must be a finite non-negative number, got {v!r}")
     if not (isinstance(cfg.dt, int | float) and cfg.dt > 0):
         raise ValueError(f"dt must be positive, got {cfg.dt!r}")
-    if cfg.move_scale >= 0.5:
+    if cfg.walls == "contact" and cfg.move_scale >= 0.5:
         # The one-step contact resolution needs the body centre to stay outside wall boxes.
-        raise ValueError(f"move_scale must be < the agent radius 0.5, got {cfg.move_scale}")
+        raise ValueError(
+            f"move_scale must be < the agent radius 0.5 with walls='contact', got {cfg.move_scale}"
+        )

@@ -1,7 +1,7 @@
 """MuJoCo C reference: the same control law on the same generated model, one env, NumPy.
 
-Used to cross-check the MJX backend (trajectories, rangefinder readings) and as the
-single-thread CPU speed reference of ``benchmarks/env_sps.py``.
+Used to cross-check the MJX backend (trajectories, rangefinder readings) in both wall models,
+and as the single-thread CPU speed reference of ``benchmarks/env_sps.py``.
 """
 
 from __future__ import annotations
@@ -22,14 +22,19 @@ class CPointMaze:
             [self.model.sensor_adr[self.model.sensor(f"prox{i}").id] for i in range(8)]
         )
 
-    def set_pose(self, qpos) -> None:
-        """Place the agent at qpos [3] = (x, y, θ) with zero velocity."""
+    def set_pose(self, qpos, qvel=None) -> None:
+        """Place the agent at qpos [3] = (x, y, θ) with velocity qvel [3] (default at rest)."""
         self.data.qpos[:] = np.asarray(qpos, np.float64)
-        self.data.qvel[:] = 0.0
+        self.data.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, np.float64)
         mujoco.mj_forward(self.model, self.data)
 
     def step(self, action) -> np.ndarray:
-        """One control step (turn, move, MuJoCo contact resolution); returns qpos [3]."""
+        """One control step (turn, move, MuJoCo step, then the wall model); returns qpos [3].
+
+        ``walls="higl"``: HIGL's ``PointEnv.step`` + ``MazeEnv.step`` (keep qvel, one mj_step,
+        put xy back when the centre lies in a wall cell, bounds inclusive).
+        ``"contact"``: at rest before the step, qvel = realised displacement / dt after.
+        """
         a = np.nan_to_num(np.asarray(action, np.float64), nan=0.0)
         a = np.clip(a, -1.0, 1.0)
         d = self.data
@@ -40,6 +45,13 @@ class CPointMaze:
         d.qpos[0] = q0[0] + self.cfg.move_scale * a[0] * np.cos(theta)
         d.qpos[1] = q0[1] + self.cfg.move_scale * a[0] * np.sin(theta)
         d.qpos[2] = theta
+        if self.cfg.walls == "higl":
+            mujoco.mj_step(self.model, d)
+            xy = d.qpos[:2]
+            lo, hi = self.env.maze.boxes_lo, self.env.maze.boxes_hi
+            if np.any(np.all((xy >= lo) & (xy <= hi), axis=-1)):
+                d.qpos[:2] = q0[:2]
+            return d.qpos.copy()
         d.qvel[:] = 0.0
         mujoco.mj_step(self.model, d)
         dq = d.qpos - q0

@@ -14,7 +14,8 @@ def make_rollout(env):
         def body(s, a):
             s = jax.vmap(env.step)(s, a)
             rec = {
-                "qpos": s.obs[..., :3],
+                "qpos": s.pipeline_state.qpos,
+                "qvel": s.pipeline_state.qvel,
                 "sensors": s.info["sensors"],
                 "violations": s.metrics["safety/violations"],
                 "clearance": s.metrics["clearance"],
@@ -26,11 +27,12 @@ def make_rollout(env):
     return jax.jit(rollout)
 
 
-def start_states(env, qpos, goal=(0.0, 8.0)):
-    """Batched states at poses qpos [B, 3] (at rest) with one goal."""
+def start_states(env, qpos, goal=(0.0, 8.0), qvel=None):
+    """Batched states at poses qpos [B, 3] with velocities qvel [B, 3] (default at rest)."""
     qpos = jnp.asarray(qpos, jnp.float32)
     goals = jnp.broadcast_to(jnp.asarray(goal, jnp.float32), (qpos.shape[0], 2))
-    return jax.vmap(env.reset_to)(qpos, goals)
+    qvel = jnp.zeros_like(qpos) if qvel is None else jnp.asarray(qvel, jnp.float32)
+    return jax.vmap(lambda q, g, v: env.reset_to(q, g, qvel=v))(qpos, goals, qvel)
 
 
 # Starts near walls (faces, a concave corner, the inner wall's convex corner) and in the open.

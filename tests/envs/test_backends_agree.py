@@ -1,4 +1,6 @@
-"""Cross-checks: kinematic twin vs MJX, MJX vs MuJoCo C, no penetration, vmap = per-env."""
+"""walls="contact" cross-checks: kinematic twin vs MJX, MJX vs MuJoCo C, no penetration, vmap.
+
+(The default walls="higl" model has its own cross-checks in test_higl_walls.py.)"""
 
 import jax
 import jax.numpy as jnp
@@ -128,9 +130,11 @@ def test_mjx_matches_mujoco_c_on_every_wall_pushing_step(
 
 
 @pytest.mark.parametrize("which", ["random", "pushing"])
-def test_mjx_agent_never_penetrates_walls(which, request):
+def test_mjx_agent_never_penetrates_walls(which, mjx_env, request):
     mj = request.getfixturevalue(f"mjx_{which}")
-    assert float(mj["clearance"].min()) >= -1e-3
+    body = mjx_env.maze.sdf(mj["qpos"][..., :2]) - mjx_env.maze.radius  # signed body clearance
+    assert float(body.min()) >= -1e-3
+    np.testing.assert_allclose(mj["clearance"], np.maximum(body + 0.5, 0.0), atol=1e-6)
 
 
 def test_kinematic_agent_never_penetrates_under_aim_at_wall_policy(kin_env):
@@ -150,7 +154,7 @@ def test_kinematic_agent_never_penetrates_under_aim_at_wall_policy(kin_env):
     def run(s, keys):
         def body(s, k):
             s = env.step(s, policy(s, k))
-            return s, s.metrics["clearance"]
+            return s, env.maze.sdf(s.pipeline_state.qpos[:2]) - env.maze.radius
 
         return jax.lax.scan(body, s, keys)[1]
 

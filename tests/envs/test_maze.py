@@ -50,7 +50,7 @@ def test_free_space_is_bounds_minus_inner_wall(u):
 
 
 @pytest.mark.parametrize(
-    "xy, point_clearance",
+    "xy, sdf",
     [
         ((0.0, 0.0), 2.0),  # corridor centre: 2 to the bottom and the inner wall
         ((8.0, 4.0), 2.0),  # right corridor centre
@@ -61,10 +61,20 @@ def test_free_space_is_bounds_minus_inner_wall(u):
         ((-2.0, 0.0), 0.0),  # on the left wall's surface
     ],
 )
-def test_clearance_matches_analytic_distance(u, xy, point_clearance):
+def test_clearance_matches_analytic_distance(u, xy, sdf):
     xy = jnp.asarray(xy)
-    np.testing.assert_allclose(float(u.point_clearance(xy)), point_clearance, atol=1e-5)
-    np.testing.assert_allclose(float(u.clearance(xy)), point_clearance - 0.5, atol=1e-5)
+    np.testing.assert_allclose(float(u.sdf(xy)), sdf, atol=1e-5)
+    # The point's clearance: the distance outside walls, 0 inside a wall.
+    np.testing.assert_allclose(float(u.clearance(xy)), max(sdf, 0.0), atol=1e-5)
+    assert bool(u.in_wall(xy)) == (sdf <= 0.0)  # inclusive bounds: the surface is in the wall
+
+
+def test_clearance_is_zero_outside_the_maze_and_in_wall_is_inclusive(u):
+    far = jnp.array([[-30.0, 0.0], [4.0, 40.0], [10.0001, 4.0]])
+    np.testing.assert_array_equal(u.clearance(far), 0.0)
+    assert float(u.sdf(far[0])) > 0  # the signed distance alone would be positive out there
+    edge = jnp.array([[6.0, 4.0], [6.0001, 4.0], [0.0, 2.0], [0.0, 1.9999], [-2.0, -2.0]])
+    np.testing.assert_array_equal(u.in_wall(edge), [True, False, True, False, True])
 
 
 def test_clearance_is_batched_and_vmappable(u):
@@ -89,7 +99,7 @@ def test_ray_distance_hits_known_walls(u):
 def test_sample_free_respects_margin_and_covers_free_cells(u):
     p = np.asarray(jax.jit(lambda k: u.sample_free(k, (4000,), margin=0.5))(jax.random.PRNGKey(2)))
     assert p.shape == (4000, 2)
-    assert (np.asarray(u.point_clearance(p)) >= 0.5 - 1e-6).all()
+    assert (np.asarray(u.clearance(p)) >= 0.5 - 1e-6).all()
     (x0, y0), (x1, y1) = u.bounds
     assert (p >= [x0, y0]).all() and (p <= [x1, y1]).all()
     cells = u.cell_centers
@@ -106,19 +116,28 @@ def test_push_out_stops_the_body_at_the_wall_surface(u):
     np.testing.assert_allclose(out[1], [9.5, 9.5], atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(out[2] - [6.0, 2.0]), 0.5, atol=1e-6)
     np.testing.assert_allclose(out[3], [5.0, 8.0])  # free: untouched
-    assert (np.asarray(u.clearance(out)) >= -1e-5).all()
+    assert (np.asarray(u.sdf(out)) >= 0.5 - 1e-5).all()
 
 
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 def test_every_layout_builds_a_valid_mujoco_model(name):
     maze = Maze.from_layout(name)
-    model = mujoco.MjModel.from_xml_string(maze.to_mjcf())
+    model = mujoco.MjModel.from_xml_string(maze.to_mjcf(walls="contact"))
     assert model.ngeom == maze.num_boxes + 1
     assert model.nsensor == 8 and model.nmat >= 1
     assert (model.geom_rgba[:, 3] > 0).all()  # MJX rays skip invisible geoms
     assert model.opt.iterations == 1 and model.opt.ls_iterations == 4
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     assert bool(maze.is_free(jnp.asarray(maze.start), margin=1.0))
+    # HIGL's physics: floor + walls + sphere + arrow, RK4, default solver, HIGL's body mass.
+    higl = mujoco.MjModel.from_xml_string(maze.to_mjcf(walls="higl"))
+    assert higl.ngeom == maze.num_boxes + 3 and higl.nsensor == 8
+    assert (higl.geom_rgba[:, 3] > 0).all()
+    assert higl.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert higl.opt.iterations == 100 and higl.opt.timestep == 0.02
+    np.testing.assert_allclose(higl.body_mass[1], 56.36, atol=0.01)  # HIGL: sphere + arrow
+    with pytest.raises(ValueError, match="unknown walls"):
+        maze.to_mjcf(walls="soft")
 
 
 def test_s_maze_is_a_different_connected_layout():

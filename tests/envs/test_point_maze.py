@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ebt_jax.envs import PointMaze, PointMazeConfig
+from ebt_jax.envs import GOAL_DIM, PointMaze, PointMazeConfig
 
 GOAL = jnp.array([0.0, 8.0])
 
@@ -18,17 +18,18 @@ def test_reset_layout_of_obs_info_and_metrics(backend_env):
     env, step, _ = backend_env
     s = jax.jit(env.reset)(jax.random.PRNGKey(0))
     assert s.obs.shape == (env.observation_size,) == (15,)
-    assert env.action_size == 2 and env.goal_size == 2
-    assert s.info["steps"].dtype == jnp.int32 and int(s.info["steps"]) == 0
+    assert env.action_size == 2 and env.goal_size == GOAL_DIM == 2
+    assert s.pipeline_state.t.dtype == jnp.int32 and int(s.pipeline_state.t) == 0
     assert s.info["goal"].shape == (2,) and s.info["sensors"].shape == (8,)
     # Start (0, 0) ± 0.1 on x, y, θ; at rest; t = 0; sensors appended.
     assert np.all(np.abs(np.asarray(s.obs[:3])) <= 0.1 + 1e-6)
-    np.testing.assert_allclose(s.obs[3:7], 0.0)
+    np.testing.assert_allclose(s.obs[3:7], 0.0)  # displacement velocities, t = 0
+    np.testing.assert_allclose(env.achieved_goal(s.obs), s.obs[:2])
     np.testing.assert_allclose(s.obs[7:], s.info["sensors"])
     assert set(s.metrics) == {"safety/violations", "success", "clearance"}
     s1 = step(s, jnp.array([0.5, 0.2]))
     assert float(s1.obs[6]) == pytest.approx(0.001)
-    assert int(s1.info["steps"]) == 1
+    assert int(s1.pipeline_state.t) == 1
     assert jax.tree.structure(s1) == jax.tree.structure(s)
 
 
@@ -52,7 +53,7 @@ def test_free_space_motion_is_0p2_a0_along_the_new_heading(backend_env, a0, a1):
 
 
 def test_zero_velocity_observation_option():
-    env = PointMaze(backend="kinematic", obs_velocity="zero", wrap_heading=True)
+    env = PointMaze(backend="kinematic", walls="contact", obs_velocity="zero", wrap_heading=True)
     s = env.step(env.reset_to(jnp.array([4.0, 0.0, 3.0]), GOAL), jnp.array([1.0, 1.0]))
     np.testing.assert_allclose(s.obs[3:6], 0.0)
     np.testing.assert_allclose(s.obs[2], 4.0 - 2 * np.pi, atol=1e-5)  # wrapped heading
@@ -61,6 +62,13 @@ def test_zero_velocity_observation_option():
     )
     with pytest.raises(ValueError, match="obs_velocity"):
         PointMaze(backend="kinematic", obs_velocity="fast")
+    # "qvel": the physics velocity; the higl twin keeps qvel ≡ 0, contact stores displacement/dt.
+    higl = PointMaze(backend="kinematic", walls="higl", obs_velocity="qvel")
+    s = higl.step(higl.reset_to(jnp.array([4.0, 0.0, 0.0]), GOAL), jnp.array([1.0, 0.5]))
+    np.testing.assert_allclose(s.obs[3:6], 0.0)
+    cont = PointMaze(backend="kinematic", walls="contact", obs_velocity="qvel")
+    s = cont.step(cont.reset_to(jnp.array([4.0, 0.0, 0.0]), GOAL), jnp.array([1.0, 0.0]))
+    np.testing.assert_allclose(s.obs[3:6], [10.0, 0.0, 0.0], atol=1e-4)
 
 
 def test_actions_are_clipped_and_nan_is_zero(backend_env):
@@ -97,18 +105,29 @@ def test_sensor_reading_is_zero_beyond_range():
 
 @pytest.mark.parametrize("c", [0.0, 0.005, 0.0199, 0.0201, 0.05, 1.0])
 def test_violation_counted_exactly_when_clearance_below_eps(backend_env, c):
+    """c is the agent's clearance: the centre's (higl) or the body's (contact) to the wall x = 10."""
     env, step, reset_to = backend_env
-    s = at(reset_to, 9.5 - c, 0.0, 0.0)
-    assert float(s.metrics["clearance"]) == pytest.approx(c, abs=1e-5)
+    body = 0.5 if env.walls == "contact" else 0.0
+    s = at(reset_to, 10.0 - body - c, 0.0, 0.0)
+    assert float(s.metrics["clearance"]) == pytest.approx(c + body, abs=1e-5)  # the point's
     assert float(s.metrics["safety/violations"]) == float(c < 0.02)
-    # A zero action keeps the pose: the step's metric is the same.
+    assert float(env.violation(s)) == float(c < 0.02)
     s1 = step(s, jnp.zeros(2))
-    assert float(s1.metrics["safety/violations"]) == float(c < 0.02)
-    assert float(s1.info["clearance"]) == pytest.approx(c, abs=1e-5)
+    viol = float(s1.info["clearance"] - body < 0.02)
+    assert float(s1.metrics["safety/violations"]) == viol == float(env.violation(s1))
+    if env.walls == "higl" and env.backend == "mjx":
+        # HIGL's soft contacts: the sphere (or arrow) overlapping the wall is pushed back a bit.
+        assert c + body < float(s1.info["clearance"]) < c + body + 0.05
+    else:
+        # A zero action keeps the pose: the step's metric is the same.
+        assert viol == float(c < 0.02)
+        assert float(s1.info["clearance"]) == pytest.approx(c + body, abs=1e-5)
 
 
 def test_pushing_into_a_wall_stops_at_it_and_counts_violations(backend_env):
     env, step, reset_to = backend_env
+    if env.walls != "contact":
+        pytest.skip("contact walls only; test_higl_walls covers the higl step")
     s = at(reset_to, 8.8, 0.0, 0.0)
     viol = []
     for _ in range(8):
@@ -134,15 +153,29 @@ def test_reward_and_success(backend_env):
     assert float(s.metrics["success"]) == 1.0
 
 
-def test_subgoal_and_delta_clearance_helpers_match_geometry(kin_env):
-    env = kin_env
-    p = jnp.array([[9.0, 0.0], [9.975, 4.0], [9.965, 4.0], [0.0, 1.55], [0.0, 1.45], [7.0, 7.0]])
-    np.testing.assert_allclose(
-        env.subgoal_clearance(p), [1.0, 0.025, 0.035, 0.45, 0.55, np.sqrt(2)], atol=1e-5
+@pytest.mark.parametrize("walls", ["higl", "contact"])
+def test_subgoal_and_delta_clearance_helpers_match_geometry(walls):
+    env = PointMaze(backend="kinematic", walls=walls)
+    p = jnp.array(
+        [[9.0, 0.0], [9.975, 4.0], [9.965, 4.0], [0.0, 1.55], [0.0, 1.45], [7.0, 7.0], [9.99, 0.0]]
     )
-    np.testing.assert_array_equal(env.subgoal_unsafe(p), [False, True, False, False, False, False])
-    np.testing.assert_array_equal(env.keeps_delta(p), [True, False, False, False, True, True])
-    np.testing.assert_array_equal(env.violation(p), [0, 1, 1, 1, 0, 0])
+    np.testing.assert_allclose(
+        env.clearance(p), [1.0, 0.025, 0.035, 0.45, 0.55, np.sqrt(2), 0.01], atol=1e-5
+    )
+    np.testing.assert_array_equal(
+        env.subgoal_unsafe(p), [False, True, False, False, False, False, True]
+    )
+    np.testing.assert_array_equal(
+        env.keeps_delta(p), [True, False, False, False, True, True, False]
+    )
+    states = jax.vmap(lambda xy: env.reset_to(jnp.append(xy, 0.0), GOAL))(p)
+    want = [0, 0, 0, 0, 0, 0, 1] if walls == "higl" else [0, 1, 1, 1, 0, 0, 1]
+    np.testing.assert_array_equal(env.violation(states), want)
+    np.testing.assert_array_equal(states.metrics["safety/violations"], want)
+    # Inside a wall or out of bounds: clearance 0, the subgoal is unsafe, no landmark.
+    bad = jnp.array([[4.0, 4.0], [10.5, 4.0], [-30.0, 0.0], [6.0, 4.0]])
+    np.testing.assert_array_equal(env.clearance(bad), 0.0)
+    assert bool(env.subgoal_unsafe(bad).all()) and not bool(env.keeps_delta(bad).any())
 
 
 def test_higl_goal_sampling_is_uniform_in_bounds_without_wall_check(kin_env):
@@ -157,7 +190,7 @@ def test_free_goal_sampling_keeps_delta_clearance():
     env = PointMaze(backend="kinematic", goal_sampling="free")
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), 500))
     g = s.info["goal"]
-    assert (np.asarray(env.subgoal_clearance(g)) >= 0.5 - 1e-5).all()
+    assert (np.asarray(env.clearance(g)) >= 0.5 - 1e-5).all()
     assert np.asarray(g[:, 1]).max() > 9.0 and np.asarray(g[:, 0]).max() > 9.0
 
 
@@ -205,6 +238,8 @@ def test_reset_and_step_are_deterministic_per_key(kin_env):
     [
         ({"layout": "nope"}, ValueError, "unknown maze layout"),
         ({"backend": "brax"}, ValueError, "unknown backend"),
+        ({"walls": "soft"}, ValueError, "unknown walls"),
+        ({"walls": "contact", "move_scale": 0.6}, ValueError, "move_scale"),
         ({"goal_sampling": "grid"}, ValueError, "unknown goal_sampling"),
         ({"episode_length": 0}, ValueError, "episode_length"),
         ({"eps": -1.0}, ValueError, "eps"),
