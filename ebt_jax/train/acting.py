@@ -1,18 +1,39 @@
-"""The two unrolls every agent is driven by, written once against the agent interface (SPEC §E).
+"""The two unrolls every agent is driven by, written once against the agent interface (SPEC §E),
+on brax's own wrappers (the env is a ``brax.envs.Env``, SPEC §B).
 
 - :func:`training_unroll`: one lockstep training episode of ``N`` environments with the agent's
   exploration actions -> :class:`~ebt_jax.agents.types.Episode` (time-major records).
 - :func:`evaluation_unroll`: ``E`` deterministic episodes on one goal, ending on success
-  (HIGL ``evaluate_policy``) -> per-episode records and trajectories.
+  (HIGL ``evaluate_policy``; brax's ``EvalWrapper`` counts while an episode is active).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
+from brax.envs.base import Wrapper
+from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 
 from ebt_jax.agents.types import Agent, AgentState, Episode
-from ebt_jax.envs import EvalWrapper, PointMaze, VmapWrapper
+from ebt_jax.envs import PointMaze
+
+
+class GoalWrapper(Wrapper):
+    """Episodes towards one given goal ``[2]`` (brax's wrappers reset with a key only)."""
+
+    def __init__(self, env: PointMaze, goal: jax.Array):
+        super().__init__(env)
+        self.goal = goal
+
+    def reset(self, rng: jax.Array):
+        return self.env.reset(rng, self.goal)
+
+
+def evaluation_env(env: PointMaze) -> PointMaze:
+    """The env of evaluation episodes: ``env``'s config, episodes end on success."""
+    return PointMaze.from_config(dataclasses.replace(env.config, terminate_on_success=True))
 
 
 def training_unroll(
@@ -36,7 +57,7 @@ def training_unroll(
             action=action,
             reward=nxt.reward,
             next_obs=nxt.obs,
-            violation=nxt.metrics["safety/violations"],
+            violation=env.violation(nxt),
             goal=goal,
             extras=extras,
         )
@@ -55,38 +76,39 @@ def evaluation_unroll(
     goal: jax.Array,
     num_episodes: int,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-    """``E = num_episodes`` deterministic episodes towards ``goal [2]``; an episode ends on success.
+    """``E = num_episodes`` deterministic episodes towards ``goal [2]`` in ``env`` (an
+    :func:`evaluation_env`: episodes end on success).
 
     Returns ``(episodes, traj)``: per episode ``success [E]`` (0/1), ``violations [E]`` (steps
     that were safety violations, up to the episode's end), ``steps [E]`` (steps to the goal, or
     the episode length); trajectories ``xy [E, T+1, 2]``, ``active [E, T]`` (1 until the
     episode ended) and the agent's per-step ``info`` (e.g. ``subgoal [E, T, 2]``).
     """
+    if not env.config.terminate_on_success:
+        raise ValueError("evaluation episodes end on success: use evaluation_env(env)")
     T = env.episode_length
-    venv = VmapWrapper(EvalWrapper(env))
-    goals = jnp.broadcast_to(jnp.asarray(goal, jnp.float32), (num_episodes, 2))
-    env_state = venv.reset(jax.random.split(key, num_episodes), goals)
+    goal = jnp.asarray(goal, jnp.float32)
+    venv = EvalWrapper(EpisodeWrapper(VmapWrapper(GoalWrapper(env, goal)), T, action_repeat=1))
+    env_state = venv.reset(jax.random.split(key, num_episodes))
     actor = agent.init_actor(state, env_state.obs)
 
     def step(carry, t):
         env_state, actor = carry
         obs = env_state.obs
         action, actor, info = agent.execution_action(state, actor, obs, env_state.info["goal"], t)
+        active = env_state.info["eval_metrics"].active_episodes
         nxt = venv.step(env_state, action)
-        rec = dict(
-            xy=nxt.obs[:, :2],
-            active=1.0 - env_state.done,
-            violation=nxt.metrics["safety/violations"],
-            **info,
-        )
+        rec = dict(xy=env.achieved_goal(nxt.obs), active=active, **info)
         return (nxt, actor), rec
 
     (final, _), rec = jax.lax.scan(step, (env_state, actor), jnp.arange(T))
+    counts = final.info["eval_metrics"]
     episodes = dict(
-        success=final.metrics["success"],
-        violations=rec.pop("violation").sum(0),
-        steps=final.info["steps"].astype(jnp.float32),
+        success=counts.episode_metrics["success"],
+        violations=counts.episode_metrics["safety/violations"],
+        steps=counts.episode_steps.astype(jnp.float32),
     )
     traj = {n: jnp.swapaxes(v, 0, 1) for n, v in rec.items()}
-    traj["xy"] = jnp.concatenate([env_state.obs[:, None, :2], traj["xy"]], 1)
+    start = env.achieved_goal(env_state.obs)[:, None]
+    traj["xy"] = jnp.concatenate([start, traj["xy"]], 1)  # [E, T+1, GOAL_DIM]
     return episodes, traj

@@ -74,6 +74,8 @@ class TrainConfig:
             raise ValueError("num_seeds and num_envs must be >= 1")
         if T % a.k:
             raise ValueError(f"episode_length ({T}) must be a multiple of k ({a.k})")
+        if self.env.terminate_on_success:
+            raise ValueError("training episodes never end early: env.terminate_on_success=False")
         if self.env.sensors != a.safe:
             raise ValueError(
                 f"agent {a.name!r} (safe={a.safe}) needs env.sensors={a.safe}: the safe agents "

@@ -26,7 +26,7 @@ from flax import struct
 from ebt_jax.agents import make_agent
 from ebt_jax.agents.types import AgentState
 from ebt_jax.envs import PointMaze
-from ebt_jax.train.acting import evaluation_unroll, training_unroll
+from ebt_jax.train.acting import evaluation_env, evaluation_unroll, training_unroll
 from ebt_jax.train.config import TrainConfig
 
 
@@ -71,6 +71,7 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
     env = env if env is not None else make_env(cfg)
     env.check_goals(np.asarray([cfg.env.eval_goal], np.float32))
     agent = make_agent(cfg, env)
+    eval_env = evaluation_env(env)
     eval_goal = jnp.asarray(cfg.env.eval_goal, jnp.float32)
 
     def init(key: jax.Array) -> TrainState:
@@ -79,7 +80,7 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
 
     def evaluate(agent_state, key, goal=eval_goal, num_episodes: int = cfg.eval_episodes):
         with jax.named_scope("evaluation"):
-            return evaluation_unroll(agent, env, agent_state, key, goal, num_episodes)
+            return evaluation_unroll(agent, eval_env, agent_state, key, goal, num_episodes)
 
     def episode(ts: TrainState, index: jax.Array):
         key, k_roll, k_learn = jax.random.split(ts.key, 3)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 
-from ebt_jax.agents.higl.types import HIGLActor, HIGLState, achieved_goal
+from ebt_jax.agents.higl.types import HIGLActor, HIGLState
 from ebt_jax.hrl import landmarks, losses, planner
 from ebt_jax.rl import replay, td3
 
@@ -58,7 +58,7 @@ def coverage_landmarks(
     cfg = agent.config
     k_pool, k_fps = jax.random.split(key)
     pool = replay.sample(state.low_buf, k_pool, cfg.initial_sample)
-    xy = achieved_goal(pool.obs)
+    xy = agent.env.achieved_goal(pool.obs)
     valid = agent.env.clearance(xy) >= cfg.landmark_clearance
     idx = landmarks.farthest_point_sampling(
         xy, cfg.n_landmark_coverage, key=k_fps, valid_mask=valid
@@ -92,7 +92,7 @@ def plan(agent: HIGLAgent, state: HIGLState, lm_obs, lm_xy, cur_obs, goals) -> j
     selected, _ = planner.plan(
         value_fn,
         lm_xy,
-        achieved_goal(cur_obs),
+        agent.env.achieved_goal(cur_obs),
         goals,
         agent.configs.planner,
         landmark_obs=lm_obs,
@@ -103,14 +103,14 @@ def plan(agent: HIGLAgent, state: HIGLState, lm_obs, lm_xy, cur_obs, goals) -> j
 
 def init_actor(agent: HIGLAgent, obs: jax.Array) -> HIGLActor:
     """Acting carry at an episode start (the first step always draws a subgoal)."""
-    ag = achieved_goal(obs)
+    ag = agent.env.achieved_goal(obs)
     return HIGLActor(subgoal=jnp.zeros_like(ag), origin=ag)
 
 
 def _subgoal_in_force(agent, actor: HIGLActor, obs, t, new_subgoal) -> jax.Array:
     """Every k steps a new subgoal (``new_subgoal()``), else the carried one transitioned to the
     current achieved goal (``sg' = ag + sg - ag'``). ``t`` is unbatched, so this is a real branch."""
-    carried = losses.subgoal_transition(actor.origin, actor.subgoal, achieved_goal(obs))
+    carried = losses.subgoal_transition(actor.origin, actor.subgoal, agent.env.achieved_goal(obs))
     return jax.lax.cond(t % agent.config.k == 0, lambda: new_subgoal(), lambda: carried)
 
 
@@ -137,7 +137,7 @@ def train_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, goal
 
     sg = _subgoal_in_force(agent, actor, obs, t, draw)
     act = td3.explore(agent.configs.low, state.low.actor_params, obs, sg, k_act, cfg.low_noise)
-    return act, HIGLActor(subgoal=sg, origin=achieved_goal(obs)), sg
+    return act, HIGLActor(subgoal=sg, origin=agent.env.achieved_goal(obs)), sg
 
 
 def execution_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, goal, t):
@@ -145,5 +145,5 @@ def execution_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, 
     no noise. Returns ``(action [E, 2], actor, {"subgoal": absolute subgoal [E, 2]})``."""
     sg = _subgoal_in_force(agent, actor, obs, t, lambda: subgoal(agent, state, obs, goal))
     act = low_action(agent, state, obs, sg)
-    ag = achieved_goal(obs)
+    ag = agent.env.achieved_goal(obs)
     return act, HIGLActor(subgoal=sg, origin=ag), {"subgoal": ag + sg}

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from ebt_jax.agents.higl import acting
-from ebt_jax.agents.higl.types import HIGLState, achieved_goal
+from ebt_jax.agents.higl.types import HIGLState
 from ebt_jax.agents.types import Episode
 from ebt_jax.hrl import adjacency, losses, novelty, relabel
 from ebt_jax.rl import replay, td3
@@ -37,7 +37,11 @@ def store_episode(agent: HIGLAgent, state: HIGLState, ep: Episode):
     cfg = agent.config
     T, N = ep.reward.shape
     k, n_seg = cfg.k, T // cfg.k
-    ag, next_ag, sg = achieved_goal(ep.obs), achieved_goal(ep.next_obs), ep.extras
+    ag, next_ag, sg = (
+        agent.env.achieved_goal(ep.obs),
+        agent.env.achieved_goal(ep.next_obs),
+        ep.extras,
+    )
     r_low = losses.low_level_reward(ag, sg, next_ag, ep.violation, C_low=cfg.C_low, safe=cfg.safe)
     last_step = jnp.broadcast_to((jnp.arange(T) == T - 1)[:, None], (T, N)).astype(jnp.float32)
     low = td3.Transition(
@@ -150,7 +154,11 @@ def update_novel_store(agent: HIGLAgent, state: HIGLState, ep_obs):
     """Score an episode's states ``[M, O]`` by RND novelty and merge them into the top-N store."""
     scores = novelty.rnd_novelty(agent.configs.rnd, state.rnd, ep_obs)
     novel = novelty.novel_store_update(
-        state.novel, achieved_goal(ep_obs), scores, close_thr=agent.config.close_thr, new_obs=ep_obs
+        state.novel,
+        agent.env.achieved_goal(ep_obs),
+        scores,
+        close_thr=agent.config.close_thr,
+        new_obs=ep_obs,
     )
     return state.replace(novel=novel)
 
@@ -187,7 +195,9 @@ def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
             jax.random.split(k_high, n.high),
         )
     with jax.named_scope("adjacency"):
-        ag_traj = jnp.concatenate([achieved_goal(ep.obs[:1]), achieved_goal(ep.next_obs)])
+        ag_traj = jnp.concatenate(
+            [agent.env.achieved_goal(ep.obs[:1]), agent.env.achieved_goal(ep.next_obs)]
+        )
         adj = adjacency.adjacency_add_trajectories(state.adj, jnp.swapaxes(ag_traj, 0, 1))
         retrain = (global_step // cfg.adj_every_steps) > (
             (global_step - n.steps_per_episode) // cfg.adj_every_steps

@@ -9,17 +9,9 @@ import jax
 from flax import struct
 
 from ebt_jax.agents.config import AgentConfig
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GOAL_DIM, PointMaze
 from ebt_jax.hrl import adjacency, novelty, planner
 from ebt_jax.rl import replay, td3
-
-# Size of goals, subgoals and achieved goals (the agent's xy).
-GOAL_DIM = 2
-
-
-def achieved_goal(obs: jax.Array) -> jax.Array:
-    """The achieved goal (x, y) of observations ``[..., O] -> [..., GOAL_DIM]``."""
-    return obs[..., :GOAL_DIM]
 
 
 @struct.dataclass
