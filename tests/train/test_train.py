@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -292,8 +293,9 @@ def test_compiled_chunk_names_every_part(tiny_trainer):
     program = make_train(tiny_trainer.cfg, tiny_trainer.env)
     ts = jax.eval_shape(program.init, jax.random.PRNGKey(0))
     text = jax.jit(program.run_chunk).lower(ts, jnp.int32(0)).as_text(debug_info=True)
+    # op locations name their scope path: loc("low_update/scan"), loc(".../planner/dot_general")
     for part in PARTS:
-        assert f"/{part}/" in text, f"named scope {part!r} missing from the compiled chunk"
+        assert re.search(r'loc\("(?:[^"]*/)?' + part + "/", text), f"named scope {part!r} missing"
 
 
 def test_cli_help_lists_every_subcommand():
