@@ -51,6 +51,11 @@ SENSOR_ANGLES = tuple((2 * k + 1) * math.pi / 8 for k in range(8))
 # Wall models (SPEC §B): "higl" = HIGL's PointMaze-v1 step (teleport, centre-in-wall revert);
 # "contact" = frictionless push-out, the body slides along walls.
 WALL_MODES = ("higl", "contact")
+# HIGL's floor is at z = 0, touching the sphere at distance exactly 0, where whether MuJoCo
+# counts the contact (and its friction, the only damping) hangs on the rounding of the heading's
+# rotation, differently in float32 (MJX) and float64 (C). Raised this much, the contact is
+# always on in both; its position term (stiffness × 1e-4) is negligible next to the friction.
+FLOOR_Z = 1e-4
 # Height of the agent's centre (and of its rays) in each wall model's MJCF.
 RAY_Z = {"higl": 0.5, "contact": 0.0}
 
@@ -436,7 +441,7 @@ class Maze:
                 "  </default>",
             ]
             floor = [
-                '    <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" '
+                f'    <geom name="floor" type="plane" pos="0 0 {FLOOR_Z:g}" size="40 40 40" '
                 'material="floor" conaffinity="1" condim="3"/>'
             ]
             agent = [
