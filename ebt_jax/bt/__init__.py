@@ -6,6 +6,9 @@ Write a tree with the node classes, `compile` it to arrays, `init` its state, `t
     state = bt.init(program)
     status, state, bb, trace = bt.tick(program, state, bb)
 
+For B episodes in lockstep, `bt.tick_batch(program, states, bbs)` gives the results of
+`jax.vmap(bt.tick)` but computes a leaf only on ticks where some element ticks it.
+
 Two specialisations of one tick: close over the program (`jax.jit(lambda s, b:
 bt.tick(program, s, b))`) for code specialised to the structure (fast), or pass it as an
 argument / vmap over `bt.stack([...])` so that one compilation serves every structure of the
@@ -48,7 +51,7 @@ from ebt_jax.bt.nodes import (
     SuccessOnOne,
     Timeout,
 )
-from ebt_jax.bt.runtime import Trace, TreeState, init, tick
+from ebt_jax.bt.runtime import Trace, TreeState, init, tick, tick_batch
 
 __all__ = [
     "Action",
@@ -86,6 +89,7 @@ __all__ = [
     "init",
     "stack",
     "tick",
+    "tick_batch",
     "ascii_tree",
     "dot_tree",
     "to_btcpp_xml",

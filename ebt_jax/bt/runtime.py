@@ -205,6 +205,27 @@ class _Static:
         return [False] * size
 
 
+class _StaticBatch(_Static):
+    """Concrete program ticked for B trees in lockstep (tick_batch): entries are [B] arrays."""
+
+    def __init__(self, program: Program, batch: int):
+        super().__init__(program)
+        self.batch = batch
+
+    @staticmethod
+    def split(x: jax.Array) -> list[jax.Array]:
+        return [x[:, i] for i in range(x.shape[1])]
+
+    def join(
+        self, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
+    ) -> jax.Array:
+        changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
+        if not changed:
+            return base.astype(dtype)
+        rows = [jnp.broadcast_to(jnp.asarray(x, dtype), (self.batch,)) for x in xs]
+        return jnp.stack(rows, axis=1)
+
+
 def _pack_unpack(xs: list[Any], bits: int, dtype: Any) -> jax.Array:
     """Stack scalars of `bits` bits each through packed uint32 words.
 
@@ -285,9 +306,14 @@ class _Ctx:
 class _Ticker:
     """The step logic, written once for both stores (see module docstring)."""
 
-    def __init__(self, program: Program, store: _Static | _Traced):
+    def __init__(
+        self, program: Program, store: _Static | _Traced, batch: int | None = None, root=True
+    ):
         self.leaves = program.leaves.leaves
         self.m = store
+        # tick_batch: number of trees ticked in lockstep, and which of them are ticked at all.
+        self.batch = batch
+        self.root_mask = root
 
     # -- control flow -------------------------------------------------------------------------
 
@@ -297,7 +323,7 @@ class _Ticker:
         p = m.get(m.parent, i)
         pk = m.get(m.parent_kind, i)
         if isinstance(p, int) and p < 0:
-            return True
+            return self.root_mask
         ps = jnp.maximum(p, 0) if not isinstance(p, int) else p
         base = _and(m.get(x.active, ps), _not(m.get(x.resolved, ps)))
         pparam = m.get(m.param, ps)
@@ -386,12 +412,15 @@ class _Ticker:
         is_leaf = _or(is_cond, is_act)
         if is_leaf is False:
             return x
-        s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
         ticked = _and(act, is_leaf)
-        # Fields a leaf returns untouched need no select (and a Condition returns none).
-        bb = jax.tree.map(
-            lambda new, old: old if new is old else _where(ticked, new, old), bb, x.blackboard
-        )
+        if self.batch is not None:
+            s, bb = self.eval_leaf_batch(x.blackboard, m.get(m.leaf, i), ticked)
+        else:
+            s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
+            # Fields a leaf returns untouched need no select (and a Condition returns none).
+            bb = jax.tree.map(
+                lambda new, old: old if new is old else _where(ticked, new, old), bb, x.blackboard
+            )
         x = x.replace(
             blackboard=bb,
             status=m.put(x.status, i, s, ticked),
@@ -401,26 +430,73 @@ class _Ticker:
 
     def eval_leaf(self, bb: Any, leaf: Any, is_leaf: Any) -> tuple[Any, Any]:
         """(status int8, blackboard) of leaf-table entry `leaf`."""
-
-        def run(j: int):
-            node = self.leaves[j]
-
-            def fn(b):
-                if isinstance(node, Condition):
-                    out = jnp.asarray(node.fn(b))
-                    return jnp.where(out, jnp.int8(_SUC), jnp.int8(_FAIL)), b
-                st, nb = node.fn(b)
-                st = jnp.asarray(st).astype(jnp.int8)
-                ok = (st == _RUN) | (st == _SUC) | (st == _FAIL)
-                return jnp.where(ok, st, jnp.int8(_FAIL)), nb
-
-            return fn
-
+        run = self.leaf_fn
         if isinstance(leaf, int):
             return run(leaf)(bb)
         branches = [lambda b: (jnp.int8(_FAIL), b)] + [run(j) for j in range(len(self.leaves))]
         index = jnp.where(is_leaf, leaf + 1, 0)
         return lax.switch(index, branches, bb)
+
+    def leaf_fn(self, j: int):
+        """Leaf-table entry j as `bb -> (status int8 [], bb)` (a Condition writes nothing)."""
+        node = self.leaves[j]
+
+        def fn(b):
+            if isinstance(node, Condition):
+                out = jnp.asarray(node.fn(b))
+                return jnp.where(out, jnp.int8(_SUC), jnp.int8(_FAIL)), b
+            st, nb = node.fn(b)
+            st = jnp.asarray(st).astype(jnp.int8)
+            ok = (st == _RUN) | (st == _SUC) | (st == _FAIL)
+            return jnp.where(ok, st, jnp.int8(_FAIL)), nb
+
+        return fn
+
+    def eval_leaf_batch(self, bb: Any, leaf: int, ticked: Any) -> tuple[Any, Any]:
+        """Leaf `leaf` over the whole batch, only when some element ticks it (tick_batch).
+
+        `ticked` bool [B] (or a static bool). One `lax.cond` on `any(ticked)`: under plain vmap a
+        cond becomes a select and runs its branch for every element, here the branch is skipped
+        when no element ticks the leaf. Inside, the leaf is vmapped and its writes are selected
+        per element; only the blackboard fields the leaf writes pass through the cond.
+        Returns (status int8 [B], blackboard).
+        """
+        fn = self.leaf_fn(leaf)
+        fail = jnp.full((self.batch,), _FAIL, jnp.int8)
+        if ticked is False:
+            return fail, bb
+        flat_bb, treedef = jax.tree.flatten(bb)
+        written: list[bool] = []
+
+        def probe(b):
+            s, nb = fn(b)
+            written[:] = [
+                n is not o for n, o in zip(jax.tree.leaves(nb), jax.tree.leaves(b), strict=True)
+            ]
+            return s, nb
+
+        jax.eval_shape(jax.vmap(probe), bb)  # which fields the leaf writes (trace only)
+        mask = jnp.broadcast_to(jnp.asarray(ticked), (self.batch,))
+
+        def run(b):
+            s, nb = jax.vmap(fn)(b)
+            outs = []
+            for new, old, w in zip(jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True):
+                if w:
+                    m = jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(new) - 1))
+                    outs.append(jnp.where(m, new, old))
+            return jnp.where(mask, s, fail), outs
+
+        def skip(b):
+            return fail, [old for old, w in zip(jax.tree.leaves(b), written, strict=True) if w]
+
+        if ticked is True:
+            s, outs = run(bb)
+        else:
+            s, outs = lax.cond(jnp.any(mask), run, skip, bb)
+        it = iter(outs)
+        flat = [next(it) if w else old for old, w in zip(flat_bb, written, strict=True)]
+        return s, jax.tree.unflatten(treedef, flat)
 
     def close(self, x: _Ctx, i: Any, kind: Any, mask: Any) -> _Ctx:
         """Close non-leaf i: compute its status from its children, stop, return to the parent."""
@@ -498,9 +574,10 @@ class _Ticker:
         m = self.m
         if isinstance(m, _Static):
             kids = [m.get(x.status, k) for k in m.kids[i]]
-            any_fail = jnp.any(jnp.stack([k == _FAIL for k in kids]))
-            all_succ = jnp.all(jnp.stack([k == _SUC for k in kids]))
-            any_succ = jnp.any(jnp.stack([k == _SUC for k in kids]))
+            # axis 0: the children (entries are scalars, or [B] under tick_batch)
+            any_fail = jnp.any(jnp.stack([k == _FAIL for k in kids]), axis=0)
+            all_succ = jnp.all(jnp.stack([k == _SUC for k in kids]), axis=0)
+            any_succ = jnp.any(jnp.stack([k == _SUC for k in kids]), axis=0)
         else:
             is_kid = m.parent == i
             st = x.status
@@ -604,3 +681,81 @@ def tick(
     ticked = store.join(x.active, bool, jnp.zeros(store.size, bool), no_flags, bits=1)
     trace = Trace(status=status, ticked=ticked, acted=x.acted)
     return status[0], new_state, x.blackboard, trace
+
+
+def tick_batch(
+    program: Program, state: TreeState, blackboard: Any, mask: Any = None
+) -> tuple[jax.Array, TreeState, Any, Trace]:
+    """Tick B copies of one tree in lockstep, computing a leaf only when some copy ticks it.
+
+    Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (SPEC §A "leaves cost only
+    when ticked"): under plain vmap every leaf runs for every element on every tick, here each
+    leaf is one `lax.cond` on "any element ticks it" around the leaf vmapped over the batch.
+    `program` must be concrete (closed over, not traced); `state` arrays are [B, max_nodes]
+    (`jax.vmap(lambda _: bt.init(program))(jnp.arange(B))`), every blackboard leaf has leading
+    axis B. `mask` bool [B] (default all): elements left out are not ticked at all (state,
+    blackboard unchanged, trace all INVALID-untouched / not ticked / acted -1). Returns
+    `(root_status int8 [B], state, blackboard, trace)` with a leading B axis on every array.
+    """
+    if not _concrete(program):
+        raise ValueError(
+            "tick_batch: the program must be concrete (close over it); for a traced or stacked "
+            "program use jax.vmap(bt.tick)"
+        )
+    if np.ndim(program.kind) != 1:
+        raise ValueError(f"tick_batch: program is stacked (shape {np.shape(program.kind)})")
+    size = int(np.shape(program.kind)[0])
+    if state.status.ndim != 2 or state.status.shape[1] != size:
+        raise ValueError(
+            f"tick_batch: state.status has shape {state.status.shape}, expected (B, {size}); "
+            "use jax.vmap(lambda _: bt.init(program))(jnp.arange(B))"
+        )
+    batch = int(state.status.shape[0])
+    for path, leaf in jax.tree_util.tree_flatten_with_path(blackboard)[0]:
+        if jnp.ndim(leaf) < 1 or jnp.shape(leaf)[0] != batch:
+            raise ValueError(
+                f"tick_batch: blackboard field {jax.tree_util.keystr(path)} has shape "
+                f"{jnp.shape(leaf)}, expected a leading batch axis of {batch}"
+            )
+    if mask is None:
+        root: Any = True
+    else:
+        root = jnp.asarray(mask, bool)
+        if root.shape != (batch,):
+            raise ValueError(f"tick_batch: mask must have shape ({batch},), got {root.shape}")
+    store = _StaticBatch(program, batch)
+    t = _Ticker(program, store, batch=batch, root=root)
+    status0 = state.status.astype(jnp.int8)
+    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
+    x = _Ctx(
+        status=base[0],
+        cursor=base[1],
+        count=base[2],
+        active=store.flags(size),
+        resolved=store.flags(size),
+        blackboard=blackboard,
+        acted=jnp.full((batch,), -1, jnp.int32),
+    )
+    branches = np.asarray(program.step_branch)
+    step_nodes = np.asarray(program.step_node)
+    for s in range(2 * size):
+        branch = int(branches[s])
+        if branch == 0:
+            continue
+        i = int(step_nodes[s])
+        kind = branch % c.NUM_KINDS
+        if branch < c.NUM_KINDS:
+            x = t.enter(x, i, kind, True)
+        else:
+            x = t.close(x, i, kind, True)
+    status = store.join(x.status, jnp.int8, status0, base[0])
+    new_state = TreeState(
+        status=status,
+        cursor=store.join(x.cursor, state.cursor.dtype, state.cursor, base[1]),
+        count=store.join(x.count, jnp.int32, state.count, base[2]),
+    )
+    no_flags = store.flags(size)
+    ticked = store.join(x.active, bool, jnp.zeros((batch, size), bool), no_flags)
+    acted = jnp.broadcast_to(jnp.asarray(x.acted, jnp.int32), (batch,))
+    trace = Trace(status=status, ticked=ticked, acted=acted)
+    return status[:, 0], new_state, x.blackboard, trace

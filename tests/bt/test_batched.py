@@ -7,7 +7,7 @@ import pytest
 from jax import lax
 
 from ebt_jax import bt
-from ebt_jax.bt.demo import fig3_tree, stub_blackboard, stub_leaves
+from ebt_jax.agents.ebt.demo import fig3_tree, stub_blackboard, stub_leaves
 
 TICKS = 8
 # One compiled traced tick for every program of the same shapes (structure is data).

@@ -7,7 +7,7 @@ import py_trees
 import pytest
 
 from ebt_jax import bt
-from ebt_jax.bt.demo import fig3_tree, run_demo, stub_blackboard, stub_leaves
+from ebt_jax.agents.ebt.demo import fig3_tree, run_demo, stub_blackboard, stub_leaves
 
 
 @pytest.fixture(scope="module")

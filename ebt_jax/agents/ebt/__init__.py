@@ -1,0 +1,52 @@
+"""The EBT agent (SPEC §E): the paper's Fig. 3 execution tree with learned leaves.
+
+- `components`: the adapter over trained policies (`Components`, `from_higl`,
+  `coverage_landmarks`, `replay_states`);
+- `tree`: the Fig. 3 tree (`fig3_tree`, `execution_tree`), its `Blackboard` and real leaves;
+- `execute`: batched execution by the tree or by the policies alone (`run`, `execute_tree`,
+  `execute_policy`);
+- `demo`: the same tree over stub leaves (`ebt-jax demo`).
+"""
+
+from ebt_jax.agents.ebt.components import Components, coverage_landmarks, from_higl, replay_states
+from ebt_jax.agents.ebt.execute import (
+    EXECUTORS,
+    Execution,
+    StepRecords,
+    execute_policy,
+    execute_tree,
+    node_names,
+    run,
+)
+from ebt_jax.agents.ebt.tree import (
+    ACTIONS,
+    CONDITIONS,
+    Blackboard,
+    ExecConfig,
+    execution_tree,
+    fig3_leaves,
+    fig3_tree,
+    init_blackboard,
+)
+
+__all__ = [
+    "ACTIONS",
+    "CONDITIONS",
+    "EXECUTORS",
+    "Blackboard",
+    "Components",
+    "ExecConfig",
+    "Execution",
+    "StepRecords",
+    "coverage_landmarks",
+    "execute_policy",
+    "execute_tree",
+    "execution_tree",
+    "fig3_leaves",
+    "fig3_tree",
+    "from_higl",
+    "init_blackboard",
+    "node_names",
+    "replay_states",
+    "run",
+]

@@ -1,0 +1,320 @@
+"""Batched execution of trained components: by the Fig. 3 tree, or by the policies alone (SPEC §E).
+
+Both executors run `num_episodes` episodes of one goal in lockstep under jit and return the
+trainer's per-episode statistics (`success`, `violations`, `steps`, float32 [E]) and, when
+`record`, per-step records `[E, T, ...]` for explanations (`ebt_jax.explain`).
+
+- `execute_tree`: one env step per tick in which `SafeMoveTo` acts. Each env-step slot runs a
+  bounded tick-until-action loop, a `lax.while_loop` on "some episode still needs an action"
+  with a cap of `max_ticks_per_step` ticks: most slots take one tick (two when `GetLk` switches
+  landmark, as that tick ends without an action), so a while loop pays for the ticks that
+  happen, where a fixed-trip scan would tick the cap every slot (the cost of the tree's control
+  flow, even with every leaf skipped by `bt.tick_batch`). An episode whose loop hits the cap
+  without an action loses that slot, and is counted in `stalls`, never hidden. Episodes end when
+  `Done?` succeeds or after `episode_length` env steps. Every step is paired with the trace of
+  the tick that produced it.
+- `execute_policy`: HIGL's evaluation, the subgoal policy conditioned on the final goal every k
+  steps and no landmarks; it ends an episode at the same points (success radius, episode
+  length), so with the landmark path reduced to the goal alone both give the same actions.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax import lax
+
+from ebt_jax import bt
+from ebt_jax.agents.ebt.components import Components
+from ebt_jax.agents.ebt.tree import MOVE, ExecConfig, execution_tree, fig3_tree, init_blackboard
+
+EXECUTORS = ("tree", "policy")
+
+
+@struct.dataclass
+class StepRecords:
+    """Per env-step slot records, arrays [E, T, ...] (T = episode_length).
+
+    valid bool: an env step happened in the slot; xy / next_xy [2]: position before / after it;
+    action [2]; subgoal [2] absolute subgoal the action went to; landmark int32 node index of the
+    current landmark (tree; -1 for the policy executor, whose target is the goal); target [2]
+    the position the subgoal policy was conditioned on; violation float32 of the step;
+    tree only (None for the policy executor): status int8 [N] of the tick in which SafeMoveTo
+    acted, ticked bool [N] nodes ticked by any tick of the slot, acted int32 the action node of
+    the acting tick, ticks int32 ticks in the slot, done bool Done? succeeded in the slot.
+    """
+
+    valid: jax.Array
+    xy: jax.Array
+    next_xy: jax.Array
+    action: jax.Array
+    subgoal: jax.Array
+    landmark: jax.Array
+    target: jax.Array
+    violation: jax.Array
+    status: jax.Array | None = None
+    ticked: jax.Array | None = None
+    acted: jax.Array | None = None
+    ticks: jax.Array | None = None
+    done: jax.Array | None = None
+
+
+@struct.dataclass
+class Execution:
+    """What an executor returns. stats: {"success", "violations", "steps"} float32 [E] (as the
+    trainer's evaluation), plus "ticks" and "stalls" for the tree; records: StepRecords or None;
+    start_xy [E, 2]; nodes [E, L + 1, 2] the graph nodes (tree; landmarks then the goal);
+    end_status int8 [E, N] the statuses after the episode's last tick (tree)."""
+
+    stats: dict[str, jax.Array]
+    records: StepRecords | None
+    start_xy: jax.Array
+    nodes: jax.Array | None = None
+    end_status: jax.Array | None = None
+
+
+@functools.cache
+def node_names() -> tuple[str, ...]:
+    """Pre-order node names of the Fig. 3 tree (as in traces)."""
+    dummy = {n: (lambda b: b) for n in ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")}
+    dummy.update({n: (lambda b: (jnp.int8(2), b)) for n in ("CompLkGraph", "GetLk")})
+    dummy.update({n: (lambda b: (jnp.int8(2), b)) for n in ("SafeGetSG", "SafeMoveTo")})
+    return tuple(bt.compile(fig3_tree(dummy)).node_names)
+
+
+def _reset(env: Any, goal: jax.Array, key: jax.Array, num_episodes: int):
+    return jax.vmap(lambda kk: env.reset(kk, goal=goal))(jax.random.split(key, num_episodes))
+
+
+def execute_tree(
+    components: Components,
+    env: Any,
+    goal: jax.Array,
+    key: jax.Array,
+    num_episodes: int,
+    config: ExecConfig | None = None,
+    record: bool = False,
+) -> Execution:
+    """Execute `num_episodes` episodes to `goal` [2] by the Fig. 3 tree, batched (jit-able).
+
+    Goals are not checked here (traced); `run` checks them on the host first.
+    """
+    config = ExecConfig() if config is None else config
+    E, T = num_episodes, env.episode_length
+    goal = jnp.asarray(goal, jnp.float32)
+    env0 = _reset(env, goal, key, E)
+    bb0 = jax.vmap(lambda s: init_blackboard(components, s))(env0)
+    program = bt.compile(
+        execution_tree(components, env, config),
+        example_blackboard=jax.tree.map(lambda x: x[0], bb0),
+    )
+    move, done_node = program.node_index(MOVE), program.node_index("Done?")
+    n_nodes = program.max_nodes
+    state0 = jax.vmap(lambda _: bt.init(program))(jnp.arange(E))
+    success = jnp.int8(bt.Status.SUCCESS)
+
+    def slot(carry, _):
+        state, bb, finished, ticks, stalls, end_status = carry
+        pending0 = ~finished & (bb.steps < T)
+        xy0 = bb.env_state.obs[:, :2]
+
+        def more(c):
+            n, pending = c[0], c[1]
+            return (n < config.max_ticks_per_step) & jnp.any(pending)
+
+        def tick(c):
+            n, pending, state, bb, moved, done, status, ticked, acted, count = c
+            _, state, bb, tr = bt.tick_batch(program, state, bb, mask=pending)
+            m = tr.ticked[:, move]
+            d = tr.ticked[:, done_node] & (tr.status[:, done_node] == success)
+            return (
+                n + 1,
+                pending & ~m & ~d,
+                state,
+                bb,
+                moved | m,
+                done | d,
+                jnp.where(m[:, None], tr.status, status),
+                ticked | tr.ticked,
+                jnp.where(m, tr.acted, acted),
+                count + pending.astype(jnp.int32),
+            )
+
+        false = jnp.zeros((E,), bool)
+        c0 = (
+            jnp.int32(0),
+            pending0,
+            state,
+            bb,
+            false,
+            false,
+            jnp.zeros((E, n_nodes), jnp.int8),
+            jnp.zeros((E, n_nodes), bool),
+            jnp.full((E,), -1, jnp.int32),
+            jnp.zeros((E,), jnp.int32),
+        )
+        _, left, state, bb, moved, done, status, ticked, acted, count = lax.while_loop(
+            more, tick, c0
+        )
+        ticked_now = pending0
+        end_status = jnp.where(ticked_now[:, None], state.status, end_status)
+        finished = finished | done | (bb.steps >= T)
+        next_xy = bb.env_state.obs[:, :2]
+        rec = None
+        if record:
+            rec = StepRecords(
+                valid=moved,
+                xy=xy0,
+                next_xy=next_xy,
+                action=bb.action,
+                subgoal=next_xy + bb.subgoal,
+                landmark=bb.landmark,
+                target=bb.nodes[jnp.arange(E), bb.landmark],
+                violation=jnp.where(moved, bb.env_state.metrics["safety/violations"], 0.0),
+                status=status,
+                ticked=ticked,
+                acted=acted,
+                ticks=count,
+                done=done,
+            )
+        carry = (state, bb, finished, ticks + count, stalls + (left & pending0), end_status)
+        return carry, rec
+
+    zeros = jnp.zeros((E,), jnp.int32)
+    c0 = (state0, bb0, jnp.zeros((E,), bool), zeros, zeros, state0.status)
+    (state, bb, _, ticks, stalls, end_status), rec = lax.scan(slot, c0, None, length=T)
+    stats = {
+        "success": _within(env, bb.env_state.obs[:, :2], goal),
+        "violations": bb.violations,
+        "steps": bb.steps.astype(jnp.float32),
+        "ticks": ticks.astype(jnp.float32),
+        "stalls": stalls.astype(jnp.float32),
+    }
+    records = None if rec is None else jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)
+    return Execution(
+        stats=stats,
+        records=records,
+        start_xy=env0.obs[:, :2],
+        nodes=bb.nodes,
+        end_status=end_status,
+    )
+
+
+def _within(env: Any, xy: jax.Array, goal: jax.Array) -> jax.Array:
+    return (jnp.linalg.norm(xy - goal, axis=-1) < env.config.success_radius).astype(jnp.float32)
+
+
+def execute_policy(
+    components: Components,
+    env: Any,
+    goal: jax.Array,
+    key: jax.Array,
+    num_episodes: int,
+    record: bool = False,
+) -> Execution:
+    """Execute `num_episodes` episodes to `goal` [2] as HIGL evaluates (jit-able): the subgoal
+    policy conditioned on the final goal every k steps, no landmarks."""
+    E, T, k = num_episodes, env.episode_length, components.k
+    goal = jnp.asarray(goal, jnp.float32)
+    env0 = _reset(env, goal, key, E)
+    goals = jnp.broadcast_to(goal, (E, 2))
+
+    def slot(carry, _):
+        env_state, sg, moves, finished, violations, steps = carry
+        obs = env_state.obs
+        xy = obs[:, :2]
+        finished = finished | (_within(env, xy, goal) > 0) | (steps >= T)
+        active = ~finished
+        need = moves >= k
+        sg = jnp.where(need[:, None], components.subgoal(obs, goals), sg)
+        moves = jnp.where(need, 0, moves)
+        action = components.low_action(obs, sg)
+        nxt = jax.vmap(env.step)(env_state, action)
+        next_xy = nxt.obs[:, :2]
+        new_sg = xy + sg - next_xy
+        viol = nxt.metrics["safety/violations"]
+
+        def pick(new, old):
+            m = jnp.reshape(active, active.shape + (1,) * (jnp.ndim(new) - 1))
+            return jnp.where(m, new, old)
+
+        env_state = jax.tree.map(pick, nxt, env_state)
+        out = (
+            env_state,
+            pick(new_sg, sg),
+            pick(moves + 1, moves),
+            finished,
+            violations + jnp.where(active, viol, 0.0),
+            steps + active.astype(jnp.int32),
+        )
+        rec = None
+        if record:
+            rec = StepRecords(
+                valid=active,
+                xy=xy,
+                next_xy=env_state.obs[:, :2],
+                action=action,
+                subgoal=xy + sg,
+                landmark=jnp.full((E,), -1, jnp.int32),
+                target=goals,
+                violation=jnp.where(active, viol, 0.0),
+            )
+        return out, rec
+
+    zeros = jnp.zeros((E,), jnp.int32)
+    c0 = (env0, jnp.zeros((E, 2)), jnp.full((E,), k, jnp.int32), jnp.zeros((E,), bool))
+    c0 = c0 + (jnp.zeros((E,), jnp.float32), zeros)
+    (env_state, _, _, _, violations, steps), rec = lax.scan(slot, c0, None, length=T)
+    stats = {
+        "success": _within(env, env_state.obs[:, :2], goal),
+        "violations": violations,
+        "steps": steps.astype(jnp.float32),
+    }
+    records = None if rec is None else jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)
+    return Execution(stats=stats, records=records, start_xy=env0.obs[:, :2])
+
+
+@functools.partial(jax.jit, static_argnames=("executor", "env", "num_episodes", "config", "record"))
+def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record):
+    if executor == "tree":
+        return execute_tree(components, env, goal, key, num_episodes, config, record)
+    return execute_policy(components, env, goal, key, num_episodes, record)
+
+
+def run(
+    executor: str,
+    components: Components,
+    env: Any,
+    goal: Any,
+    key: jax.Array,
+    num_episodes: int,
+    config: ExecConfig | None = None,
+    record: bool = False,
+) -> Execution:
+    """`execute_tree` or `execute_policy` (`executor` in "tree" | "policy"), jitted, after host
+    checks: an unknown executor, a goal of the wrong shape, inside a wall or out of bounds raise
+    ValueError before anything compiles."""
+    config = ExecConfig() if config is None else config
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
+    g = np.asarray(goal, np.float32)
+    if g.shape != (2,):
+        raise ValueError(f"goal must be one (x, y) point, got shape {g.shape}")
+    env.check_goals(g[None])
+    if not isinstance(num_episodes, int) or num_episodes < 1:
+        raise ValueError(f"num_episodes must be a positive int, got {num_episodes!r}")
+    return _run_jit(
+        components,
+        jnp.asarray(g),
+        key,
+        executor=executor,
+        env=env,
+        num_episodes=num_episodes,
+        config=config,
+        record=record,
+    )

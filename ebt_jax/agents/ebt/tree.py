@@ -1,0 +1,239 @@
+"""The paper's Fig. 3 execution EBT (SPEC §E): its shape, its blackboard and its real leaves.
+
+```
+Sequence(memory=True) root
+├── Fallback EnsureLkGraph [LkGraph?, CompLkGraph]
+└── Fallback ReachGoal [Done?,
+                        Fallback Navigate [Sequence(memory=True) SwitchLk [LkClose?, GetLk],
+                                           Sequence(memory=True) FollowLk [
+                                               Fallback EnsureSG [NotReadyForSG?, SafeGetSG],
+                                               SafeMoveTo]]]
+```
+
+Leaves (per episode, unbatched; the executor ticks them batched with `bt.tick_batch`):
+- `LkGraph?`: the landmark graph of this goal exists.
+- `CompLkGraph`: the graph over the coverage landmarks plus the goal (a node without outgoing
+  edges): edge values from the low-level critic, capped at 0 and cut below clip_v = -38 keeping
+  each node's best incoming edge (HIGL), all-pairs shortest paths (`hrl.planner`); the first
+  landmark is HIGL's pick from the agent's position (`planner.select_on_graph`). The
+  landmark-to-landmark block depends on no episode, so under the batched tick it is computed
+  once for the whole batch (vmap leaves it unbatched); the goal columns are per episode.
+- `Done?`: the agent is within the env's success radius of the goal.
+- `LkClose?`: the agent is within `lk_close` (1.0) of the current landmark.
+- `GetLk`: the next node on the best path from the current landmark to the goal (the goal is
+  the last landmark); it also marks the subgoal stale, so the next move asks for a new one
+  towards the new landmark (the old subgoal pointed at the previous landmark).
+- `NotReadyForSG?`: fewer than k moves since the last subgoal (fails every k = 10 moves).
+- `SafeGetSG`: the subgoal policy conditioned on the current landmark's position.
+- `SafeMoveTo`: one low-level action and one env step; RUNNING until its k-th move, then SUCCESS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from ebt_jax import bt
+from ebt_jax.agents.ebt.components import Components
+from ebt_jax.hrl import planner
+
+CONDITIONS = ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")
+ACTIONS = ("CompLkGraph", "GetLk", "SafeGetSG", "SafeMoveTo")
+# The leaf whose tick is one environment step.
+MOVE = "SafeMoveTo"
+
+
+def fig3_tree(leaf_fns: Mapping[str, Callable[[Any], Any]]) -> bt.Node:
+    """The Fig. 3 execution EBT over the given leaf functions (by node name; SPEC §E)."""
+    missing = sorted(set(CONDITIONS + ACTIONS) - set(leaf_fns))
+    if missing:
+        raise ValueError(f"fig3_tree: missing leaf functions {missing}")
+
+    def cond(name: str) -> bt.Condition:
+        return bt.Condition(name, leaf_fns[name])
+
+    def act(name: str) -> bt.Action:
+        return bt.Action(name, leaf_fns[name])
+
+    return bt.Sequence(
+        "root",
+        [
+            bt.Fallback("EnsureLkGraph", [cond("LkGraph?"), act("CompLkGraph")]),
+            bt.Fallback(
+                "ReachGoal",
+                [
+                    cond("Done?"),
+                    bt.Fallback(
+                        "Navigate",
+                        [
+                            bt.Sequence("SwitchLk", [cond("LkClose?"), act("GetLk")], memory=True),
+                            bt.Sequence(
+                                "FollowLk",
+                                [
+                                    bt.Fallback(
+                                        "EnsureSG", [cond("NotReadyForSG?"), act("SafeGetSG")]
+                                    ),
+                                    act("SafeMoveTo"),
+                                ],
+                                memory=True,
+                            ),
+                        ],
+                    ),
+                ],
+            ),
+        ],
+        memory=True,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ExecConfig:
+    """Execution settings of the Fig. 3 tree (SPEC §E)."""
+
+    # LkClose? radius: GetLk moves on when the agent is this close to its landmark (paper 1.0)
+    lk_close: float = 1.0
+    # bound on ticks per env step (the tick-until-action loop); Fig. 3 needs at most 2
+    max_ticks_per_step: int = 8
+
+    def __post_init__(self):
+        if not self.lk_close > 0:
+            raise ValueError(f"lk_close must be > 0, got {self.lk_close}")
+        if self.max_ticks_per_step < 1:
+            raise ValueError(f"max_ticks_per_step must be >= 1, got {self.max_ticks_per_step}")
+
+
+@struct.dataclass
+class Blackboard:
+    """All the Fig. 3 leaves read and write, for one episode (batched: a leading axis B).
+
+    env_state: the env `State`; goal [2]; graph_built bool []; nodes [L + 1, 2] graph nodes
+    (landmarks, then the goal); weights, dists [L + 1, L + 1] edge and best-path values;
+    landmark int32 [] current node (L = the goal); subgoal [2] relative subgoal; moves int32 []
+    moves since the last subgoal; action [2] last low-level action; violations float32 []
+    and steps int32 [] counted over the episode's env steps.
+    """
+
+    env_state: Any
+    goal: jax.Array
+    graph_built: jax.Array
+    nodes: jax.Array
+    weights: jax.Array
+    dists: jax.Array
+    landmark: jax.Array
+    subgoal: jax.Array
+    moves: jax.Array
+    action: jax.Array
+    violations: jax.Array
+    steps: jax.Array
+
+
+def init_blackboard(components: Components, env_state: Any) -> Blackboard:
+    """Blackboard of a fresh episode (unbatched; vmap over env states for a batch)."""
+    n = components.num_landmarks + 1
+    goal = env_state.info["goal"]
+    return Blackboard(
+        env_state=env_state,
+        goal=goal,
+        graph_built=jnp.bool_(False),
+        nodes=jnp.zeros((n, 2), jnp.float32).at[-1].set(goal),
+        weights=jnp.zeros((n, n), jnp.float32),
+        dists=jnp.zeros((n, n), jnp.float32),
+        landmark=jnp.int32(n - 1),
+        subgoal=jnp.zeros(2, jnp.float32),
+        moves=jnp.int32(components.k),
+        action=jnp.zeros(2, jnp.float32),
+        violations=jnp.float32(0),
+        steps=jnp.int32(0),
+    )
+
+
+def _xy(b: Blackboard) -> jax.Array:
+    return b.env_state.obs[:2]
+
+
+def comp_lk_graph(components: Components, b: Blackboard) -> Blackboard:
+    """CompLkGraph's work: the (landmarks + goal) graph and the first landmark (see module doc)."""
+    cfg = components.planner_config
+    n = components.num_landmarks
+    if n == 0:  # the graph is the goal alone
+        z = jnp.zeros((1, 1), jnp.float32)
+        return b.replace(graph_built=jnp.bool_(True), weights=z, dists=z, landmark=jnp.int32(0))
+    vf = components.planner_value_fn()
+    lm_xy, lm_obs = components.landmark_xy, components.landmark_obs
+    nodes = jnp.concatenate([lm_xy, b.goal[None]], axis=0)
+    v_ll = planner.edge_values(vf, lm_xy, lm_obs)  # no episode data: unbatched under tick_batch
+    v_lg = vf(lm_xy, jnp.broadcast_to(b.goal, lm_xy.shape), lm_obs)
+    values = jnp.zeros((n + 1, n + 1), jnp.float32)
+    values = values.at[:n, :n].set(v_ll).at[:n, n].set(v_lg)
+    goal_node = jnp.arange(n + 1) == n
+    weights = planner.build_graph(values, cfg, no_outgoing=goal_node)
+    d_ll, d_lg = planner.landmark_goal_paths(vf, lm_xy, b.goal[None], cfg, lm_obs)
+    dists = jnp.full((n + 1, n + 1), -cfg.cut_penalty, jnp.float32)
+    dists = dists.at[:n, :n].set(d_ll).at[:n, n].set(d_lg[:, 0]).at[n, n].set(0.0)
+    obs = b.env_state.obs
+    _, first = planner.select_on_graph(vf, nodes, dists, obs[:2], cfg, current_obs=obs)
+    return b.replace(
+        graph_built=jnp.bool_(True), nodes=nodes, weights=weights, dists=dists, landmark=first
+    )
+
+
+def fig3_leaves(
+    components: Components, env: Any, config: ExecConfig = ExecConfig()
+) -> dict[str, Callable[[Blackboard], Any]]:
+    """The real Fig. 3 leaves on `Blackboard`, keyed by node name.
+
+    env: the Point Maze (`reset`, `step`, `config.success_radius`; violations are read from the
+    stepped state's `metrics["safety/violations"]`).
+    """
+    success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
+    k = components.k
+    radius = float(env.config.success_radius)
+    goal_node = components.num_landmarks
+
+    def get_lk(b: Blackboard):
+        nxt = planner.next_on_path(b.weights, b.dists, b.landmark, goal_node)
+        return success, b.replace(landmark=nxt, moves=jnp.int32(k))
+
+    def safe_get_sg(b: Blackboard):
+        obs = b.env_state.obs
+        target = b.nodes[b.landmark]
+        sg = components.subgoal(obs[None], target[None])[0]
+        return success, b.replace(subgoal=sg, moves=jnp.int32(0))
+
+    def safe_move_to(b: Blackboard):
+        obs = b.env_state.obs
+        action = components.low_action(obs[None], b.subgoal[None])[0]
+        nxt = env.step(b.env_state, action)
+        # HIGL carries the relative subgoal: sg' = ag + sg - ag'
+        subgoal = obs[:2] + b.subgoal - nxt.obs[:2]
+        moves = b.moves + 1
+        status = jnp.where(moves >= k, success, running)
+        return status, b.replace(
+            env_state=nxt,
+            subgoal=subgoal,
+            moves=moves,
+            action=action,
+            violations=b.violations + nxt.metrics["safety/violations"],
+            steps=b.steps + 1,
+        )
+
+    return {
+        "LkGraph?": lambda b: b.graph_built,
+        "CompLkGraph": lambda b: (success, comp_lk_graph(components, b)),
+        "Done?": lambda b: jnp.linalg.norm(_xy(b) - b.goal) < radius,
+        "LkClose?": lambda b: jnp.linalg.norm(_xy(b) - b.nodes[b.landmark]) < config.lk_close,
+        "GetLk": get_lk,
+        "NotReadyForSG?": lambda b: b.moves < k,
+        "SafeGetSG": safe_get_sg,
+        "SafeMoveTo": safe_move_to,
+    }
+
+
+def execution_tree(components: Components, env: Any, config: ExecConfig = ExecConfig()) -> bt.Node:
+    """The Fig. 3 execution EBT with the real leaves over `components` in `env` (SPEC §E)."""
+    return fig3_tree(fig3_leaves(components, env, config))
