@@ -31,7 +31,15 @@ from jax import lax
 
 from ebt_jax import bt
 from ebt_jax.agents.ebt.components import Components
-from ebt_jax.agents.ebt.tree import MOVE, ExecConfig, execution_tree, fig3_tree, init_blackboard
+from ebt_jax.agents.ebt.tree import (
+    ACTIONS,
+    CONDITIONS,
+    MOVE,
+    ExecConfig,
+    execution_tree,
+    fig3_tree,
+    init_blackboard,
+)
 
 EXECUTORS = ("tree", "policy")
 
@@ -79,12 +87,17 @@ class Execution:
 
 
 @functools.cache
+def display_program() -> bt.Program:
+    """The Fig. 3 tree compiled over placeholder leaves: node names and shape for displays of
+    traces (`bt.unicode_tree(display_program(), status)`); never ticked."""
+    conds = {n: (lambda b: b) for n in CONDITIONS}
+    acts = {n: (lambda b: (jnp.int8(bt.Status.SUCCESS), b)) for n in ACTIONS}
+    return bt.compile(fig3_tree({**conds, **acts}))
+
+
 def node_names() -> tuple[str, ...]:
     """Pre-order node names of the Fig. 3 tree (as in traces)."""
-    dummy = {n: (lambda b: b) for n in ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")}
-    dummy.update({n: (lambda b: (jnp.int8(2), b)) for n in ("CompLkGraph", "GetLk")})
-    dummy.update({n: (lambda b: (jnp.int8(2), b)) for n in ("SafeGetSG", "SafeMoveTo")})
-    return tuple(bt.compile(fig3_tree(dummy)).node_names)
+    return tuple(display_program().node_names)
 
 
 def _reset(env: Any, goal: jax.Array, key: jax.Array, num_episodes: int):
