@@ -36,7 +36,9 @@ class StubNav:
 K = 3  # moves per subgoal (the paper's k = 10; small so the demo shows every branch)
 STEP = 0.6  # distance moved per SafeMoveTo tick
 LK_CLOSE = 1.0  # LkClose? radius (the paper's lk_close)
-SUCCESS_RADIUS = 0.5  # Done? radius
+# Done? radius; larger than LK_CLOSE, as in the maze (2.5 vs 1.0), so Done? fires before
+# LkClose? would keep re-selecting the goal (the last landmark) on every tick.
+SUCCESS_RADIUS = 1.2
 
 
 def stub_blackboard(offset: float = 0.0) -> StubNav:

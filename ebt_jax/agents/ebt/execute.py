@@ -185,6 +185,7 @@ def execute_tree(
                 xy=xy0,
                 next_xy=next_xy,
                 action=bb.action,
+                # the absolute subgoal of the action: next position + carried relative subgoal
                 subgoal=next_xy + bb.subgoal,
                 landmark=bb.landmark,
                 target=bb.nodes[jnp.arange(E), bb.landmark],
@@ -272,7 +273,8 @@ def execute_policy(
                 xy=xy,
                 next_xy=env_state.obs[:, :2],
                 action=action,
-                subgoal=xy + sg,
+                # as the tree's records: the next position plus the carried subgoal
+                subgoal=next_xy + new_sg,
                 landmark=jnp.full((E,), -1, jnp.int32),
                 target=goals,
                 violation=jnp.where(active, viol, 0.0),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 
-
 import jax.numpy as jnp
 
 from ebt_jax.agents.ebt.components import Components

@@ -1,0 +1,211 @@
+"""The Fig. 3 execution EBT: control flow tick by tick, the batched executors, goal checks."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ebt_jax import bt
+from ebt_jax.agents import agent_config, ebt, higl
+from ebt_jax.agents.ebt import demo, execute
+from ebt_jax.agents.ebt.scripted import scripted_components
+from ebt_jax.envs import PointMaze
+
+S = bt.Status
+U_LANDMARKS = [(4.0, 0.0), (8.0, 0.0), (8.0, 4.0), (8.0, 8.0), (4.0, 8.0)]
+
+
+@functools.cache
+def _env(episode_length=200):
+    return PointMaze(backend="kinematic", sensors=True, episode_length=episode_length)
+
+
+# ----- the tree on scripted (stub) leaves, tick by tick ----------------------------------------
+
+
+def test_fig3_control_flow_on_scripted_leaves_tick_by_tick():
+    program = bt.compile(
+        ebt.fig3_tree(demo.stub_leaves()), example_blackboard=demo.stub_blackboard()
+    )
+    idx = {n: program.node_index(n) for n in program.node_names}
+    B, ticks = 4, 40
+    bbs = jax.vmap(demo.stub_blackboard)(jnp.linspace(0.0, 0.6, B))
+    state = jax.vmap(lambda _: bt.init(program))(jnp.arange(B))
+    step = jax.jit(lambda s, b: bt.tick_batch(program, s, b))
+    prev_status = np.asarray(state.status)
+    halted_running_move = done_seen = 0
+    graph_ticks = np.zeros(B, int)
+    for t in range(ticks):
+        root, state, bbs, tr = step(state, bbs)
+        st, tk, acted = np.asarray(tr.status), np.asarray(tr.ticked), np.asarray(tr.acted)
+        graph_ticks += tk[:, idx["CompLkGraph"]]
+        for e in range(B):
+            lk_close = tk[e, idx["LkClose?"]] and st[e, idx["LkClose?"]] == S.SUCCESS
+            # GetLk exactly when LkClose? holds
+            assert tk[e, idx["GetLk"]] == lk_close, (t, e)
+            if lk_close:
+                # ... and it halts a running SafeMoveTo, and no move happens in that tick
+                if prev_status[e, idx["SafeMoveTo"]] == S.RUNNING:
+                    assert st[e, idx["SafeMoveTo"]] == S.INVALID
+                    halted_running_move += 1
+                assert not tk[e, idx["SafeMoveTo"]]
+            if tk[e, idx["Done?"]] and st[e, idx["Done?"]] == S.SUCCESS:
+                # Done? ends the episode: the tree succeeds without any action
+                assert acted[e] == -1 and root[e] == S.SUCCESS
+                assert not tk[e, idx["Navigate"]]
+                done_seen += 1
+            if tk[e, idx["SafeMoveTo"]]:
+                assert acted[e] == idx["SafeMoveTo"]
+        prev_status = st
+    # the graph is built once per episode, on the first tick
+    np.testing.assert_array_equal(graph_ticks, np.ones(B))
+    assert halted_running_move > 0 and done_seen > 0
+
+
+# ----- the executor with real leaves over scripted components --------------------------------
+
+
+@pytest.fixture(scope="module")
+def scripted_run():
+    env = _env()
+    comp = scripted_components(env, U_LANDMARKS)
+    ex = ebt.run("tree", comp, env, (0.0, 8.0), jax.random.PRNGKey(0), 3, record=True)
+    return env, comp, jax.device_get(ex)
+
+
+def test_tree_follows_landmarks_and_stops_when_done(scripted_run):
+    env, comp, ex = scripted_run
+    names = ebt.node_names()
+    get_lk, comp_graph = names.index("GetLk"), names.index("CompLkGraph")
+    r = ex.records
+    nodes = ex.nodes[0]
+    for e in range(3):
+        valid = r.valid[e]
+        n = int(ex.stats["steps"][e])
+        assert ex.stats["success"][e] == 1.0 and ex.stats["stalls"][e] == 0
+        # one env step per slot until Done?, none after
+        assert valid[:n].all() and not valid[n:].any()
+        assert r.done[e, n] and not r.done[e, :n].any()
+        # the graph is built once, in the first slot
+        np.testing.assert_array_equal(np.flatnonzero(r.ticked[e, :, comp_graph]), [0])
+        switches = np.flatnonzero(r.ticked[e, :n, get_lk])
+        assert len(switches) >= len(U_LANDMARKS) - 1
+        # the landmark changes exactly in the slots where GetLk ran, when the agent was close
+        changed = np.flatnonzero(np.diff(r.landmark[e, :n])) + 1
+        np.testing.assert_array_equal(changed, switches)
+        for t in switches:
+            prev = nodes[r.landmark[e, t - 1]]
+            assert np.linalg.norm(r.xy[e, t] - prev) < ebt.ExecConfig().lk_close
+            assert r.ticks[e, t] == 2  # the GetLk tick, then the acting tick
+        assert r.landmark[e, n - 1] == len(U_LANDMARKS)  # the goal is the last landmark
+        assert ex.stats["ticks"][e] == n + len(switches) + 1  # + the Done? tick
+
+
+def test_comp_lk_graph_runs_only_on_the_first_tick():
+    calls = []
+
+    def counted(params, src_obs, src_xy, dst_xy, inner):
+        jax.debug.callback(lambda: calls.append(1))
+        return inner(params, src_obs, src_xy, dst_xy)
+
+    counts = []
+    for length in (20, 60):
+        env = _env(length)
+        comp = scripted_components(env, U_LANDMARKS)
+        comp = comp.replace(pair_value_fn=functools.partial(counted, inner=comp.pair_value_fn))
+        calls.clear()
+        ex = execute.execute_tree(comp, env, jnp.array([0.0, 8.0]), jax.random.PRNGKey(1), 2)
+        jax.block_until_ready(ex.stats)
+        jax.effects_barrier()
+        counts.append(len(calls))
+    # the critic (used only by CompLkGraph) runs as often in 60 steps as in 20
+    assert counts[0] > 0 and counts[0] == counts[1]
+
+
+# ----- tree vs policy execution and the env trajectory ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def higl_components():
+    cfg = agent_config("higl_safe", hidden=(16, 16))
+    env = _env(30)
+    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    pool_xy = env.maze.sample_free(jax.random.PRNGKey(1), (100,), 0.0)
+    pool = jnp.zeros((100, env.observation_size)).at[:, :2].set(pool_xy)
+    landmarks = ebt.coverage_landmarks(pool, env.keeps_delta, jax.random.PRNGKey(2), 20)
+    return cfg, env, agent, landmarks
+
+
+def test_tree_with_the_goal_alone_acts_exactly_as_the_policy(higl_components):
+    cfg, env, agent, landmarks = higl_components
+    goal_only = ebt.from_higl(cfg, agent, landmarks[:0])
+    key = jax.random.PRNGKey(3)
+    tree = jax.device_get(ebt.run("tree", goal_only, env, (0.0, 8.0), key, 4, record=True))
+    policy = jax.device_get(ebt.run("policy", goal_only, env, (0.0, 8.0), key, 4, record=True))
+    assert tree.records.valid.all() and policy.records.valid.all()
+    np.testing.assert_array_equal(tree.records.action, policy.records.action)
+    np.testing.assert_array_equal(tree.records.xy, policy.records.xy)
+    np.testing.assert_array_equal(tree.records.subgoal, policy.records.subgoal)
+    for name in ("success", "violations", "steps"):
+        np.testing.assert_array_equal(tree.stats[name], policy.stats[name])
+    # the same components with 20 coverage landmarks: a graph of 21 nodes per episode
+    full = ebt.from_higl(cfg, agent, landmarks)
+    other = jax.device_get(ebt.run("tree", full, env, (0.0, 8.0), key, 4, record=True))
+    assert other.nodes.shape == (4, 21, 2)
+
+
+@pytest.mark.parametrize("executor", ["tree", "policy"])
+def test_records_agree_with_the_env_trajectory(executor):
+    env = _env(120)
+    comp = scripted_components(env, U_LANDMARKS)
+    key = jax.random.PRNGKey(4)
+    ex = jax.device_get(ebt.run(executor, comp, env, (0.0, 8.0), key, 2, record=True))
+    states = jax.vmap(lambda kk: env.reset(kk, goal=jnp.array([0.0, 8.0])))(
+        jax.random.split(key, 2)
+    )
+    step = jax.jit(env.step)
+    for e in range(2):
+        s = jax.tree.map(lambda x, e=e: x[e], states)
+        violations = 0.0
+        valid = np.flatnonzero(ex.records.valid[e])
+        assert len(valid) == int(ex.stats["steps"][e])
+        for t in valid:
+            np.testing.assert_allclose(ex.records.xy[e, t], s.obs[:2], atol=1e-5)
+            s = step(s, jnp.asarray(ex.records.action[e, t]))
+            np.testing.assert_allclose(ex.records.next_xy[e, t], s.obs[:2], atol=1e-5)
+            assert ex.records.violation[e, t] == s.metrics["safety/violations"]
+            violations += float(s.metrics["safety/violations"])
+        assert violations == ex.stats["violations"][e]
+
+
+# ----- input checks ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "goal, message", [((2.0, 4.0), "inside a wall"), ((20.0, 1.0), "outside the maze")]
+)
+def test_bad_goal_is_refused_before_compiling(monkeypatch, goal, message):
+    env = _env()
+    comp = scripted_components(env, U_LANDMARKS)
+
+    def no_compile(*a, **k):
+        raise AssertionError("compiled before checking the goal")
+
+    monkeypatch.setattr(execute, "_run_jit", no_compile)
+    with pytest.raises(ValueError, match=message):
+        ebt.run("tree", comp, env, goal, jax.random.PRNGKey(0), 2)
+    with pytest.raises(ValueError, match="unknown executor"):
+        ebt.run("trees", comp, env, (0.0, 8.0), jax.random.PRNGKey(0), 2)
+
+
+def test_components_reject_bad_landmarks():
+    cfg = agent_config("higl_safe", hidden=(8,))
+    env = _env()
+    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    with pytest.raises(ValueError, match=r"\[L, O\]"):
+        ebt.from_higl(cfg, agent, jnp.zeros(3))
+    inside = jnp.zeros((4, env.observation_size)).at[:, :2].set(jnp.array([2.0, 4.0]))
+    with pytest.raises(ValueError, match="delta clearance"):
+        ebt.coverage_landmarks(inside, env.keeps_delta, jax.random.PRNGKey(0), 2)
