@@ -123,7 +123,7 @@ def execute_tree(
     env0 = _reset(env, goal, key, E)
     bb0 = jax.vmap(lambda s: init_blackboard(components, s))(env0)
     program = bt.compile(
-        execution_tree(components, env, config),
+        execution_tree(components, env, config, shared_goal=goal),
         example_blackboard=jax.tree.map(lambda x: x[0], bb0),
     )
     move, done_node = program.node_index(MOVE), program.node_index("Done?")

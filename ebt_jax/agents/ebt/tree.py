@@ -17,7 +17,8 @@ Leaves (per episode, unbatched; the executor ticks them batched with `bt.tick_ba
   each node's best incoming edge (HIGL), all-pairs shortest paths (`hrl.planner`); the first
   landmark is HIGL's pick from the agent's position (`planner.select_on_graph`). The
   landmark-to-landmark block depends on no episode, so under the batched tick it is computed
-  once for the whole batch (vmap leaves it unbatched); the goal columns are per episode.
+  once for the whole batch (vmap leaves it unbatched); so are the goal columns when the batch
+  shares its goal (`shared_goal`, what the executor passes); the first pick is per episode.
 - `Done?`: the agent is within the env's success radius of the goal.
 - `LkClose?`: the agent is within `lk_close` (1.0) of the current landmark.
 - `GetLk`: the next node on the best path from the current landmark to the goal (the goal is
@@ -156,23 +157,30 @@ def _xy(b: Blackboard) -> jax.Array:
     return b.env_state.obs[:2]
 
 
-def comp_lk_graph(components: Components, b: Blackboard) -> Blackboard:
-    """CompLkGraph's work: the (landmarks + goal) graph and the first landmark (see module doc)."""
+def comp_lk_graph(
+    components: Components, b: Blackboard, shared_goal: jax.Array | None = None
+) -> Blackboard:
+    """CompLkGraph's work: the (landmarks + goal) graph and the first landmark (see module doc).
+
+    shared_goal [2]: the goal of every episode of the batch, when they share one (the graph is
+    then one per batch under the batched tick; only the first pick depends on the episode).
+    """
     cfg = components.planner_config
+    goal = b.goal if shared_goal is None else shared_goal
     n = components.num_landmarks
     if n == 0:  # the graph is the goal alone
         z = jnp.zeros((1, 1), jnp.float32)
         return b.replace(graph_built=jnp.bool_(True), weights=z, dists=z, landmark=jnp.int32(0))
     vf = components.planner_value_fn()
     lm_xy, lm_obs = components.landmark_xy, components.landmark_obs
-    nodes = jnp.concatenate([lm_xy, b.goal[None]], axis=0)
+    nodes = jnp.concatenate([lm_xy, goal[None]], axis=0)
     v_ll = planner.edge_values(vf, lm_xy, lm_obs)  # no episode data: unbatched under tick_batch
-    v_lg = vf(lm_xy, jnp.broadcast_to(b.goal, lm_xy.shape), lm_obs)
+    v_lg = vf(lm_xy, jnp.broadcast_to(goal, lm_xy.shape), lm_obs)
     values = jnp.zeros((n + 1, n + 1), jnp.float32)
     values = values.at[:n, :n].set(v_ll).at[:n, n].set(v_lg)
     goal_node = jnp.arange(n + 1) == n
     weights = planner.build_graph(values, cfg, no_outgoing=goal_node)
-    d_ll, d_lg = planner.landmark_goal_paths(vf, lm_xy, b.goal[None], cfg, lm_obs)
+    d_ll, d_lg = planner.landmark_goal_paths(vf, lm_xy, goal[None], cfg, lm_obs)
     dists = jnp.full((n + 1, n + 1), -cfg.cut_penalty, jnp.float32)
     dists = dists.at[:n, :n].set(d_ll).at[:n, n].set(d_lg[:, 0]).at[n, n].set(0.0)
     obs = b.env_state.obs
@@ -183,12 +191,16 @@ def comp_lk_graph(components: Components, b: Blackboard) -> Blackboard:
 
 
 def fig3_leaves(
-    components: Components, env: Any, config: ExecConfig = ExecConfig()
+    components: Components,
+    env: Any,
+    config: ExecConfig = ExecConfig(),
+    shared_goal: jax.Array | None = None,
 ) -> dict[str, Callable[[Blackboard], Any]]:
     """The real Fig. 3 leaves on `Blackboard`, keyed by node name.
 
     env: the Point Maze (`reset`, `step`, `config.success_radius`; violations are read from the
-    stepped state's `metrics["safety/violations"]`).
+    stepped state's `metrics["safety/violations"]`). shared_goal [2]: every episode's goal, when
+    the batch shares one (CompLkGraph then builds one graph for the batch).
     """
     success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
     k = components.k
@@ -224,7 +236,7 @@ def fig3_leaves(
 
     return {
         "LkGraph?": lambda b: b.graph_built,
-        "CompLkGraph": lambda b: (success, comp_lk_graph(components, b)),
+        "CompLkGraph": lambda b: (success, comp_lk_graph(components, b, shared_goal)),
         "Done?": lambda b: jnp.linalg.norm(_xy(b) - b.goal) < radius,
         "LkClose?": lambda b: jnp.linalg.norm(_xy(b) - b.nodes[b.landmark]) < config.lk_close,
         "GetLk": get_lk,
@@ -234,6 +246,12 @@ def fig3_leaves(
     }
 
 
-def execution_tree(components: Components, env: Any, config: ExecConfig = ExecConfig()) -> bt.Node:
-    """The Fig. 3 execution EBT with the real leaves over `components` in `env` (SPEC §E)."""
-    return fig3_tree(fig3_leaves(components, env, config))
+def execution_tree(
+    components: Components,
+    env: Any,
+    config: ExecConfig = ExecConfig(),
+    shared_goal: jax.Array | None = None,
+) -> bt.Node:
+    """The Fig. 3 execution EBT with the real leaves over `components` in `env` (SPEC §E);
+    shared_goal: see `fig3_leaves`."""
+    return fig3_tree(fig3_leaves(components, env, config, shared_goal))
