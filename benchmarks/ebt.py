@@ -9,7 +9,8 @@ networks (300-300) and 20 coverage landmarks. The networks are freshly initialis
 (no checkpoint is needed): their episodes do not reach the goal, so every episode runs its full
 length under both executors, the same work per step as a trained agent's failing episode, and
 the most steps a batch can take. Landmarks are FPS picks among free-space points with delta
-clearance (a stand-in for replay states). Steps/s counts the env steps actually taken.
+clearance (a stand-in for replay states). Steps/s counts the env steps actually taken; the executors are timed alternately, each at
+its fastest of `repeats` runs (the machine may be shared).
 Rows: `execution_{tree,policy}_{backend}` env steps/s; ratios `tree_vs_policy_execution_{backend}`
 and `tree_vs_policy_execution` (the smallest over the backends run). Writes
 benchmarks/results/ebt.json.
@@ -43,14 +44,14 @@ def components_for(env: PointMaze, hidden: tuple[int, ...], seed: int = 0) -> eb
 
 
 def measure(backend: str, batch: int, episode_length: int, hidden, repeats: int) -> dict:
-    """{executor: env steps/s} for one backend."""
+    """{executor: env steps/s} for one backend: the two executors timed alternately (a busy
+    machine slows both alike), each at its fastest of `repeats` runs."""
     env = PointMaze(backend=backend, sensors=True, episode_length=episode_length)
     comp = components_for(env, hidden)
     goal, key = jnp.asarray(GOAL, jnp.float32), jax.random.PRNGKey(1)
-    out = {}
-    for executor in ebt.EXECUTORS:
 
-        def fn(c, g, k, executor=executor):
+    def runner(executor):
+        def fn(c, g, k):
             return execute._run_jit(
                 c,
                 g,
@@ -62,11 +63,18 @@ def measure(backend: str, batch: int, episode_length: int, hidden, repeats: int)
                 record=False,
             )
 
-        ex = fn(comp, goal, key)
-        steps = float(np.sum(np.asarray(ex.stats["steps"])))
-        seconds = time_fn(fn, comp, goal, key, repeats=repeats, warmup=0)
-        out[executor] = steps / seconds
-    return out
+        return fn
+
+    fns = {executor: runner(executor) for executor in ebt.EXECUTORS}
+    steps = {
+        e: float(np.sum(np.asarray(fn(comp, goal, key).stats["steps"]))) for e, fn in fns.items()
+    }
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for executor, fn in fns.items():
+            seconds = time_fn(fn, comp, goal, key, repeats=1, warmup=0)
+            best[executor] = min(best[executor], seconds)
+    return {e: steps[e] / best[e] for e in fns}
 
 
 def main(argv=None) -> dict:

@@ -245,7 +245,12 @@ def execute_policy(
         finished = finished | (_within(env, xy, goal) > 0) | (steps >= T)
         active = ~finished
         need = moves >= k
-        sg = jnp.where(need[:, None], components.subgoal(obs, goals), sg)
+        # the subgoal policy runs on the steps where some episode needs a subgoal (every k)
+        sg = lax.cond(
+            jnp.any(need),
+            lambda: jnp.where(need[:, None], components.subgoal(obs, goals), sg),
+            lambda: sg,
+        )
         moves = jnp.where(need, 0, moves)
         action = components.low_action(obs, sg)
         nxt = jax.vmap(env.step)(env_state, action)

@@ -113,7 +113,8 @@ class Blackboard:
     """All the Fig. 3 leaves read and write, for one episode (batched: a leading axis B).
 
     env_state: the env `State`; goal [2]; graph_built bool []; nodes [L + 1, 2] graph nodes
-    (landmarks, then the goal); weights, dists [L + 1, L + 1] edge and best-path values;
+    (landmarks, then the goal); successor int32 [L + 1] the next node on the best path to the
+    goal from each node (`planner.next_on_path` over the graph's edge and path values);
     landmark int32 [] current node (L = the goal); subgoal [2] relative subgoal; moves int32 []
     moves since the last subgoal; action [2] last low-level action; violations float32 []
     and steps int32 [] counted over the episode's env steps.
@@ -123,8 +124,7 @@ class Blackboard:
     goal: jax.Array
     graph_built: jax.Array
     nodes: jax.Array
-    weights: jax.Array
-    dists: jax.Array
+    successor: jax.Array
     landmark: jax.Array
     subgoal: jax.Array
     moves: jax.Array
@@ -142,8 +142,7 @@ def init_blackboard(components: Components, env_state: Any) -> Blackboard:
         goal=goal,
         graph_built=jnp.bool_(False),
         nodes=jnp.zeros((n, 2), jnp.float32).at[-1].set(goal),
-        weights=jnp.zeros((n, n), jnp.float32),
-        dists=jnp.zeros((n, n), jnp.float32),
+        successor=jnp.full((n,), n - 1, jnp.int32),
         landmark=jnp.int32(n - 1),
         subgoal=jnp.zeros(2, jnp.float32),
         moves=jnp.int32(components.k),
@@ -169,8 +168,7 @@ def comp_lk_graph(
     goal = b.goal if shared_goal is None else shared_goal
     n = components.num_landmarks
     if n == 0:  # the graph is the goal alone
-        z = jnp.zeros((1, 1), jnp.float32)
-        return b.replace(graph_built=jnp.bool_(True), weights=z, dists=z, landmark=jnp.int32(0))
+        return b.replace(graph_built=jnp.bool_(True), landmark=jnp.int32(0))
     vf = components.planner_value_fn()
     lm_xy, lm_obs = components.landmark_xy, components.landmark_obs
     nodes = jnp.concatenate([lm_xy, goal[None]], axis=0)
@@ -185,9 +183,10 @@ def comp_lk_graph(
     dists = dists.at[:n, :n].set(d_ll).at[:n, n].set(d_lg[:, 0]).at[n, n].set(0.0)
     obs = b.env_state.obs
     _, first = planner.select_on_graph(vf, nodes, dists, obs[:2], cfg, current_obs=obs)
-    return b.replace(
-        graph_built=jnp.bool_(True), nodes=nodes, weights=weights, dists=dists, landmark=first
-    )
+    # The path is all GetLk needs of the graph: one successor per node (a small blackboard is
+    # cheap to carry through every tick; the [L + 1, L + 1] matrices are not).
+    successor = jax.vmap(lambda c: planner.next_on_path(weights, dists, c, n))(jnp.arange(n + 1))
+    return b.replace(graph_built=jnp.bool_(True), nodes=nodes, successor=successor, landmark=first)
 
 
 def fig3_leaves(
@@ -205,10 +204,9 @@ def fig3_leaves(
     success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
     k = components.k
     radius = float(env.config.success_radius)
-    goal_node = components.num_landmarks
 
     def get_lk(b: Blackboard):
-        nxt = planner.next_on_path(b.weights, b.dists, b.landmark, goal_node)
+        nxt = b.successor[b.landmark]
         return success, b.replace(landmark=nxt, moves=jnp.int32(k))
 
     def safe_get_sg(b: Blackboard):
