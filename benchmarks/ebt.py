@@ -19,6 +19,7 @@ benchmarks/results/ebt.json.
 from __future__ import annotations
 
 import argparse
+import json
 
 import jax
 import jax.numpy as jnp
@@ -101,7 +102,18 @@ def main(argv=None) -> dict:
             )
         ratios[f"tree_vs_policy_execution_{backend}"] = sps["tree"] / sps["policy"]
     ratios["tree_vs_policy_execution"] = min(ratios.values())
-    write_results("ebt", rows, ratios, results_dir=args.results_dir)
+    path = write_results("ebt", rows, ratios, results_dir=args.results_dir)
+    # The workload beside the SPEC §I keys (rows carry only the batch size).
+    payload = json.loads(path.read_text())
+    payload["workload"] = {
+        "episode_length": args.episode_length,
+        "hidden": list(hidden),
+        "landmarks": 20,
+        "goal": list(GOAL),
+        "networks": "freshly initialised (no goal reached: every episode runs its full length)",
+        "repeats": args.repeats,
+    }
+    path.write_text(json.dumps(payload, indent=2) + "\n")
     return ratios
 
 

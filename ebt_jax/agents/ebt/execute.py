@@ -244,33 +244,39 @@ def execute_policy(
         xy = obs[:, :2]
         finished = finished | (_within(env, xy, goal) > 0) | (steps >= T)
         active = ~finished
-        need = moves >= k
-        # the subgoal policy runs on the steps where some episode needs a subgoal (every k)
-        sg = lax.cond(
-            jnp.any(need),
-            lambda: jnp.where(need[:, None], components.subgoal(obs, goals), sg),
-            lambda: sg,
-        )
-        moves = jnp.where(need, 0, moves)
-        action = components.low_action(obs, sg)
-        nxt = jax.vmap(env.step)(env_state, action)
-        next_xy = nxt.obs[:, :2]
-        new_sg = xy + sg - next_xy
-        viol = nxt.metrics["safety/violations"]
 
         def pick(new, old):
             m = jnp.reshape(active, active.shape + (1,) * (jnp.ndim(new) - 1))
             return jnp.where(m, new, old)
 
-        env_state = jax.tree.map(pick, nxt, env_state)
-        out = (
-            env_state,
-            pick(new_sg, sg),
-            pick(moves + 1, moves),
-            finished,
-            violations + jnp.where(active, viol, 0.0),
-            steps + active.astype(jnp.int32),
+        def move(operands):
+            env_state, sg, moves = operands
+            need = moves >= k
+            # the subgoal policy runs on the steps where some episode needs a subgoal (every k)
+            sg = lax.cond(
+                jnp.any(need),
+                lambda: jnp.where(need[:, None], components.subgoal(obs, goals), sg),
+                lambda: sg,
+            )
+            moves = jnp.where(need, 0, moves)
+            action = components.low_action(obs, sg)
+            nxt = jax.vmap(env.step)(env_state, action)
+            new_sg = xy + sg - nxt.obs[:, :2]
+            viol = jnp.where(active, nxt.metrics["safety/violations"], 0.0)
+            # as the tree's records: the absolute subgoal is next position + carried subgoal
+            abs_sg = nxt.obs[:, :2] + new_sg
+            new = (jax.tree.map(pick, nxt, env_state), pick(new_sg, sg), pick(moves + 1, moves))
+            return new, (action, abs_sg, viol)
+
+        def idle(operands):
+            z2 = jnp.zeros((E, 2), jnp.float32)
+            return operands, (z2, z2, jnp.zeros((E,), jnp.float32))
+
+        # once every episode has ended, the remaining slots cost nothing
+        (env_state, sg, moves), (action, abs_sg, viol) = lax.cond(
+            jnp.any(active), move, idle, (env_state, sg, moves)
         )
+        out = (env_state, sg, moves, finished, violations + viol, steps + active.astype(jnp.int32))
         rec = None
         if record:
             rec = StepRecords(
@@ -278,16 +284,15 @@ def execute_policy(
                 xy=xy,
                 next_xy=env_state.obs[:, :2],
                 action=action,
-                # as the tree's records: the next position plus the carried subgoal
-                subgoal=next_xy + new_sg,
+                subgoal=abs_sg,
                 landmark=jnp.full((E,), -1, jnp.int32),
                 target=goals,
-                violation=jnp.where(active, viol, 0.0),
+                violation=viol,
             )
         return out, rec
 
     zeros = jnp.zeros((E,), jnp.int32)
-    c0 = (env0, jnp.zeros((E, 2)), jnp.full((E,), k, jnp.int32), jnp.zeros((E,), bool))
+    c0 = (env0, jnp.zeros((E, 2), jnp.float32), jnp.full((E,), k, jnp.int32), jnp.zeros((E,), bool))
     c0 = c0 + (jnp.zeros((E,), jnp.float32), zeros)
     (env_state, _, _, _, violations, steps), rec = lax.scan(slot, c0, None, length=T)
     stats = {
