@@ -1,6 +1,7 @@
 """The Fig. 3 execution EBT: control flow tick by tick, the batched executors, goal checks."""
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -209,3 +210,23 @@ def test_components_reject_bad_landmarks():
     inside = jnp.zeros((4, env.observation_size)).at[:, :2].set(jnp.array([2.0, 4.0]))
     with pytest.raises(ValueError, match="delta clearance"):
         ebt.coverage_landmarks(inside, env.keeps_delta, jax.random.PRNGKey(0), 2)
+
+
+class _Obs(NamedTuple):
+    obs: jax.Array
+
+
+def test_components_from_a_replay_buffer_keep_delta_clearance():
+    from ebt_jax.rl import replay
+
+    cfg = agent_config("higl_safe", hidden=(8,), initial_sample=64)
+    env = _env()
+    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    xy = env.maze.sample_free(jax.random.PRNGKey(1), (50,), 0.0)
+    obs = jnp.zeros((50, env.observation_size)).at[:, :2].set(xy)
+    buf = replay.add(replay.init(_Obs(obs[0]), 64), _Obs(obs))
+    comp = ebt.from_higl_replay(cfg, agent, buf, env.keeps_delta, jax.random.PRNGKey(2))
+    assert comp.landmark_obs.shape == (20, env.observation_size)
+    assert bool(jnp.all(env.keeps_delta(comp.landmark_xy)))
+    # landmarks are replay states, not made-up points
+    assert all(bool(jnp.any(jnp.all(obs == lm, axis=1))) for lm in comp.landmark_obs)

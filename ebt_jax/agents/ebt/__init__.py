@@ -1,14 +1,21 @@
 """The EBT agent (SPEC §E): the paper's Fig. 3 execution tree with learned leaves.
 
 - `components`: the adapter over trained policies (`Components`, `from_higl`,
-  `coverage_landmarks`, `replay_states`);
+  `from_higl_replay`, `coverage_landmarks`, `replay_states`);
+- `scripted`: hand-written components (no model) for tests and demos;
 - `tree`: the Fig. 3 tree (`fig3_tree`, `execution_tree`), its `Blackboard` and real leaves;
 - `execute`: batched execution by the tree or by the policies alone (`run`, `execute_tree`,
   `execute_policy`);
 - `demo`: the same tree over stub leaves (`ebt-jax demo`).
 """
 
-from ebt_jax.agents.ebt.components import Components, coverage_landmarks, from_higl, replay_states
+from ebt_jax.agents.ebt.components import (
+    Components,
+    coverage_landmarks,
+    from_higl,
+    from_higl_replay,
+    replay_states,
+)
 from ebt_jax.agents.ebt.execute import (
     EXECUTORS,
     Execution,
@@ -47,6 +54,7 @@ __all__ = [
     "fig3_leaves",
     "fig3_tree",
     "from_higl",
+    "from_higl_replay",
     "init_blackboard",
     "node_names",
     "replay_states",

@@ -142,3 +142,20 @@ def replay_states(low_buf: replay.ReplayBuffer, key: jax.Array, num: int = 1000)
     """`num` observations [num, O] sampled uniformly from a low-level replay buffer (HIGL's
     initial_sample pool of 1000 states from which FPS picks the coverage landmarks)."""
     return replay.sample(low_buf, key, num).obs
+
+
+def from_higl_replay(
+    cfg: AgentConfig,
+    agent: higl.HIGLState,
+    low_buf: replay.ReplayBuffer,
+    keeps_delta: Callable[[jax.Array], jax.Array],
+    key: jax.Array,
+) -> Components:
+    """`from_higl` with the paper's landmarks: `cfg.n_landmark_coverage` (20) FPS picks among
+    `cfg.initial_sample` (1000) replay states of `low_buf` that keep delta clearance
+    (`keeps_delta`, e.g. `env.keeps_delta`). One seed's agent and buffer (unbatched)."""
+    k_pool, k_fps = jax.random.split(key)
+    pool = replay_states(low_buf, k_pool, cfg.initial_sample)
+    return from_higl(
+        cfg, agent, coverage_landmarks(pool, keeps_delta, k_fps, cfg.n_landmark_coverage)
+    )
