@@ -19,6 +19,7 @@ benchmarks/results/ebt.json.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import jax
@@ -26,22 +27,27 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._common import time_fn, write_results
-from ebt_jax.agents import agent_config, ebt, higl
+from ebt_jax.agents import agent_config, ebt
 from ebt_jax.agents.ebt import execute
+from ebt_jax.agents.higl import make_higl
 from ebt_jax.envs import PointMaze
+from ebt_jax.train import preset
 
 GOAL = (0.0, 8.0)
 
 
 def components_for(env: PointMaze, hidden: tuple[int, ...], seed: int = 0) -> ebt.Components:
     """Fresh higl_safe networks of width `hidden` and 20 coverage landmarks in `env`."""
-    cfg = agent_config("higl_safe", hidden=hidden)
+    train_cfg = preset("paper", "higl_safe")
+    train_cfg = dataclasses.replace(train_cfg, agent=agent_config("higl_safe", hidden=hidden))
+    agent = make_higl(train_cfg, env)
+    cfg = agent.config
     k_agent, k_pool, k_fps = jax.random.split(jax.random.PRNGKey(seed), 3)
-    agent = higl.init(k_agent, cfg, env.observation_size, env.maze.bounds)
+    state = agent.init(k_agent)
     pool_xy = env.maze.sample_free(k_pool, (cfg.initial_sample,), 0.0)
     pool = jnp.zeros((cfg.initial_sample, env.observation_size)).at[:, :2].set(pool_xy)
     landmarks = ebt.coverage_landmarks(pool, env.keeps_delta, k_fps, cfg.n_landmark_coverage)
-    return ebt.from_higl(cfg, agent, landmarks)
+    return ebt.from_higl(agent, state, landmarks)
 
 
 def measure(backend: str, batch: int, episode_length: int, hidden, repeats: int) -> dict:

@@ -55,7 +55,7 @@ def _host_records(ex: execute.Execution, env: Any, executor: str) -> list[dict]:
     """Records of episode 0 as JSON-ready dicts, one per env step (valid slots only)."""
     r = jax.tree.map(lambda x: np.asarray(x)[0], ex.records)
     valid = np.flatnonzero(r.valid)
-    clearance = np.asarray(env.maze.clearance(jnp.asarray(r.xy[valid])))
+    clearance = np.asarray(env.clearance(jnp.asarray(r.xy[valid])))
     out = []
     names = execute.node_names() if executor == "tree" else ()
     program = execute.display_program()

@@ -1,5 +1,6 @@
 """The Fig. 3 execution EBT: control flow tick by tick, the batched executors, goal checks."""
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -9,10 +10,12 @@ import numpy as np
 import pytest
 
 from ebt_jax import bt
-from ebt_jax.agents import agent_config, ebt, higl
+from ebt_jax.agents import agent_config, ebt
 from ebt_jax.agents.ebt import demo, execute
 from ebt_jax.agents.ebt.scripted import scripted_components
+from ebt_jax.agents.higl import make_higl
 from ebt_jax.envs import PointMaze
+from ebt_jax.train import preset
 
 S = bt.Status
 U_LANDMARKS = [(4.0, 0.0), (8.0, 0.0), (8.0, 4.0), (8.0, 8.0), (4.0, 8.0)]
@@ -21,6 +24,14 @@ U_LANDMARKS = [(4.0, 0.0), (8.0, 0.0), (8.0, 4.0), (8.0, 8.0), (4.0, 8.0)]
 @functools.cache
 def _env(episode_length=200):
     return PointMaze(backend="kinematic", sensors=True, episode_length=episode_length)
+
+
+def _safe_agent(env, **agent_fields):
+    """A fresh higl_safe agent (tiny-preset schedule) acting in ``env``, and its state."""
+    cfg = preset("tiny", "higl_safe")
+    cfg = dataclasses.replace(cfg, agent=agent_config("higl_safe", **agent_fields))
+    agent = make_higl(cfg, env)
+    return agent, agent.init(jax.random.PRNGKey(0))
 
 
 # ----- the tree on scripted (stub) leaves, tick by tick ----------------------------------------
@@ -130,18 +141,17 @@ def test_comp_lk_graph_runs_only_on_the_first_tick():
 
 @pytest.fixture(scope="module")
 def higl_components():
-    cfg = agent_config("higl_safe", hidden=(16, 16))
     env = _env(30)
-    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    agent, state = _safe_agent(env, hidden=(16, 16))
     pool_xy = env.maze.sample_free(jax.random.PRNGKey(1), (100,), 0.0)
     pool = jnp.zeros((100, env.observation_size)).at[:, :2].set(pool_xy)
     landmarks = ebt.coverage_landmarks(pool, env.keeps_delta, jax.random.PRNGKey(2), 20)
-    return cfg, env, agent, landmarks
+    return agent, state, env, landmarks
 
 
 def test_tree_with_the_goal_alone_acts_exactly_as_the_policy(higl_components):
-    cfg, env, agent, landmarks = higl_components
-    goal_only = ebt.from_higl(cfg, agent, landmarks[:0])
+    agent, state, env, landmarks = higl_components
+    goal_only = ebt.from_higl(agent, state, landmarks[:0])
     key = jax.random.PRNGKey(3)
     tree = jax.device_get(ebt.run("tree", goal_only, env, (0.0, 8.0), key, 4, record=True))
     policy = jax.device_get(ebt.run("policy", goal_only, env, (0.0, 8.0), key, 4, record=True))
@@ -152,7 +162,7 @@ def test_tree_with_the_goal_alone_acts_exactly_as_the_policy(higl_components):
     for name in ("success", "violations", "steps"):
         np.testing.assert_array_equal(tree.stats[name], policy.stats[name])
     # the same components with 20 coverage landmarks: a graph of 21 nodes per episode
-    full = ebt.from_higl(cfg, agent, landmarks)
+    full = ebt.from_higl(agent, state, landmarks)
     other = jax.device_get(ebt.run("tree", full, env, (0.0, 8.0), key, 4, record=True))
     assert other.nodes.shape == (4, 21, 2)
 
@@ -202,11 +212,10 @@ def test_bad_goal_is_refused_before_compiling(monkeypatch, goal, message):
 
 
 def test_components_reject_bad_landmarks():
-    cfg = agent_config("higl_safe", hidden=(8,))
     env = _env()
-    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    agent, state = _safe_agent(env, hidden=(8,))
     with pytest.raises(ValueError, match=r"\[L, O\]"):
-        ebt.from_higl(cfg, agent, jnp.zeros(3))
+        ebt.from_higl(agent, state, jnp.zeros(3))
     inside = jnp.zeros((4, env.observation_size)).at[:, :2].set(jnp.array([2.0, 4.0]))
     with pytest.raises(ValueError, match="delta clearance"):
         ebt.coverage_landmarks(inside, env.keeps_delta, jax.random.PRNGKey(0), 2)
@@ -219,13 +228,12 @@ class _Obs(NamedTuple):
 def test_components_from_a_replay_buffer_keep_delta_clearance():
     from ebt_jax.rl import replay
 
-    cfg = agent_config("higl_safe", hidden=(8,), initial_sample=64)
     env = _env()
-    agent = higl.init(jax.random.PRNGKey(0), cfg, env.observation_size, env.maze.bounds)
+    agent, state = _safe_agent(env, hidden=(8,), initial_sample=64)
     xy = env.maze.sample_free(jax.random.PRNGKey(1), (50,), 0.0)
     obs = jnp.zeros((50, env.observation_size)).at[:, :2].set(xy)
     buf = replay.add(replay.init(_Obs(obs[0]), 64), _Obs(obs))
-    comp = ebt.from_higl_replay(cfg, agent, buf, env.keeps_delta, jax.random.PRNGKey(2))
+    comp = ebt.from_higl_replay(agent, state.replace(low_buf=buf), jax.random.PRNGKey(2))
     assert comp.landmark_obs.shape == (20, env.observation_size)
     assert bool(jnp.all(env.keeps_delta(comp.landmark_xy)))
     # landmarks are replay states, not made-up points

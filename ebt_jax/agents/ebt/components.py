@@ -15,8 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ebt_jax.agents import higl
-from ebt_jax.agents.config import AgentConfig
+from ebt_jax.agents.higl import HIGLAgent, HIGLState, acting
 from ebt_jax.hrl import landmarks, planner
 from ebt_jax.rl import replay
 
@@ -71,30 +70,18 @@ class Components:
         return lambda x, y, x_obs: self.pair_value(x_obs, x, y)
 
 
-def _higl_low(cfg: AgentConfig, params, obs, subgoal):
-    return higl.low_action(cfg, params, obs, subgoal)
-
-
-def _higl_subgoal(cfg: AgentConfig, params, obs, target):
-    return higl.high_action(cfg, params, obs, target)
-
-
-def _higl_pair_value(cfg: AgentConfig, params, src_obs, src_xy, dst_xy):
-    return higl.pair_values(cfg, params, src_xy, dst_xy, src_obs)
-
-
 @functools.cache
-def _higl_fns(cfg: AgentConfig) -> tuple[Callable, Callable, Callable]:
-    """One set of function objects per config, so jit caches keyed on them are reused."""
+def _higl_fns(agent: HIGLAgent) -> tuple[Callable, Callable, Callable]:
+    """One set of function objects per agent, so jit caches keyed on them are reused."""
     return (
-        functools.partial(_higl_low, cfg),
-        functools.partial(_higl_subgoal, cfg),
-        functools.partial(_higl_pair_value, cfg),
+        functools.partial(acting.low_action, agent),
+        functools.partial(acting.subgoal, agent),
+        functools.partial(acting.pair_value, agent),
     )
 
 
-def from_higl(cfg: AgentConfig, agent: higl.HIGLState, landmark_obs: jax.Array) -> Components:
-    """Components of a trained `higl` / `higl_safe` / `ebt` agent (one seed, unbatched).
+def from_higl(agent: HIGLAgent, state: HIGLState, landmark_obs: jax.Array) -> Components:
+    """Components of a trained `higl` / `higl_safe` / `ebt` agent (one seed, unbatched state).
 
     landmark_obs [L, O]: the coverage landmarks (`coverage_landmarks`); L = 0 allowed.
     The one place that knows the agent module: re-point this to change agents.
@@ -102,15 +89,15 @@ def from_higl(cfg: AgentConfig, agent: higl.HIGLState, landmark_obs: jax.Array) 
     landmark_obs = jnp.asarray(landmark_obs, jnp.float32)
     if landmark_obs.ndim != 2:
         raise ValueError(f"landmark_obs must have shape [L, O], got {landmark_obs.shape}")
-    low, sub, pv = _higl_fns(cfg)
+    low, sub, pv = _higl_fns(agent)
     return Components(
-        params=agent,
+        params=state,
         landmark_obs=landmark_obs,
         low_action_fn=low,
         subgoal_fn=sub,
         pair_value_fn=pv,
-        planner_config=higl.planner_config(cfg),
-        k=cfg.k,
+        planner_config=agent.configs.planner,
+        k=agent.config.k,
     )
 
 
@@ -144,18 +131,12 @@ def replay_states(low_buf: replay.ReplayBuffer, key: jax.Array, num: int = 1000)
     return replay.sample(low_buf, key, num).obs
 
 
-def from_higl_replay(
-    cfg: AgentConfig,
-    agent: higl.HIGLState,
-    low_buf: replay.ReplayBuffer,
-    keeps_delta: Callable[[jax.Array], jax.Array],
-    key: jax.Array,
-) -> Components:
-    """`from_higl` with the paper's landmarks: `cfg.n_landmark_coverage` (20) FPS picks among
-    `cfg.initial_sample` (1000) replay states of `low_buf` that keep delta clearance
-    (`keeps_delta`, e.g. `env.keeps_delta`). One seed's agent and buffer (unbatched)."""
+def from_higl_replay(agent: HIGLAgent, state: HIGLState, key: jax.Array) -> Components:
+    """`from_higl` with the paper's landmarks: `n_landmark_coverage` (20) FPS picks among
+    `initial_sample` (1000) states of the agent's low-level replay buffer that keep delta
+    clearance (`env.keeps_delta`). One seed's state (unbatched)."""
+    cfg = agent.config
     k_pool, k_fps = jax.random.split(key)
-    pool = replay_states(low_buf, k_pool, cfg.initial_sample)
-    return from_higl(
-        cfg, agent, coverage_landmarks(pool, keeps_delta, k_fps, cfg.n_landmark_coverage)
-    )
+    pool = replay_states(state.low_buf, k_pool, cfg.initial_sample)
+    landmarks = coverage_landmarks(pool, agent.env.keeps_delta, k_fps, cfg.n_landmark_coverage)
+    return from_higl(agent, state, landmarks)

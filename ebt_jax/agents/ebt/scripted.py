@@ -38,7 +38,8 @@ def _towards(reach, params, obs, target):
 def _line_value(clearance, move_scale, params, src_obs, src_xy, dst_xy):
     s = jnp.linspace(0.0, 1.0, 9)
     pts = src_xy[..., None, :] + s[:, None] * (dst_xy - src_xy)[..., None, :]
-    blocked = jnp.any(clearance(pts) < 0.0, axis=-1)
+    # point clearance is 0 inside a wall (and on its boundary)
+    blocked = jnp.any(clearance(pts) <= 0.0, axis=-1)
     steps = jnp.linalg.norm(dst_xy - src_xy, axis=-1) / move_scale
     return jnp.where(blocked, BLOCKED, -steps)
 
@@ -59,7 +60,7 @@ def scripted_components(
         landmark_obs=obs.at[:, :2].set(landmark_xy),
         low_action_fn=functools.partial(_steer, move),
         subgoal_fn=functools.partial(_towards, float(reach)),
-        pair_value_fn=functools.partial(_line_value, env.maze.clearance, move),
+        pair_value_fn=functools.partial(_line_value, env.clearance, move),
         planner_config=planner.PlannerConfig(method=method),
         k=k,
     )
