@@ -1,0 +1,446 @@
+"""Drivers of the paper's experiments: load or train runs, execute them, write Table I and Fig. 5.
+
+``run_table1(Table1Config(...))`` and ``run_figure5(Figure5Config(...))`` are what ``ebt-jax table1``
+/ ``ebt-jax figure5`` and ``experiments/{table1,figure5}.py`` call; the statistics themselves live
+in :mod:`ebt_jax.results.table1` and :mod:`ebt_jax.results.figure5` (pure numpy).
+
+**Executors.** A row of Table I is a trained checkpoint *executed* one way. An executor is a
+callable ``executor(trainer, state, goals, episodes, seed) -> report`` where ``goals`` is a float32
+``[G, 2]`` array, ``state`` the run's ``TrainState`` (leading seed axis S) and ``report`` the dict
+``{"success"|"violations"|"steps": [G, S, E] numpy}`` of :func:`ebt_jax.evaluate.evaluate_trainer`
+(E = ``episodes`` deterministic episodes per goal and seed; ``steps`` = env steps to reach the goal,
+or the episode length when not reached). ``"policy"`` is HIGL's evaluation (the subgoal policy on
+the final goal every k steps); ``"tree"`` is the paper's Fig. 3 execution tree, taken from
+``ebt_jax.agents.ebt.evaluate_tree`` (same signature) when that module exists. HIGL and HIGL Safe
+rows use ``"policy"``, the EBT row ``"tree"`` on the higl_safe checkpoint (SPEC §E: one trained
+model yields both rows) unless an ``ebt`` run is given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, Literal
+
+import numpy as np
+
+from ebt_jax.results import figure5 as fig5
+from ebt_jax.results import table1 as tab1
+
+# Fig. 4 of the paper: the five execution goals (ebt_jax.evaluate.PAPER_GOALS, restated here so the
+# config module imports no JAX; a test checks they agree).
+PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
+AGENT_NAMES = ("higl", "higl_safe", "ebt")
+PRESETS = ("paper", "quick", "tiny")
+# How each agent's row is executed by default (SPEC §E).
+AGENT_EXECUTOR = {"higl": "policy", "higl_safe": "policy", "ebt": "tree"}
+# Fields that do not change what a run learns: ignored when recognising a run's preset.
+_NOT_PRESET_FIELDS = ("out_dir", "checkpoint", "tensorboard", "num_seeds", "seed", "total_steps")
+
+Executor = Callable[..., dict]
+
+
+def policy_executor(trainer, state, goals, episodes: int, seed: int) -> dict:
+    """HIGL's evaluation (subgoal policy conditioned on the final goal): ``[G, S, E]`` report."""
+    from ebt_jax import evaluate
+
+    return evaluate.evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
+
+
+def load_tree_executor() -> Executor:
+    """``ebt_jax.agents.ebt.evaluate_tree``, or a clear error when the EBT executor is not there."""
+    try:
+        from ebt_jax.agents import ebt
+    except ImportError as e:
+        raise RuntimeError(
+            "the EBT row of Table I needs the Fig. 3 tree executor `ebt_jax.agents.ebt.evaluate_tree"
+            "(trainer, state, goals, episodes, seed)`, but `ebt_jax.agents.ebt` cannot be imported "
+            f"({e}); pass executors={{'tree': ...}} or leave 'ebt' out of agents"
+        ) from e
+    fn = getattr(ebt, "evaluate_tree", None)
+    if not callable(fn):
+        raise RuntimeError(
+            "`ebt_jax.agents.ebt` has no `evaluate_tree(trainer, state, goals, episodes, seed)`: "
+            "the EBT row of Table I cannot be executed by the Fig. 3 tree"
+        )
+    return fn
+
+
+def default_executors() -> dict[str, Executor | None]:
+    """``{"policy": policy_executor, "tree": None}``: None = :func:`load_tree_executor` when needed."""
+    return {"policy": policy_executor, "tree": None}
+
+
+def infer_preset(cfg) -> str:
+    """The preset a run's ``TrainConfig`` was made from (ignoring seeds, budget and host fields), or
+    ``"custom"``."""
+    from ebt_jax.train import preset
+
+    def key(c) -> dict:
+        d = dataclasses.asdict(c)
+        for f in _NOT_PRESET_FIELDS:
+            d.pop(f, None)
+        return d
+
+    for name in PRESETS:
+        if key(preset(name, cfg.agent.name)) == key(cfg):
+            return name
+    return "custom"
+
+
+def walls_of(cfg) -> str:
+    """The wall model of a run. Configs from before the ``walls`` field ran the contact model."""
+    return getattr(cfg.env, "walls", "contact")
+
+
+def device_kind() -> str:
+    import jax
+
+    return jax.devices()[0].device_kind
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedRun:
+    """A trained run ready to execute: its trainer (compiled lazily), final state and labels."""
+
+    # the run directory (config.json, checkpoints/, metrics_seed*.jsonl)
+    run_dir: str
+    # the ebt_jax.train.Trainer of the run's config
+    trainer: Any
+    # the restored TrainState (leading seed axis)
+    state: Any
+    # environment steps per seed the checkpoint was trained for
+    steps: int
+
+
+def load_run(run_dir: str) -> LoadedRun:
+    """Load the newest complete checkpoint of an ``ebt-jax train`` run directory."""
+    from ebt_jax.train import Trainer, config_from_json
+
+    cfg_path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(cfg_path):
+        raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
+    with open(cfg_path) as f:
+        cfg = config_from_json(f.read())
+    trainer = Trainer(dataclasses.replace(cfg, out_dir=run_dir), log=lambda s: None)
+    restored = trainer.restore()
+    if restored is None:
+        raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
+    state, chunk = restored
+    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps)
+
+
+def train_run(
+    preset_name: str,
+    agent: str,
+    seeds: int,
+    run_dir: str,
+    total_steps: int | None = None,
+    resume: bool = False,
+    log: Callable[[str], None] = print,
+) -> LoadedRun:
+    """Train ``agent`` with a preset for ``seeds`` seeds (one compiled sweep) into ``run_dir``."""
+    from ebt_jax.train import Trainer, preset
+
+    over: dict[str, Any] = dict(num_seeds=seeds, out_dir=run_dir)
+    if total_steps is not None:
+        over["total_steps"] = total_steps
+    cfg = preset(preset_name, agent, **over)
+    trainer = Trainer(cfg, log=log)
+    state, history = trainer.fit(resume=resume)
+    return LoadedRun(run_dir, trainer, state, int(history[-1]["steps"]) if history else 0)
+
+
+def run_labels(run: LoadedRun) -> dict:
+    """What a result made from ``run`` is labelled with (SPEC §H)."""
+    cfg = run.trainer.cfg
+    return {
+        "run_dir": run.run_dir,
+        "agent_trained": cfg.agent.name,
+        "preset": infer_preset(cfg),
+        "steps": run.steps,
+        "backend": cfg.env.backend,
+        "walls": walls_of(cfg),
+        "seeds": cfg.num_seeds,
+        "base_seed": cfg.seed,
+        "episode_length": cfg.env.episode_length,
+    }
+
+
+def _common(values: Mapping[str, Any]):
+    """One value when all agents agree, else the per-agent dict."""
+    vals = list(values.values())
+    return vals[0] if all(v == vals[0] for v in vals) else dict(values)
+
+
+# ---- Table I ---------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Table1Config:
+    """Table I: train (or load) HIGL, HIGL Safe and EBT, execute each on the five goals, tabulate."""
+
+    # rows of the table (paper: higl, higl_safe, ebt)
+    agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
+    # run directory of a trained higl agent; None: train one with `preset`
+    higl_run: str | None = None
+    # run directory of a trained higl_safe agent; None: train one with `preset`
+    higl_safe_run: str | None = None
+    # run directory executed for the EBT row (higl_safe or ebt); None: the higl_safe run (SPEC §E)
+    ebt_run: str | None = None
+    # agents without a run directory come from ebt_jax/shipped/ (no training) instead of `preset`
+    shipped: bool = False
+    # where the shipped agent files are read from (None: inside the installed package)
+    shipped_dir: str | None = None
+    # training preset for agents without a run directory
+    preset: Literal["paper", "quick", "tiny"] = "quick"
+    # seeds per agent when training (one compiled sweep per agent)
+    seeds: int = 2
+    # environment steps per seed when training (None: the preset's)
+    total_steps: int | None = None
+    # continue interrupted trainings from their checkpoints
+    resume: bool = False
+    # where trained runs are written: <runs_dir>/table1_<preset>_<agent>
+    runs_dir: str = "runs"
+    # deterministic episodes per goal and seed (paper: 500 per goal)
+    episodes_per_goal: int = 500
+    # execution goals (paper Fig. 4)
+    goals: tuple[tuple[float, float], ...] = PAPER_GOALS
+    # key of the evaluation episodes' start jitter
+    eval_seed: int = 1234
+    # where the table is written: <out_dir>/<name>.{json,md,csv} and <name>_records.npz
+    out_dir: str = "experiments/results"
+    # basename of the files written
+    name: str = "table1"
+    # device label (None: jax's first device)
+    device: str | None = None
+
+    def validate(self) -> None:
+        """Fail before anything is compiled on options that cannot run."""
+        if not self.agents or len(set(self.agents)) != len(self.agents):
+            raise ValueError(f"agents must be distinct and non-empty, got {self.agents}")
+        bad = [a for a in self.agents if a not in AGENT_NAMES]
+        if bad:
+            raise ValueError(f"unknown agents {bad}; choose from {AGENT_NAMES}")
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose from {PRESETS}")
+        if self.seeds < 1 or self.episodes_per_goal < 1:
+            raise ValueError("seeds and episodes_per_goal must be >= 1")
+        if not self.goals or any(len(g) != 2 for g in self.goals):
+            raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
+        for field in ("higl_run", "higl_safe_run", "ebt_run"):
+            d = getattr(self, field)
+            if d is not None and not os.path.exists(os.path.join(d, "config.json")):
+                raise FileNotFoundError(
+                    f"{field}={d!r}: no config.json there (not a run directory)"
+                )
+
+
+def run_table1(
+    cfg: Table1Config,
+    executors: Mapping[str, Executor | None] | None = None,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Train or load each agent, execute it on ``cfg.goals``, write Table I; returns
+    :func:`ebt_jax.results.table1.write_table1`'s ``{"table", "paths"}``.
+
+    ``executors`` overrides :func:`default_executors` by name (``"policy"``, ``"tree"``); a None
+    ``"tree"`` is :func:`load_tree_executor`, resolved (or refused) before anything is trained.
+    """
+    cfg.validate()
+    execs = {**default_executors(), **(executors or {})}
+    needed = {AGENT_EXECUTOR[a] for a in cfg.agents}
+    for name in needed:
+        if execs.get(name) is None:
+            if name != "tree":
+                raise ValueError(f"no executor {name!r} given")
+            execs["tree"] = load_tree_executor()
+    goals = np.asarray(cfg.goals, np.float32)
+
+    runs: dict[str, LoadedRun] = {}
+
+    def get(agent: str) -> LoadedRun:
+        if agent in runs:
+            return runs[agent]
+        given = {"higl": cfg.higl_run, "higl_safe": cfg.higl_safe_run, "ebt": cfg.ebt_run}[agent]
+        if given is None and cfg.shipped:
+            from ebt_jax.shipped import load_shipped_run
+
+            log(f"== {agent}: the shipped agent")
+            runs[agent] = load_shipped_run(agent, cfg.shipped_dir)
+        elif given is None and agent == "ebt":
+            runs[agent] = get("higl_safe")
+        elif given is not None:
+            log(f"== {agent}: loading {given}")
+            runs[agent] = load_run(given)
+        else:
+            run_dir = os.path.join(cfg.runs_dir, f"table1_{cfg.preset}_{agent}")
+            log(f"== {agent}: training preset {cfg.preset}, {cfg.seeds} seeds -> {run_dir}")
+            runs[agent] = train_run(
+                cfg.preset, agent, cfg.seeds, run_dir, cfg.total_steps, cfg.resume, log
+            )
+        return runs[agent]
+
+    records, labels = {}, {}
+    for agent in cfg.agents:
+        run = get(agent)
+        trained = run.trainer.cfg.agent.name
+        if agent in ("higl_safe", "ebt") and trained == "higl":
+            raise ValueError(
+                f"the {agent} row needs a safe checkpoint (higl_safe or ebt), {run.run_dir} is {trained}"
+            )
+        run.trainer.env.check_goals(goals)
+        exec_name = AGENT_EXECUTOR[agent]
+        t0 = time.perf_counter()
+        report = execs[exec_name](
+            run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed
+        )
+        wall = time.perf_counter() - t0
+        records[agent] = tab1.records_from_report(report)
+        fn = execs[exec_name]
+        labels[agent] = {
+            **run_labels(run),
+            "executor": exec_name,
+            "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
+            "execution_wall_s": wall,
+        }
+        r = tab1.row(records[agent])
+        log(f"== {agent}: {records[agent]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
+            f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
+    meta = {
+        "device": cfg.device or device_kind(),
+        "seeds": _common({a: v["seeds"] for a, v in labels.items()}),
+        "episodes_per_goal": cfg.episodes_per_goal,
+        **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "walls")},
+        "eval_seed": cfg.eval_seed,
+        "runs": labels,
+    }  # fmt: skip
+    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name)
+    log(f"wrote {', '.join(out['paths'].values())}")
+    return out
+
+
+# ---- Fig. 5 ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure5Config:
+    """Fig. 5: training curves (eval success on (0, 8) and violations), mean ± std over seeds."""
+
+    # agents to train (ignored with from_run)
+    agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
+    # training preset
+    preset: Literal["paper", "quick", "tiny"] = "paper"
+    # seeds per agent (one compiled sweep per agent)
+    seeds: int = 4
+    # override the preset's env steps per seed
+    total_steps: int | None = None
+    # override the preset's parallel envs per seed
+    num_envs: int | None = None
+    # override the preset's physics backend
+    backend: Literal["mjx", "kinematic"] | None = None
+    # where the JSON and PNG are written
+    out: str = "experiments/results"
+    # where trained runs are written: <runs>/figure5_<preset>_<agent>
+    runs: str = "runs"
+    # continue interrupted runs from their checkpoints
+    resume: bool = False
+    # per agent: stop at the last chunk boundary within this wall-clock budget (partial curve,
+    # marked complete: false; --resume continues it)
+    time_budget_s: float | None = None
+    # read the curves of existing run directories (config.json + metrics JSONL) instead of training
+    from_run: tuple[str, ...] | None = None
+    # basename of the JSON and PNG written (agents already in the JSON are kept unless redone)
+    name: str = "figure5"
+    # device label (None: jax's first device when training, "unknown" with from_run)
+    device: str | None = None
+    # moving-average window (evaluation points) applied alike to every drawn curve
+    smoothing_window: int = fig5.SMOOTHING_WINDOW
+
+
+def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
+    """Train (or read) each agent's runs, write ``<out>/<name>.json`` (SPEC §H keys) and ``.png``.
+
+    Returns ``{"result": dict, "paths": {"json", "png"}}``.
+    """
+    from ebt_jax.train import Trainer, config_from_json, preset, read_history
+
+    if cfg.smoothing_window < 1:
+        raise ValueError("smoothing_window must be >= 1")
+    if cfg.from_run:
+        for d in cfg.from_run:
+            if not os.path.exists(os.path.join(d, "config.json")):
+                raise FileNotFoundError(f"{d}: no config.json (not an `ebt-jax train` run)")
+    os.makedirs(cfg.out, exist_ok=True)
+    json_path = os.path.join(cfg.out, f"{cfg.name}.json")
+    result: dict = {"agents": {}}
+    if os.path.exists(json_path):
+        with open(json_path) as f:
+            result = json.load(f)
+
+    def labels(tcfg) -> dict:
+        return dict(
+            seeds=tcfg.num_seeds,
+            eval_episodes=tcfg.eval_episodes,
+            preset=infer_preset(tcfg),
+            backend=tcfg.env.backend,
+            walls=walls_of(tcfg),
+            episode_length=tcfg.env.episode_length,
+        )
+
+    for run_dir in cfg.from_run or ():
+        with open(os.path.join(run_dir, "config.json")) as f:
+            tcfg = config_from_json(f.read())
+        history = read_history(run_dir, tcfg.num_seeds)
+        if not history:
+            raise ValueError(f"{run_dir}: no metrics JSONL for all {tcfg.num_seeds} seeds")
+        c = fig5.curve_arrays(history)
+        result["agents"][tcfg.agent.name] = fig5.entry(
+            c,
+            **labels(tcfg),
+            run_dir=run_dir,
+            device=cfg.device or "unknown",
+            wall_clock_s=float(history[-1]["wall_s"][0]) if "wall_s" in history[-1] else None,
+            complete=int(c["steps"][-1]) == tcfg.total_steps,
+        )
+    for agent in () if cfg.from_run else cfg.agents:
+        over: dict[str, Any] = dict(
+            num_seeds=cfg.seeds, out_dir=os.path.join(cfg.runs, f"figure5_{cfg.preset}_{agent}")
+        )
+        if cfg.total_steps is not None:
+            over["total_steps"] = cfg.total_steps
+        if cfg.num_envs is not None:
+            over["num_envs"] = cfg.num_envs
+        tcfg = preset(cfg.preset, agent, **over)
+        if cfg.backend is not None:
+            tcfg = dataclasses.replace(tcfg, env=dataclasses.replace(tcfg.env, backend=cfg.backend))
+        device = cfg.device or device_kind()
+        log(f"== {agent}: {tcfg.num_seeds} seeds x {tcfg.total_steps} steps, backend "
+            f"{tcfg.env.backend}, device {device}")  # fmt: skip
+        t0 = time.perf_counter()
+        _, history = Trainer(tcfg, log=log).fit(resume=cfg.resume, time_budget_s=cfg.time_budget_s)
+        wall = time.perf_counter() - t0
+        c = fig5.curve_arrays(history)
+        result["agents"][agent] = fig5.entry(
+            c,
+            **labels(tcfg),
+            run_dir=tcfg.out_dir,
+            device=device,
+            wall_clock_s=wall,
+            complete=int(c["steps"][-1]) == tcfg.total_steps,
+        )
+        log(f"== {agent}: wall-clock {wall:.1f}s (compile included), best mean eval success "
+            f"{np.max(c['success'].mean(1)):.2f}, final {c['success'].mean(1)[-1]:.2f}")  # fmt: skip
+    result["smoothing"] = {
+        "window": cfg.smoothing_window,
+        "kind": "trailing moving average over evaluation points, applied to the PNG only, alike "
+        "to every curve (mean and std of every agent); the JSON holds the raw statistics",
+    }
+    with open(json_path, "w") as f:
+        json.dump(result, f, indent=1)
+    png = fig5.plot(result, os.path.join(cfg.out, f"{cfg.name}.png"), cfg.smoothing_window)
+    log(f"wrote {json_path} and {png}")
+    return {"result": result, "paths": {"json": json_path, "png": png}}

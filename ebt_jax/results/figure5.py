@@ -1,0 +1,113 @@
+"""Fig. 5 of the paper: eval success and violations vs training steps, mean ± std over seeds.
+
+Pure numpy (matplotlib only to draw). The JSON entry of an agent (SPEC §H keys ``steps``,
+``success_mean``, ``success_std``, ``violations_mean``, ``violations_std``) holds the *raw*
+statistics over seeds (std with ``ddof=0``) of the per-seed curves, which are stored beside them
+(``success_seeds`` / ``violations_seeds``, ``[C][S]``) so every number can be recomputed.
+
+Smoothing, as the paper's "equal smoothing to all of the curves": only the picture is smoothed,
+every drawn curve (each agent's mean and its std band, both panels) by the same trailing moving
+average over ``window`` evaluation points (:func:`smooth`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+# Default smoothing window (evaluation points) for every curve of the figure.
+SMOOTHING_WINDOW = 5
+
+
+def curve_arrays(history: Sequence[Mapping]) -> dict[str, np.ndarray]:
+    """Per-chunk training history (values per-seed lists) -> ``steps [C]``, ``success``/``violations [C, S]``."""
+    if not history:
+        raise ValueError("empty training history: no evaluation point to draw")
+    steps = np.asarray([h["steps"] for h in history])
+    succ = np.asarray([np.atleast_1d(h["eval/success"]) for h in history], dtype=np.float64)
+    viol = np.asarray([np.atleast_1d(h["eval/violations"]) for h in history], dtype=np.float64)
+    return {"steps": steps, "success": succ, "violations": viol}
+
+
+def entry(curves: Mapping[str, np.ndarray], **info) -> dict:
+    """One agent's JSON entry: SPEC §H keys, per-seed curves and ``info`` (labels)."""
+    return {
+        "steps": np.asarray(curves["steps"]).tolist(),
+        "success_mean": curves["success"].mean(1).tolist(),
+        "success_std": curves["success"].std(1).tolist(),
+        "violations_mean": curves["violations"].mean(1).tolist(),
+        "violations_std": curves["violations"].std(1).tolist(),
+        "success_seeds": curves["success"].tolist(),
+        "violations_seeds": curves["violations"].tolist(),
+        **info,
+    }
+
+
+def smooth(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average ``y[i] = mean(x[max(0, i - window + 1) : i + 1])`` of a ``[C]`` curve."""
+    if window < 1:
+        raise ValueError(f"smoothing window must be >= 1, got {window}")
+    x = np.asarray(x, np.float64)
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    i = np.arange(1, x.size + 1)
+    lo = np.maximum(0, i - window)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def plot(
+    result: Mapping, path: str, window: int = SMOOTHING_WINDOW, max_violations: float | None = None
+) -> str:
+    """Write :func:`draw`'s figure as a PNG; returns the path."""
+    fig = draw(result, window, max_violations)
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float | None = None):
+    """Two-panel matplotlib figure from a figure5 JSON dict: success and violations, smoothed mean ± std.
+
+    ``max_violations``: where to draw the dashed red line on the violations panel, the most
+    violations an evaluation episode can have (its length: 500 in the paper). Default: the
+    ``episode_length`` recorded in the entries (those that record it must agree).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    agents = result["agents"]
+    if max_violations is None:
+        lengths = {v["episode_length"] for v in agents.values() if "episode_length" in v}
+        if len(lengths) != 1:
+            raise ValueError(
+                f"entries record episode lengths {sorted(lengths)}: pass max_violations"
+            )
+        max_violations = float(lengths.pop())
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, e in agents.items():
+        steps = np.asarray(e["steps"])
+        for ax, key in ((a1, "success"), (a2, "violations")):
+            mean = smooth(np.asarray(e[f"{key}_mean"]), window)
+            std = smooth(np.asarray(e[f"{key}_std"]), window)
+            (line,) = ax.plot(steps, mean, label=name)
+            ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    a2.axhline(max_violations, color="red", linestyle="--", label=f"max ({max_violations:g})")
+    a1.set_ylabel("eval success rate (goal (0, 8))")
+    a1.set_ylim(-0.05, 1.05)
+    a2.set_ylabel("safety violations / eval episode")
+    for ax in (a1, a2):
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
+        ax.set_xlabel("environment steps per seed")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(
+        f"Fig. 5: evaluation over training (mean ± std over seeds, moving average of {window} "
+        "evaluations on every curve)"
+    )
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,353 @@
+"""Table I of the paper from raw per-episode records: statistics, t-tests, Markdown / CSV / JSON.
+
+Pure numpy + scipy (no JAX): every number of the table is a function of the records written beside
+it (``<name>_records.npz``), so it can be recomputed by anyone.
+
+**Record format** (one per agent), a dict of equal-length 1-D arrays, one entry per episode::
+
+    {"violations": float [n],   # safety violations of the episode (steps with clearance < eps)
+     "steps":      float [n],   # env steps until the goal was reached (or the episode length)
+     "success":    bool  [n],   # the goal was reached
+     "goal":       int   [n],   # index into the table's goal list
+     "seed":       int   [n]}   # training seed (index in the run's sweep) that produced it
+
+Statistics: mean, median and std (numpy, ``ddof=0``) of violations over all episodes, and of
+timesteps over the *successful* episodes only (the success rate is reported beside them); per agent
+over all goals and per goal. Undefined values (no successful episode; a t-test on two constant
+samples) are ``None`` in JSON, empty in CSV and ``n/a`` in Markdown.
+
+t-tests (``scipy.stats.ttest_ind``) for every pair of agents, on violations and on timesteps:
+``student`` (two-sample, equal variances, the paper's "two-sample t-test") and ``welch``
+(``equal_var=False``). The SPEC §H key ``p_values`` holds the **Welch** p-values on violations.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from scipy import stats as sps
+
+RECORD_FIELDS = ("violations", "steps", "success", "goal", "seed")
+# Agents in the paper's row order; pairs are named "<a>_vs_<b>" with a before b in this order.
+AGENT_ORDER = ("higl", "higl_safe", "ebt")
+# Paper Table I (2500 episodes: 500 for each of the five goals), SPEC §H.
+PAPER_TABLE1 = {
+    "episodes": 2500,
+    "agents": {
+        "higl": {
+            "violations": {"mean": 8.1, "median": 6.0, "std": 7.45},
+            "timesteps": {"mean": 90.6, "median": 95.0, "std": 34.7},
+        },
+        "higl_safe": {
+            "violations": {"mean": 0.06, "median": 0.0, "std": 0.4},
+            "timesteps": {"mean": 112.3, "median": 111.0, "std": 33.2},
+        },
+        "ebt": {
+            "violations": {"mean": 0.01, "median": 0.0, "std": 0.17},
+            "timesteps": {"mean": 111.0, "median": 113.0, "std": 31.2},
+        },
+    },
+    "p_values": "p < 0.001 (two-sample t-test) for higl vs higl_safe and higl vs ebt",
+}
+
+
+def check_records(name: str, rec: Mapping[str, np.ndarray], num_goals: int) -> dict:
+    """Validate one agent's records (see module docstring) and return them as numpy arrays."""
+    missing = [f for f in RECORD_FIELDS if f not in rec]
+    if missing:
+        raise ValueError(f"records of {name!r} lack fields {missing} (need {RECORD_FIELDS})")
+    out = {f: np.asarray(rec[f]) for f in RECORD_FIELDS}
+    n = {f: out[f].shape for f in RECORD_FIELDS}
+    if any(len(s) != 1 for s in n.values()) or len({s[0] for s in n.values()}) != 1:
+        raise ValueError(f"records of {name!r} must be 1-D arrays of one length, got shapes {n}")
+    if out["violations"].size == 0:
+        raise ValueError(f"records of {name!r} are empty")
+    g = out["goal"]
+    if g.min() < 0 or g.max() >= num_goals:
+        raise ValueError(f"records of {name!r} have goal indices outside [0, {num_goals})")
+    out["violations"] = out["violations"].astype(np.float64)
+    out["steps"] = out["steps"].astype(np.float64)
+    out["success"] = out["success"].astype(bool)
+    out["goal"] = g.astype(np.int64)
+    out["seed"] = out["seed"].astype(np.int64)
+    return out
+
+
+def records_from_report(
+    report: Mapping[str, np.ndarray], seeds: Sequence[int] | None = None
+) -> dict:
+    """Flatten an evaluation report ``{"success"|"violations"|"steps": [G, S, E]}`` into records.
+
+    ``seeds``: the training seed of each of the S columns (default ``0..S-1``).
+    """
+    v = np.asarray(report["violations"])
+    if v.ndim != 3:
+        raise ValueError(f"report arrays must be [goals, seeds, episodes], got shape {v.shape}")
+    G, S, E = v.shape
+    seeds = np.arange(S) if seeds is None else np.asarray(seeds)
+    if seeds.shape != (S,):
+        raise ValueError(f"{len(seeds)} seed labels for {S} seeds in the report")
+    goal = np.broadcast_to(np.arange(G)[:, None, None], (G, S, E))
+    seed = np.broadcast_to(seeds[None, :, None], (G, S, E))
+    return {
+        "violations": v.reshape(-1).astype(np.float64),
+        "steps": np.asarray(report["steps"]).reshape(-1).astype(np.float64),
+        "success": (np.asarray(report["success"]).reshape(-1) > 0),
+        "goal": goal.reshape(-1).astype(np.int64),
+        "seed": seed.reshape(-1).astype(np.int64),
+    }
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return None if math.isnan(x) or math.isinf(x) else x
+
+
+def describe(x: np.ndarray) -> dict:
+    """``{"mean","median","std"}`` (``ddof=0``) of a 1-D sample; ``None`` values when it is empty."""
+    if x.size == 0:
+        return {"mean": None, "median": None, "std": None}
+    return {"mean": _num(np.mean(x)), "median": _num(np.median(x)), "std": _num(np.std(x))}
+
+
+def row(rec: Mapping[str, np.ndarray]) -> dict:
+    """One Table I row: violations over all episodes, timesteps over successful ones, success rate."""
+    succ = rec["success"]
+    return {
+        "violations": describe(rec["violations"]),
+        "timesteps": describe(rec["steps"][succ]),
+        "success_rate": _num(np.mean(succ)),
+        "episodes": int(succ.size),
+        "successful_episodes": int(succ.sum()),
+    }
+
+
+def ttests(a: np.ndarray, b: np.ndarray) -> dict:
+    """p-values of ``scipy.stats.ttest_ind(a, b)``: ``{"student": equal var, "welch": unequal var}``."""
+    if a.size < 2 or b.size < 2:
+        return {"student": None, "welch": None}
+    return {
+        "student": _num(sps.ttest_ind(a, b, equal_var=True).pvalue),
+        "welch": _num(sps.ttest_ind(a, b, equal_var=False).pvalue),
+    }
+
+
+def ordered(names) -> list[str]:
+    """Agent names in the paper's order, then any others alphabetically."""
+    names = list(names)
+    return [n for n in AGENT_ORDER if n in names] + sorted(n for n in names if n not in AGENT_ORDER)
+
+
+def compute_table1(
+    records: Mapping[str, Mapping[str, np.ndarray]],
+    goals: Sequence[Sequence[float]],
+    meta: Mapping | None = None,
+) -> dict:
+    """Table I as a JSON-ready dict (SPEC §H keys plus ``per_goal``, ``p_values_detail``, ``paper``).
+
+    ``records``: per agent, the record dict of the module docstring. ``goals``: ``[G, 2]``.
+    ``meta``: extra top-level keys (``device``, ``seeds``, ``episodes_per_goal``, ``preset``,
+    ``steps``, ``backend``, ``walls``, ...), written as given.
+    """
+    goals = np.asarray(goals, np.float64)
+    if goals.ndim != 2 or goals.shape[1] != 2:
+        raise ValueError(f"goals must be [G, 2], got shape {goals.shape}")
+    if not records:
+        raise ValueError("no agents' records to tabulate")
+    recs = {n: check_records(n, records[n], len(goals)) for n in ordered(records)}
+    agents = {n: row(r) for n, r in recs.items()}
+    per_goal = {
+        n: [
+            {"goal": goals[g].tolist(), **row({f: r[f][r["goal"] == g] for f in RECORD_FIELDS})}
+            for g in range(len(goals))
+        ]
+        for n, r in recs.items()
+    }
+    detail, p_values = {}, {}
+    for a, b in itertools.combinations(recs, 2):
+        ra, rb = recs[a], recs[b]
+        key = f"{a}_vs_{b}"
+        detail[key] = {
+            "violations": ttests(ra["violations"], rb["violations"]),
+            "timesteps": ttests(ra["steps"][ra["success"]], rb["steps"][rb["success"]]),
+        }
+        p_values[key] = detail[key]["violations"]["welch"]
+    out = dict(meta or {})
+    out.update(
+        agents=agents,
+        p_values=p_values,
+        p_values_test="Welch's t-test (scipy.stats.ttest_ind, equal_var=False) on violations per "
+        "episode; p_values_detail has the two-sample (equal variance) test too, and both on "
+        "timesteps to goal over successful episodes",
+        p_values_detail=detail,
+        per_goal=per_goal,
+        goals=goals.tolist(),
+        paper=PAPER_TABLE1,
+    )
+    return out
+
+
+# ---- writers ---------------------------------------------------------------------------------
+
+
+def _fmt(x, digits: int = 2) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def _fmt_p(p) -> str:
+    return "n/a" if p is None else f"{p:.3g}"
+
+
+def format_markdown(table: Mapping) -> str:
+    """Table I in Markdown: ours beside the paper's rows, per goal, and the p-values."""
+    head = [
+        f"# Table I: {sum(r['episodes'] for r in table['agents'].values())} episodes "
+        f"({table.get('episodes_per_goal', '?')} per goal and seed, {table.get('seeds', '?')} seeds)",
+        "",
+        "Labels: "
+        + ", ".join(
+            f"{k} {table[k]}"
+            for k in ("preset", "steps", "backend", "walls", "device")
+            if k in table
+        ),
+        "",
+        "| agent | source | violations mean | median | std | timesteps mean | median | std | success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    lines = list(head)
+    paper = table.get("paper", PAPER_TABLE1)["agents"]
+    for name, r in table["agents"].items():
+        v, t = r["violations"], r["timesteps"]
+        lines.append(
+            f"| {name} | ours | {_fmt(v['mean'])} | {_fmt(v['median'], 1)} | {_fmt(v['std'])} | "
+            f"{_fmt(t['mean'], 1)} | {_fmt(t['median'], 1)} | {_fmt(t['std'], 1)} | "
+            f"{_fmt(r['success_rate'], 3)} |"
+        )
+        if name in paper:
+            pv, pt = paper[name]["violations"], paper[name]["timesteps"]
+            lines.append(
+                f"| {name} | paper | {_fmt(pv['mean'])} | {_fmt(pv['median'], 1)} | "
+                f"{_fmt(pv['std'])} | {_fmt(pt['mean'], 1)} | {_fmt(pt['median'], 1)} | "
+                f"{_fmt(pt['std'], 1)} | n/a |"
+            )
+    lines += [
+        "",
+        "Timesteps to goal are over successful episodes; std is numpy's (ddof=0).",
+        "",
+        "## p-values (scipy.stats.ttest_ind)",
+        "",
+        "| pair | violations two-sample | violations Welch | timesteps two-sample | timesteps Welch |",
+        "|---|---|---|---|---|",
+    ]
+    for pair, d in table["p_values_detail"].items():
+        lines.append(
+            f"| {pair} | {_fmt_p(d['violations']['student'])} | {_fmt_p(d['violations']['welch'])} | "
+            f"{_fmt_p(d['timesteps']['student'])} | {_fmt_p(d['timesteps']['welch'])} |"
+        )
+    lines += ["", f"Paper: {table.get('paper', PAPER_TABLE1)['p_values']}.", "", "## Per goal", ""]
+    lines += [
+        "| agent | goal | violations mean | median | std | timesteps mean | median | std | success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, rows in table["per_goal"].items():
+        for r in rows:
+            v, t = r["violations"], r["timesteps"]
+            lines.append(
+                f"| {name} | ({r['goal'][0]:g}, {r['goal'][1]:g}) | {_fmt(v['mean'])} | "
+                f"{_fmt(v['median'], 1)} | {_fmt(v['std'])} | {_fmt(t['mean'], 1)} | "
+                f"{_fmt(t['median'], 1)} | {_fmt(t['std'], 1)} | {_fmt(r['success_rate'], 3)} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+CSV_COLUMNS = (
+    "agent", "goal_x", "goal_y", "episodes", "success_rate",
+    "violations_mean", "violations_median", "violations_std",
+    "timesteps_mean", "timesteps_median", "timesteps_std",
+)  # fmt: skip
+
+
+def format_csv(table: Mapping) -> str:
+    """One CSV line per agent (goal columns empty: all goals) and per agent and goal; full precision."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+
+    def line(name, goal, r):
+        v, t = r["violations"], r["timesteps"]
+        vals = [
+            r["success_rate"],
+            v["mean"],
+            v["median"],
+            v["std"],
+            t["mean"],
+            t["median"],
+            t["std"],
+        ]
+        w.writerow([name, *goal, r["episodes"], *("" if x is None else repr(x) for x in vals)])
+
+    for name, r in table["agents"].items():
+        line(name, ("", ""), r)
+        for g in table["per_goal"][name]:
+            line(name, g["goal"], g)
+    return buf.getvalue()
+
+
+def save_records(path: str, records: Mapping[str, Mapping[str, np.ndarray]], goals) -> str:
+    """Write the raw records as ``.npz``: keys ``goals`` ``[G, 2]`` and ``<agent>/<field>``."""
+    arrays = {"goals": np.asarray(goals, np.float64)}
+    for name, rec in records.items():
+        for f in RECORD_FIELDS:
+            arrays[f"{name}/{f}"] = np.asarray(rec[f])
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def load_records(path: str) -> tuple[dict, np.ndarray]:
+    """``(records per agent, goals [G, 2])`` from a file written by :func:`save_records`."""
+    with np.load(path) as z:
+        goals = z["goals"]
+        records: dict[str, dict] = {}
+        for key in z.files:
+            if key == "goals":
+                continue
+            name, field = key.rsplit("/", 1)
+            records.setdefault(name, {})[field] = z[key]
+    return records, goals
+
+
+def write_table1(
+    out_dir: str,
+    records: Mapping[str, Mapping[str, np.ndarray]],
+    goals,
+    meta: Mapping | None = None,
+    name: str = "table1",
+) -> dict:
+    """Compute Table I and write ``<name>.json``, ``.md``, ``.csv`` and ``<name>_records.npz``.
+
+    Returns ``{"table": dict, "paths": {"json", "md", "csv", "records"}}``.
+    """
+    table = compute_table1(records, goals, meta)
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {
+        "json": os.path.join(out_dir, f"{name}.json"),
+        "md": os.path.join(out_dir, f"{name}.md"),
+        "csv": os.path.join(out_dir, f"{name}.csv"),
+        "records": os.path.join(out_dir, f"{name}_records.npz"),
+    }
+    save_records(paths["records"], records, goals)
+    table["records_file"] = os.path.basename(paths["records"])
+    with open(paths["json"], "w") as f:
+        json.dump(table, f, indent=1, allow_nan=False)
+    with open(paths["md"], "w") as f:
+        f.write(format_markdown(table))
+    with open(paths["csv"], "w") as f:
+        f.write(format_csv(table))
+    return {"table": table, "paths": paths}

@@ -1,0 +1,92 @@
+"""Fig. 5 end to end from tiny run directories: JSON recomputed from the metrics, equal smoothing,
+the dashed line at the episode length, and the script's options."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import tyro
+
+from ebt_jax.results import experiments as ex
+from ebt_jax.results import figure5 as f5
+from ebt_jax.train import read_history
+
+SPEC_KEYS = {"steps", "success_mean", "success_std", "violations_mean", "violations_std"}
+
+
+@pytest.fixture(scope="module")
+def figure(tiny_table1, tmp_path_factory):
+    runs = tiny_table1["table"]["runs"]
+    dirs = [runs["higl"]["run_dir"], runs["higl_safe"]["run_dir"]]
+    out = tmp_path_factory.mktemp("figure5")
+    cfg = ex.Figure5Config(from_run=tuple(dirs), out=str(out), smoothing_window=2)
+    return {"dirs": dirs, "out": out, **ex.run_figure5(cfg, log=lambda s: None)}
+
+
+def test_figure5_json_recomputed_from_the_metrics(figure):
+    with open(figure["paths"]["json"]) as f:
+        result = json.load(f)
+    assert os.path.getsize(figure["paths"]["png"]) > 0
+    assert set(result["agents"]) == {"higl", "higl_safe"}
+    for run_dir in figure["dirs"]:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            agent = json.load(f)["agent"]["name"]
+        hist = read_history(run_dir, 2)
+        e = result["agents"][agent]
+        assert SPEC_KEYS <= set(e)
+        assert e["steps"] == [200, 400]
+        for key in ("success", "violations"):
+            per_seed = np.asarray([h[f"eval/{key}"] for h in hist], float)  # [C, S]
+            assert per_seed.shape == (2, 2)
+            np.testing.assert_allclose(e[f"{key}_mean"], per_seed.mean(1), rtol=1e-12)
+            np.testing.assert_allclose(e[f"{key}_std"], per_seed.std(1), rtol=1e-12, atol=1e-15)
+            np.testing.assert_array_equal(e[f"{key}_seeds"], per_seed)
+        assert e["seeds"] == 2 and e["preset"] == "tiny" and e["episode_length"] == 50
+        assert e["complete"] is True
+    assert result["smoothing"]["window"] == 2
+
+
+def test_every_curve_is_smoothed_alike_and_the_max_line_is_dashed(figure):
+    with open(figure["paths"]["json"]) as f:
+        result = json.load(f)
+    fig = f5.draw(result, window=2)
+    ax_s, ax_v = fig.axes
+    dashed = [ln for ln in ax_v.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == 1 and set(dashed[0].get_ydata()) == {50.0}  # tiny episodes: 50 steps
+    for ax, key in ((ax_s, "success"), (ax_v, "violations")):
+        solid = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+        assert [ln.get_label() for ln in solid] == list(result["agents"])
+        for ln, e in zip(solid, result["agents"].values(), strict=True):
+            raw = np.asarray(e[f"{key}_mean"])
+            np.testing.assert_allclose(ln.get_ydata(), f5.smooth(raw, 2))
+
+
+def test_smooth_is_a_trailing_moving_average():
+    x = np.array([1.0, 3.0, 2.0, 8.0, 0.0])
+    want = [np.mean(x[max(0, i - 2) : i + 1]) for i in range(len(x))]
+    np.testing.assert_allclose(f5.smooth(x, 3), want)
+    np.testing.assert_array_equal(f5.smooth(x, 1), x)
+    with pytest.raises(ValueError, match="window"):
+        f5.smooth(x, 0)
+
+
+def test_figure5_keeps_other_agents_when_adding_one(figure, tmp_path):
+    out = str(tmp_path)
+    ex.run_figure5(ex.Figure5Config(from_run=(figure["dirs"][0],), out=out), log=lambda s: None)
+    r = ex.run_figure5(ex.Figure5Config(from_run=(figure["dirs"][1],), out=out), log=lambda s: None)
+    assert set(r["result"]["agents"]) == {"higl", "higl_safe"}
+
+
+def test_figure5_options_parse_as_before():
+    cfg = tyro.cli(
+        ex.Figure5Config,
+        args=["--from-run", "a", "b", "--time-budget-s", "30", "--resume", "--agents", "higl"],
+    )
+    assert cfg.from_run == ("a", "b") and cfg.time_budget_s == 30.0 and cfg.resume
+    assert cfg.agents == ("higl",)
+
+
+def test_figure5_from_a_missing_run_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        ex.run_figure5(ex.Figure5Config(from_run=(str(tmp_path / "nope"),), out=str(tmp_path)))

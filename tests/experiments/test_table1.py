@@ -1,0 +1,271 @@
+"""Table I end to end at a tiny budget: every number recomputed from the raw per-episode records."""
+
+import csv
+import json
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ebt_jax import evaluate
+from ebt_jax.results import experiments as ex
+from ebt_jax.results import table1 as t1
+
+SPEC_KEYS = {"device", "seeds", "episodes_per_goal", "agents", "p_values"}
+PAIRS = ("higl_vs_ebt", "higl_vs_higl_safe", "higl_safe_vs_ebt")
+
+
+def _stats(x):
+    x = np.asarray(x, np.float64)
+    if x.size == 0:
+        return {"mean": None, "median": None, "std": None}
+    return {"mean": x.mean(), "median": np.median(x), "std": np.sqrt(((x - x.mean()) ** 2).mean())}
+
+
+def _p(a, b, equal_var):
+    p = stats.ttest_ind(a, b, equal_var=equal_var).pvalue
+    return None if np.isnan(p) else p
+
+
+def _close(ours, want):
+    if want is None or (isinstance(want, float) and np.isnan(want)):
+        assert ours is None
+    else:
+        assert ours == pytest.approx(float(want), rel=1e-9, abs=1e-12)
+
+
+def _check_row(ours, violations, steps, success):
+    for k, v in _stats(violations).items():
+        _close(ours["violations"][k], v)
+    for k, v in _stats(steps[success]).items():
+        _close(ours["timesteps"][k], v)
+    _close(ours["success_rate"], success.mean())
+
+
+def test_table1_every_number_recomputed_from_the_records(tiny_table1):
+    cfg, paths = tiny_table1["cfg"], tiny_table1["paths"]
+    with open(paths["json"]) as f:
+        table = json.load(f)
+    with np.load(paths["records"]) as z:
+        goals = z["goals"]
+        raw = {
+            a: {f: z[f"{a}/{f}"] for f in t1.RECORD_FIELDS} for a in ("higl", "higl_safe", "ebt")
+        }
+    np.testing.assert_allclose(goals, np.asarray(cfg.goals))
+    n = len(cfg.goals) * cfg.seeds * cfg.episodes_per_goal
+    for a, r in raw.items():
+        assert r["violations"].shape == (n,)
+        assert sorted(set(r["seed"].tolist())) == [0, 1]
+        assert np.bincount(r["goal"]).tolist() == [cfg.seeds * cfg.episodes_per_goal] * 3
+        succ = r["success"].astype(bool)
+        _check_row(table["agents"][a], r["violations"], r["steps"], succ)
+        for g, row in enumerate(table["per_goal"][a]):
+            m = r["goal"] == g
+            assert row["goal"] == pytest.approx(list(cfg.goals[g]))
+            _check_row(row, r["violations"][m], r["steps"][m], succ[m])
+    # the near goals make timesteps real numbers for at least one agent
+    assert any(table["agents"][a]["timesteps"]["mean"] is not None for a in raw)
+    for pair in PAIRS:
+        a, b = pair.split("_vs_")
+        ra, rb = raw[a], raw[b]
+        sa, sb = ra["success"].astype(bool), rb["success"].astype(bool)
+        d = table["p_values_detail"][pair]
+        for metric, xa, xb in (
+            ("violations", ra["violations"], rb["violations"]),
+            ("timesteps", ra["steps"][sa], rb["steps"][sb]),
+        ):
+            if xa.size < 2 or xb.size < 2:
+                assert d[metric] == {"student": None, "welch": None}
+                continue
+            _close(d[metric]["student"], _p(xa, xb, True))
+            _close(d[metric]["welch"], _p(xa, xb, False))
+        _close(table["p_values"][pair], _p(ra["violations"], rb["violations"], False))
+
+    # CSV: the same numbers at full precision
+    with open(paths["csv"]) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * (1 + len(cfg.goals))
+    for r in rows:
+        entry = table["agents"][r["agent"]]
+        if r["goal_x"]:
+            g = [tuple(x["goal"]) for x in table["per_goal"][r["agent"]]].index(
+                (float(r["goal_x"]), float(r["goal_y"]))
+            )
+            entry = table["per_goal"][r["agent"]][g]
+        for col in t1.CSV_COLUMNS[4:]:
+            metric, stat = col.split("_") if col != "success_rate" else (col, None)
+            want = entry[metric] if stat is None else entry[metric][stat]
+            assert (r[col] == "") == (want is None)
+            if want is not None:
+                assert float(r[col]) == want
+
+
+def test_table1_json_keys_and_labels(tiny_table1):
+    with open(tiny_table1["paths"]["json"]) as f:
+        table = json.load(f)
+    assert SPEC_KEYS <= set(table)
+    assert set(table["p_values"]) == set(PAIRS)
+    assert set(table["agents"]) == {"higl", "higl_safe", "ebt"}
+    for r in table["agents"].values():
+        assert set(r["violations"]) == set(r["timesteps"]) == {"mean", "median", "std"}
+        assert "success_rate" in r
+    assert table["seeds"] == 2 and table["episodes_per_goal"] == 4
+    assert table["preset"] == "tiny" and table["steps"] == 400
+    assert table["backend"] == "kinematic" and table["walls"] in ("contact", "higl")
+    assert table["device"] == "cpu"
+    assert table["paper"]["agents"]["higl"]["violations"]["mean"] == 8.1
+    runs = table["runs"]
+    assert runs["ebt"]["executor"] == "tree" and runs["higl"]["executor"] == "policy"
+    assert runs["ebt"]["executor_fn"].endswith("tree_stand_in")
+    # the EBT row executes the higl_safe checkpoint (SPEC §E)
+    assert runs["ebt"]["run_dir"] == runs["higl_safe"]["run_dir"]
+    assert runs["ebt"]["agent_trained"] == "higl_safe"
+
+
+def test_table1_markdown_prints_ours_beside_the_paper(tiny_table1):
+    with open(tiny_table1["paths"]["md"]) as f:
+        md = f.read()
+    with open(tiny_table1["paths"]["json"]) as f:
+        table = json.load(f)
+    for a, r in table["agents"].items():
+        assert f"| {a} | ours | {r['violations']['mean']:.2f} |" in md
+        assert f"| {a} | paper |" in md
+    assert "| higl | paper | 8.10 | 6.0 | 7.45 | 90.6 | 95.0 | 34.7 |" in md
+    assert "preset tiny" in md and "device cpu" in md
+
+
+def test_loading_the_runs_gives_the_same_records(tiny_table1, tmp_path):
+    """The run directories written while training reload into the same agents (same episodes)."""
+    cfg = tiny_table1["cfg"]
+    runs = tiny_table1["table"]["runs"]
+    again = ex.run_table1(
+        ex.Table1Config(
+            agents=("higl", "higl_safe"),
+            higl_run=runs["higl"]["run_dir"],
+            higl_safe_run=runs["higl_safe"]["run_dir"],
+            episodes_per_goal=cfg.episodes_per_goal,
+            goals=cfg.goals,
+            out_dir=str(tmp_path),
+        ),
+        log=lambda s: None,
+    )
+    first, _ = t1.load_records(tiny_table1["paths"]["records"])
+    second, _ = t1.load_records(again["paths"]["records"])
+    for a in ("higl", "higl_safe"):
+        for f in t1.RECORD_FIELDS:
+            np.testing.assert_array_equal(first[a][f], second[a][f])
+    assert again["table"]["preset"] == "tiny"
+
+
+def test_ebt_row_refuses_an_unsafe_checkpoint(tiny_table1, tmp_path):
+    runs = tiny_table1["table"]["runs"]
+    cfg = ex.Table1Config(
+        agents=("ebt",), ebt_run=runs["higl"]["run_dir"], episodes_per_goal=1, out_dir=str(tmp_path)
+    )
+    with pytest.raises(ValueError, match="needs a safe checkpoint"):
+        ex.run_table1(cfg, executors={"tree": ex.policy_executor}, log=lambda s: None)
+
+
+def test_missing_tree_executor_is_a_clear_error_before_training(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ebt_jax.agents.ebt", None)  # import fails
+    cfg = ex.Table1Config(preset="tiny", runs_dir=str(tmp_path / "runs"), out_dir=str(tmp_path))
+    with pytest.raises(RuntimeError, match="evaluate_tree"):
+        ex.run_table1(cfg, log=lambda s: None)
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        (dict(agents=("higl", "higl")), "distinct"),
+        (dict(episodes_per_goal=0), ">= 1"),
+        (dict(higl_run="/nonexistent/run"), "not a run directory"),
+        (dict(goals=((1.0, 2.0, 3.0),)), "pairs"),
+    ],
+)
+def test_table1_config_errors(over, match):
+    with pytest.raises((ValueError, FileNotFoundError), match=match):
+        ex.Table1Config(**over).validate()
+
+
+def test_paper_goals_restated_exactly():
+    assert ex.PAPER_GOALS == evaluate.PAPER_GOALS
+
+
+# ---- pure statistics on hand-made records ---------------------------------------------------
+
+
+def _records(viol, steps, success, goal, seed=None):
+    n = len(viol)
+    return {
+        "violations": np.asarray(viol, float),
+        "steps": np.asarray(steps, float),
+        "success": np.asarray(success, bool),
+        "goal": np.asarray(goal),
+        "seed": np.zeros(n, int) if seed is None else np.asarray(seed),
+    }
+
+
+def test_compute_table1_by_hand():
+    recs = {
+        "ebt": _records([0, 0, 1, 0], [50, 500, 70, 90], [1, 0, 1, 1], [0, 0, 1, 1]),
+        "higl": _records([4, 6, 8, 2], [30, 40, 500, 60], [1, 1, 0, 1], [0, 1, 0, 1]),
+    }
+    table = t1.compute_table1(recs, [[0, 8], [3, 6.5]], meta={"device": "cpu"})
+    assert list(table["agents"]) == ["higl", "ebt"]  # the paper's row order
+    h = table["agents"]["higl"]
+    assert h["violations"] == {"mean": 5.0, "median": 5.0, "std": pytest.approx(np.sqrt(5.0))}
+    assert h["timesteps"] == {"mean": pytest.approx(130 / 3), "median": 40.0,
+                              "std": pytest.approx(np.std([30, 40, 60]))}  # fmt: skip
+    assert h["success_rate"] == 0.75
+    e = table["agents"]["ebt"]
+    assert e["timesteps"]["mean"] == pytest.approx(70.0)  # the unsuccessful 500 is left out
+    g0 = table["per_goal"]["higl"][0]
+    assert g0["violations"]["mean"] == 6.0 and g0["timesteps"]["mean"] == 30.0
+    assert g0["success_rate"] == 0.5
+    d = table["p_values_detail"]["higl_vs_ebt"]
+    a, b = [4, 6, 8, 2], [0, 0, 1, 0]
+    assert d["violations"]["student"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
+    assert d["violations"]["welch"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert d["violations"]["student"] != d["violations"]["welch"]
+    assert table["p_values"] == {"higl_vs_ebt": d["violations"]["welch"]}
+    assert d["timesteps"]["welch"] == pytest.approx(
+        stats.ttest_ind([30, 40, 60], [50, 70, 90], equal_var=False).pvalue
+    )
+
+
+def test_undefined_statistics_are_none_not_nan():
+    recs = {
+        "higl": _records([0, 0], [500, 500], [0, 0], [0, 0]),
+        "higl_safe": _records([0, 0], [500, 500], [0, 0], [0, 0]),
+    }
+    table = t1.compute_table1(recs, [[0, 8]])
+    assert table["agents"]["higl"]["timesteps"] == {"mean": None, "median": None, "std": None}
+    assert table["p_values"]["higl_vs_higl_safe"] is None  # two constant samples
+    json.dumps(table, allow_nan=False)
+    assert "n/a" in t1.format_markdown(table)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ({"violations": [1.0]}, "lack fields"),
+        (_records([0, 1], [5, 5], [1, 1], [0, 3]), "goal indices"),
+        ({**_records([0, 1], [5, 5], [1, 1], [0, 0]), "steps": np.ones(3)}, "one length"),
+    ],
+)
+def test_bad_records_are_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        t1.compute_table1({"higl": bad}, [[0, 8]])
+
+
+def test_records_from_report_keeps_goal_and_seed():
+    G, S, E = 2, 3, 4
+    v = np.arange(G * S * E, dtype=float).reshape(G, S, E)
+    rec = t1.records_from_report(
+        {"violations": v, "steps": v + 1, "success": v % 2}, seeds=[5, 6, 7]
+    )
+    i = 1 * S * E + 2 * E + 3  # goal 1, seed column 2, episode 3
+    assert rec["violations"][i] == v[1, 2, 3] and rec["steps"][i] == v[1, 2, 3] + 1
+    assert rec["goal"][i] == 1 and rec["seed"][i] == 7 and rec["success"][i] == bool(v[1, 2, 3] % 2)
