@@ -1,6 +1,6 @@
 """Fig. 5 of the paper: eval success and violations vs training steps, mean ± std over seeds.
 
-Pure numpy (matplotlib only to draw). The JSON entry of an agent (SPEC §H keys ``steps``,
+Numpy, and matplotlib to draw. The JSON entry of an agent (SPEC §H keys ``steps``,
 ``success_mean``, ``success_std``, ``violations_mean``, ``violations_std``) holds the *raw*
 statistics over seeds (std with ``ddof=0``) of the per-seed curves, which are stored beside them
 (``success_seeds`` / ``violations_seeds``, ``[C][S]``) so every number can be recomputed.
@@ -12,22 +12,17 @@ average over ``window`` evaluation points (:func:`smooth`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
 
+# The per-seed curves of a training history: one definition, shared with `ebt-jax train`'s plot.
+from ebt_jax.plots import curve_arrays
+
+__all__ = ["SMOOTHING_WINDOW", "curve_arrays", "draw", "entry", "plot", "smooth"]
+
 # Default smoothing window (evaluation points) for every curve of the figure.
 SMOOTHING_WINDOW = 5
-
-
-def curve_arrays(history: Sequence[Mapping]) -> dict[str, np.ndarray]:
-    """Per-chunk training history (values per-seed lists) -> ``steps [C]``, ``success``/``violations [C, S]``."""
-    if not history:
-        raise ValueError("empty training history: no evaluation point to draw")
-    steps = np.asarray([h["steps"] for h in history])
-    succ = np.asarray([np.atleast_1d(h["eval/success"]) for h in history], dtype=np.float64)
-    viol = np.asarray([np.atleast_1d(h["eval/violations"]) for h in history], dtype=np.float64)
-    return {"steps": steps, "success": succ, "violations": viol}
 
 
 def entry(curves: Mapping[str, np.ndarray], **info) -> dict:

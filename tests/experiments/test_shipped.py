@@ -73,7 +73,7 @@ def test_shipped_agent_executes_like_the_checkpoint(made, tiny_table1):
 
 def test_table1_from_shipped_agents(made, tmp_path, tiny_table1):
     cfg = ex.Table1Config(
-        agents=("higl", "ebt"),
+        agents=("ebt",),
         shipped=True,
         shipped_dir=made["d16"],
         episodes_per_goal=2,
@@ -82,7 +82,8 @@ def test_table1_from_shipped_agents(made, tmp_path, tiny_table1):
     )
     out = ex.run_table1(cfg, executors={"tree": ex.policy_executor}, log=lambda s: None)
     assert out["table"]["runs"]["ebt"]["run_dir"].startswith("shipped:")
-    assert out["table"]["steps"] == 400
+    assert out["table"]["runs"]["ebt"]["agent_trained"] == "higl_safe"
+    assert out["table"]["steps"] == 400 and out["table"]["preset"] == "tiny"
 
 
 def test_missing_shipped_agent_names_the_command(tmp_path):
