@@ -259,6 +259,11 @@ def run_table1(
                 raise ValueError(f"no executor {name!r} given")
             execs["tree"] = load_tree_executor()
     goals = np.asarray(cfg.goals, np.float32)
+    if not cfg.shipped:
+        from ebt_jax.train import make_env, preset
+
+        # a goal in a wall is refused before anything is trained or compiled
+        make_env(preset(cfg.preset, "higl")).check_goals(goals)
 
     runs: dict[str, LoadedRun] = {}
 

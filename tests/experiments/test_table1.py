@@ -175,6 +175,16 @@ def test_missing_tree_executor_is_a_clear_error_before_training(tmp_path, monkey
     assert not (tmp_path / "runs").exists()
 
 
+def test_goal_in_a_wall_is_refused_before_training(tmp_path):
+    cfg = ex.Table1Config(
+        agents=("higl",), preset="tiny", goals=((0.0, 8.0), (2.0, 4.0)),
+        runs_dir=str(tmp_path / "runs"), out_dir=str(tmp_path),
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="goal"):
+        ex.run_table1(cfg, log=lambda s: None)
+    assert not (tmp_path / "runs").exists()
+
+
 @pytest.mark.parametrize(
     "over, match",
     [
