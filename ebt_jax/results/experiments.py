@@ -37,6 +37,12 @@ AGENT_NAMES = ("higl", "higl_safe", "ebt")
 PRESETS = ("paper", "quick", "tiny")
 # How each agent's row is executed by default (SPEC §E).
 AGENT_EXECUTOR = {"higl": "policy", "higl_safe": "policy", "ebt": "tree"}
+# Which trained agents each row may execute (the EBT row: higl_safe's components, SPEC §E).
+ROW_CHECKPOINTS = {
+    "higl": ("higl",),
+    "higl_safe": ("higl_safe", "ebt"),
+    "ebt": ("higl_safe", "ebt"),
+}
 # Fields that do not change what a run learns: ignored when recognising a run's preset.
 _NOT_PRESET_FIELDS = ("out_dir", "checkpoint", "tensorboard", "num_seeds", "seed", "total_steps")
 
@@ -75,19 +81,32 @@ def default_executors() -> dict[str, Executor | None]:
 
 
 def infer_preset(cfg) -> str:
-    """The preset a run's ``TrainConfig`` was made from (ignoring seeds, budget and host fields), or
+    """The preset a run's ``TrainConfig`` was made from, ignoring seeds, budget and host fields:
+    ``"quick"``, or ``"paper (env.backend=kinematic)"`` when up to 3 fields were overridden, or
     ``"custom"``."""
     from ebt_jax.train import preset
 
-    def key(c) -> dict:
-        d = dataclasses.asdict(c)
-        for f in _NOT_PRESET_FIELDS:
-            d.pop(f, None)
-        return d
+    def flat(d: dict, prefix: str = "") -> dict:
+        out = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out.update(flat(v, f"{prefix}{k}."))
+            elif prefix or k not in _NOT_PRESET_FIELDS:
+                out[f"{prefix}{k}"] = v
+        return out
 
+    ours = flat(dataclasses.asdict(cfg))
+    best = None
     for name in PRESETS:
-        if key(preset(name, cfg.agent.name)) == key(cfg):
-            return name
+        ref = flat(dataclasses.asdict(preset(name, cfg.agent.name)))
+        diff = sorted(k for k in set(ref) | set(ours) if ref.get(k) != ours.get(k))
+        if best is None or len(diff) < len(best[1]):
+            best = (name, diff)
+    name, diff = best
+    if not diff:
+        return name
+    if len(diff) <= 3:
+        return f"{name} ({', '.join(f'{k}={ours.get(k)}' for k in diff)})"
     return "custom"
 
 
@@ -231,11 +250,21 @@ class Table1Config:
             raise ValueError("seeds and episodes_per_goal must be >= 1")
         if not self.goals or any(len(g) != 2 for g in self.goals):
             raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
-        for field in ("higl_run", "higl_safe_run", "ebt_run"):
-            d = getattr(self, field)
-            if d is not None and not os.path.exists(os.path.join(d, "config.json")):
+        for row in AGENT_NAMES:
+            d = getattr(self, f"{row}_run")
+            if d is None:
+                continue
+            path = os.path.join(d, "config.json")
+            if not os.path.exists(path):
                 raise FileNotFoundError(
-                    f"{field}={d!r}: no config.json there (not a run directory)"
+                    f"{row}_run={d!r}: no config.json there (not a run directory)"
+                )
+            with open(path) as f:
+                trained = json.load(f).get("agent", {}).get("name")
+            if trained not in ROW_CHECKPOINTS[row]:
+                raise ValueError(
+                    f"{row}_run={d!r} trained {trained!r}; the {row} row executes a "
+                    f"{' or '.join(ROW_CHECKPOINTS[row])} checkpoint"
                 )
 
 
@@ -292,11 +321,6 @@ def run_table1(
     records, labels = {}, {}
     for agent in cfg.agents:
         run = get(agent)
-        trained = run.trainer.cfg.agent.name
-        if agent in ("higl_safe", "ebt") and trained == "higl":
-            raise ValueError(
-                f"the {agent} row needs a safe checkpoint (higl_safe or ebt), {run.run_dir} is {trained}"
-            )
         run.trainer.env.check_goals(goals)
         exec_name = AGENT_EXECUTOR[agent]
         t0 = time.perf_counter()

@@ -160,11 +160,13 @@ def test_loading_the_runs_gives_the_same_records(tiny_table1, tmp_path):
 
 def test_ebt_row_refuses_an_unsafe_checkpoint(tiny_table1, tmp_path):
     runs = tiny_table1["table"]["runs"]
-    cfg = ex.Table1Config(
-        agents=("ebt",), ebt_run=runs["higl"]["run_dir"], episodes_per_goal=1, out_dir=str(tmp_path)
-    )
-    with pytest.raises(ValueError, match="needs a safe checkpoint"):
+    cfg = ex.Table1Config(agents=("ebt",), ebt_run=runs["higl"]["run_dir"], out_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="the ebt row executes a higl_safe or ebt checkpoint"):
         ex.run_table1(cfg, executors={"tree": ex.policy_executor}, log=lambda s: None)
+    assert not (tmp_path / "table1.json").exists()
+    swapped = ex.Table1Config(higl_run=runs["higl_safe"]["run_dir"], out_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="the higl row executes a higl checkpoint"):
+        swapped.validate()
 
 
 def test_missing_tree_executor_is_a_clear_error_before_training(tmp_path, monkeypatch):
