@@ -91,7 +91,9 @@ def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float 
             std = smooth(np.asarray(e[f"{key}_std"]), window)
             (line,) = ax.plot(steps, mean, label=name)
             ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-    a2.axhline(max_violations, color="red", linestyle="--", label=f"max ({max_violations:g})")
+    a2.axhline(
+        max_violations, color="red", linestyle="--", label=f"max per episode ({max_violations:g})"
+    )
     a1.set_ylabel("eval success rate (goal (0, 8))")
     a1.set_ylim(-0.05, 1.05)
     a2.set_ylabel("safety violations / eval episode")
