@@ -355,10 +355,9 @@ def gpu_threefry_lowering(enabled: bool = True):
     kernels. The count is a GPU proxy, so the program counted uses the GPU lowering; the random
     numbers are identical (same algorithm, same rounds).
     """
+    import jax
     from jax._src.interpreters import mlir
     from jax._src.random import threefry2x32 as tf
-
-    import jax
 
     if not enabled:
         yield

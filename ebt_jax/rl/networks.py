@@ -98,7 +98,11 @@ class Actor(nn.Module):
 
 
 class TwinCritic(nn.Module):
-    """Two independent Q heads: ``(obs, goal, action) -> (q1 [...], q2 [...])``."""
+    """Two independent Q heads: ``(obs, goal, action) -> (q1 [...], q2 [...])``.
+
+    The parameter layout ``{"q1": MLP, "q2": MLP}`` of the learners' initialisation; the learners
+    evaluate both heads at once with :func:`twin_q` on :func:`stack_twin` of these parameters.
+    """
 
     hidden: Sequence[int]
     torch_init: bool = True
@@ -111,3 +115,47 @@ class TwinCritic(nn.Module):
         q1 = MLP(self.hidden, 1, self.torch_init, name="q1")(x)[..., 0]
         q2 = MLP(self.hidden, 1, self.torch_init, name="q2")(x)[..., 0]
         return q1, q2
+
+
+def stack_twin(params: dict) -> dict:
+    """``TwinCritic`` parameters ``{"params": {"q1": t, "q2": t}}`` -> one tree with a leading [2].
+
+    Each leaf of the result is ``stack([q1_leaf, q2_leaf])``: head h is ``leaf[h]``.
+    """
+    heads = params["params"]
+    if set(heads) != {"q1", "q2"}:
+        raise ValueError(f"expected TwinCritic params with heads q1, q2; got {sorted(heads)}")
+    return {"params": jax.tree.map(lambda a, b: jnp.stack([a, b]), heads["q1"], heads["q2"])}
+
+
+def unstack_twin(stacked: dict) -> dict:
+    """Inverse of :func:`stack_twin`."""
+    tree = stacked["params"]
+    return {
+        "params": {
+            "q1": jax.tree.map(lambda x: x[0], tree),
+            "q2": jax.tree.map(lambda x: x[1], tree),
+        }
+    }
+
+
+def twin_q(stacked: dict, x: jnp.ndarray) -> jnp.ndarray:
+    """Both Q heads in one pass: stacked params (leading [2]), ``x [..., in] -> q [2, ...]``.
+
+    Layer by layer the two heads are one batched matmul (``vmap`` over the head axis of the
+    parameters, the input shared), so the pair costs the operations of a single MLP. Equal to
+    ``TwinCritic`` on the unstacked parameters (same maths per head).
+    """
+    layers = stacked["params"]
+    n = len(layers)
+
+    def head(p):
+        h = x
+        for i in range(n):
+            layer = p[f"Dense_{i}"]
+            h = add_bias(h @ layer["kernel"], layer["bias"])
+            if i < n - 1:
+                h = nn.relu(h)
+        return h[..., 0]
+
+    return jax.vmap(head)(layers)

@@ -31,8 +31,9 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
+from jax.flatten_util import ravel_pytree
 
-from ebt_jax.rl.networks import Actor, TwinCritic
+from ebt_jax.rl.networks import Actor, TwinCritic, stack_twin, twin_q
 
 Array = jax.Array
 Params = dict
@@ -94,11 +95,11 @@ class TD3State:
     """Parameters, targets and optimizer states of one TD3 learner."""
 
     actor_params: Params
-    critic_params: Params
+    critic_params: Params  # both heads stacked on a leading [2] (networks.stack_twin)
     target_actor_params: Params
     target_critic_params: Params
-    actor_opt_state: optax.OptState
-    critic_opt_state: optax.OptState
+    actor_opt_state: optax.OptState  # Adam state over the flat (ravel_pytree) actor parameters
+    critic_opt_state: optax.OptState  # Adam state over the flat critic parameters
     step: Array  # int32 [] number of update() calls so far
 
 
@@ -189,14 +190,15 @@ def init(key: Array, config: TD3Config, obs_dim: int, goal_dim: int, action_dim:
     goal = jnp.zeros((1, goal_dim), jnp.float32)
     action = jnp.zeros((1, action_dim), jnp.float32)
     actor_params = _actor(config, action_dim).init(actor_key, obs, goal)
-    critic_params = _critic(config).init(critic_key, obs, goal, action)
+    # Initialised as two separate heads (the same numbers as before), evaluated stacked.
+    critic_params = stack_twin(_critic(config).init(critic_key, obs, goal, action))
     return TD3State(
         actor_params=actor_params,
         critic_params=critic_params,
         target_actor_params=actor_params,
         target_critic_params=critic_params,
-        actor_opt_state=actor_optimizer(config).init(actor_params),
-        critic_opt_state=critic_optimizer(config).init(critic_params),
+        actor_opt_state=actor_optimizer(config).init(ravel_pytree(actor_params)[0]),
+        critic_opt_state=critic_optimizer(config).init(ravel_pytree(critic_params)[0]),
         step=jnp.zeros((), jnp.int32),
     )
 
@@ -222,8 +224,13 @@ def explore(
 def q_values(
     config: TD3Config, critic_params: Params, obs: Array, goal: Array, action: Array
 ) -> tuple[Array, Array]:
-    """Twin Q values: obs [..., O], goal [..., G], action [..., A] -> (q1 [...], q2 [...])."""
-    return _critic(config).apply(critic_params, _mask_obs(config, obs), goal, action)
+    """Twin Q values: obs [..., O], goal [..., G], action [..., A] -> (q1 [...], q2 [...]).
+
+    Both heads run as one batched network (:func:`networks.twin_q` on the stacked parameters).
+    """
+    x = jnp.concatenate([_mask_obs(config, obs), goal, action], axis=-1)
+    q = twin_q(critic_params, x)
+    return q[0], q[1]
 
 
 def _critic_loss_fn(config: TD3Config, pred: Array, target: Array) -> Array:
@@ -232,8 +239,25 @@ def _critic_loss_fn(config: TD3Config, pred: Array, target: Array) -> Array:
     return jnp.mean(jnp.square(pred - target))
 
 
-def _polyak(tau: float, online: Params, target: Params) -> Params:
-    return jax.tree.map(lambda p, t: tau * p + (1.0 - tau) * t, online, target)
+def _flat_step(
+    opt: optax.GradientTransformation, params: Params, grads: Params, opt_state: optax.OptState
+) -> tuple[Params, Array, optax.OptState]:
+    """One optimizer step on the flat parameter vector: ``(new params, new flat [P], opt state)``.
+
+    ``ravel_pytree`` turns the per-leaf Adam (and weight decay) into one elementwise pass over a
+    single vector; same maths leaf by leaf.
+    """
+    flat, unravel = ravel_pytree(params)
+    g_flat, _ = ravel_pytree(grads)
+    updates, opt_state = opt.update(g_flat, opt_state, flat)
+    new_flat = optax.apply_updates(flat, updates)
+    return unravel(new_flat), new_flat, opt_state
+
+
+def _polyak(tau: float, online_flat: Array, target: Params) -> Params:
+    """Targets ``tau * online + (1 - tau) * target`` (``optax.incremental_update``), flat."""
+    t_flat, unravel = ravel_pytree(target)
+    return unravel(optax.incremental_update(online_flat, t_flat, step_size=tau))
 
 
 def update(
@@ -288,10 +312,9 @@ def update(
         return loss, q1
 
     (c_loss, q1), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
-    c_updates, critic_opt_state = critic_optimizer(config).update(
-        c_grads, state.critic_opt_state, state.critic_params
+    critic_params, critic_flat, critic_opt_state = _flat_step(
+        critic_optimizer(config), state.critic_params, c_grads, state.critic_opt_state
     )
-    critic_params = optax.apply_updates(state.critic_params, c_updates)
 
     # --- actor and targets (delayed)
     def actor_loss(params: Params) -> tuple[Array, Array]:
@@ -302,13 +325,14 @@ def update(
 
     def actor_step(_: None) -> tuple[Params, optax.OptState, Params, Params, Array, Array]:
         (a_loss, extra), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor_params)
-        a_updates, a_opt = actor_optimizer(config).update(a_grads, state.actor_opt_state)
-        actor_params = optax.apply_updates(state.actor_params, a_updates)
+        actor_params, actor_flat, a_opt = _flat_step(
+            actor_optimizer(config), state.actor_params, a_grads, state.actor_opt_state
+        )
         return (
             actor_params,
             a_opt,
-            _polyak(config.tau, actor_params, state.target_actor_params),
-            _polyak(config.tau, critic_params, state.target_critic_params),
+            _polyak(config.tau, actor_flat, state.target_actor_params),
+            _polyak(config.tau, critic_flat, state.target_critic_params),
             a_loss,
             extra,
         )

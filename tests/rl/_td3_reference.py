@@ -1,0 +1,337 @@
+"""Frozen copy of ``ebt_jax.rl.td3`` before the batched twin critic and flat Adam (commit 7844073).
+
+The reference the equivalence tests compare the current learner to (two separate critic heads,
+per-leaf Adam and Polyak). Not used by the package.
+"""
+
+# ruff: noqa
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from ebt_jax.rl.networks import Actor, TwinCritic
+
+Array = jax.Array
+Params = dict
+
+
+@dataclasses.dataclass(frozen=True)
+class TD3Config:
+    """TD3 hyper-parameters (HIGL values unless stated)."""
+
+    hidden: tuple[int, ...] = (300, 300)  # MLP widths of actor and both critics (HIGL 300-300)
+    actor_lr: float = 1e-4  # Adam learning rate of the actor (HIGL 1e-4, both levels)
+    critic_lr: float = 1e-3  # Adam learning rate of the critics (HIGL 1e-3, both levels)
+    critic_weight_decay: float = 1e-4  # coupled L2 on critics, torch Adam weight_decay (HIGL 1e-4)
+    discount: float = 0.99  # gamma (HIGL: 0.99 manager, 0.95 controller)
+    tau: float = 0.005  # Polyak rate of the target networks (HIGL 0.005, both levels)
+    policy_noise: float = 0.2  # std of target smoothing noise, absolute action units (HIGL 0.2)
+    noise_clip: float = 0.5  # clip of the smoothing noise, absolute action units (HIGL 0.5)
+    noise_scaled: bool = False  # True: noise std/clip multiplied by action_scale (HIGL False)
+    policy_freq: int = 1  # actor + target update every n-th critic update (HIGL 1; TD3 paper 2)
+    huber: bool = True  # critic loss: Huber / SmoothL1 with delta 1 (HIGL); False = MSE
+    action_scale: float = 1.0  # actor output = action_scale * tanh(.) (HIGL low 1.0, high 10.0)
+    reward_scale: float = 1.0  # multiplies batch.reward in the target (HIGL scales at storage: 1.0)
+    masked_obs_dims: int = (
+        0  # zero the first n obs entries for actor/critic (HIGL no_xy: low 2, high 0)
+    )
+    torch_init: bool = True  # torch nn.Linear init U(±1/sqrt(fan_in)) (HIGL); False: flax lecun
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(int(w) <= 0 for w in self.hidden):
+            raise ValueError(f"hidden must be non-empty positive widths, got {self.hidden}")
+        if self.policy_freq < 1:
+            raise ValueError(f"policy_freq must be >= 1, got {self.policy_freq}")
+        if not 0.0 <= self.tau <= 1.0:
+            raise ValueError(f"tau must be in [0, 1], got {self.tau}")
+        if not 0.0 <= self.discount <= 1.0:
+            raise ValueError(f"discount must be in [0, 1], got {self.discount}")
+        if self.action_scale <= 0:
+            raise ValueError(f"action_scale must be > 0, got {self.action_scale}")
+        if self.policy_noise < 0 or self.noise_clip < 0:
+            raise ValueError("policy_noise and noise_clip must be >= 0")
+        if self.masked_obs_dims < 0:
+            raise ValueError(f"masked_obs_dims must be >= 0, got {self.masked_obs_dims}")
+
+
+class Transition(NamedTuple):
+    """One transition; batches carry a leading ``[B]`` on every field."""
+
+    obs: Array  # [O]
+    goal: Array  # [G] goal (or subgoal) the actor was conditioned on
+    action: Array  # [A]
+    reward: Array  # []
+    next_obs: Array  # [O]
+    next_goal: Array  # [G] goal for the bootstrap (HIGL low level: transitioned subgoal)
+    done: Array  # [] float, 1 = terminal (no bootstrap)
+
+
+@flax.struct.dataclass
+class TD3State:
+    """Parameters, targets and optimizer states of one TD3 learner."""
+
+    actor_params: Params
+    critic_params: Params
+    target_actor_params: Params
+    target_critic_params: Params
+    actor_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    step: Array  # int32 [] number of update() calls so far
+
+
+def torch_adam(
+    lr: float, weight_decay: float = 0.0, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8
+) -> optax.GradientTransformation:
+    """torch ``Adam(lr, betas, eps, weight_decay)`` as an optax transformation.
+
+    ``g += weight_decay * p`` (coupled L2, not AdamW), then Adam with bias correction:
+    ``-lr * (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)``. Same maths as
+    ``optax.chain(optax.add_decayed_weights(wd), optax.adam(lr))``, but the bias corrections are
+    applied as explicit reciprocal scalars: XLA rewrites optax's divisions by broadcast scalars
+    differently with and without a vmapped seed axis, which breaks bit-identical seed sweeps.
+    State: ``optax.ScaleByAdamState(count, mu, nu)``.
+    """
+
+    def init_fn(params: Params) -> optax.ScaleByAdamState:
+        zeros = jax.tree.map(jnp.zeros_like, params)
+        return optax.ScaleByAdamState(count=jnp.zeros((), jnp.int32), mu=zeros, nu=zeros)
+
+    def update_fn(
+        grads: Params, state: optax.ScaleByAdamState, params: Params | None = None
+    ) -> tuple[Params, optax.ScaleByAdamState]:
+        if weight_decay:
+            if params is None:
+                raise ValueError("torch_adam with weight_decay needs params")
+            grads = jax.tree.map(lambda g, p: g + weight_decay * p, grads, params)
+        mu = jax.tree.map(lambda m, g: b1 * m + (1.0 - b1) * g, state.mu, grads)
+        nu = jax.tree.map(lambda v, g: b2 * v + (1.0 - b2) * g * g, state.nu, grads)
+        count = state.count + 1
+        t = count.astype(jnp.float32)
+        inv_bc1 = 1.0 / (1.0 - b1**t)
+        inv_bc2 = 1.0 / (1.0 - b2**t)
+        updates = jax.tree.map(
+            lambda m, v: -lr * (m * inv_bc1) / (jnp.sqrt(v * inv_bc2) + eps), mu, nu
+        )
+        return updates, optax.ScaleByAdamState(count=count, mu=mu, nu=nu)
+
+    return optax.GradientTransformation(init_fn, update_fn)
+
+
+def actor_optimizer(config: TD3Config) -> optax.GradientTransformation:
+    """Adam on the actor (torch defaults: betas 0.9/0.999, eps 1e-8; HIGL no weight decay)."""
+    return torch_adam(config.actor_lr)
+
+
+def critic_optimizer(config: TD3Config) -> optax.GradientTransformation:
+    """torch ``Adam(lr, weight_decay)``: L2 added to the gradient before the Adam moments."""
+    return torch_adam(config.critic_lr, config.critic_weight_decay)
+
+
+def _action_dim(actor_params: Params, config: TD3Config) -> int:
+    last = actor_params["params"]["MLP_0"][f"Dense_{len(config.hidden)}"]["kernel"]
+    return int(last.shape[-1])
+
+
+def _actor(config: TD3Config, action_dim: int) -> Actor:
+    return Actor(
+        hidden=tuple(config.hidden),
+        action_dim=action_dim,
+        scale=config.action_scale,
+        torch_init=config.torch_init,
+    )
+
+
+def _critic(config: TD3Config) -> TwinCritic:
+    return TwinCritic(hidden=tuple(config.hidden), torch_init=config.torch_init)
+
+
+def _mask_obs(config: TD3Config, obs: Array) -> Array:
+    if config.masked_obs_dims == 0:
+        return obs
+    keep = jnp.arange(obs.shape[-1]) >= config.masked_obs_dims
+    return jnp.where(keep, obs, jnp.zeros_like(obs))
+
+
+def init(key: Array, config: TD3Config, obs_dim: int, goal_dim: int, action_dim: int) -> TD3State:
+    """Fresh actor, twin critics, identical targets and optimizer states; ``step = 0``."""
+    for name, value in (("obs_dim", obs_dim), ("goal_dim", goal_dim), ("action_dim", action_dim)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise TypeError(f"{name} must be a non-negative int, got {value!r}")
+    if action_dim == 0 or obs_dim + goal_dim == 0:
+        raise ValueError("need action_dim > 0 and obs_dim + goal_dim > 0")
+    if config.masked_obs_dims > obs_dim:
+        raise ValueError(f"masked_obs_dims={config.masked_obs_dims} exceeds obs_dim={obs_dim}")
+    actor_key, critic_key = jax.random.split(key)
+    obs = jnp.zeros((1, obs_dim), jnp.float32)
+    goal = jnp.zeros((1, goal_dim), jnp.float32)
+    action = jnp.zeros((1, action_dim), jnp.float32)
+    actor_params = _actor(config, action_dim).init(actor_key, obs, goal)
+    critic_params = _critic(config).init(critic_key, obs, goal, action)
+    return TD3State(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_actor_params=actor_params,
+        target_critic_params=critic_params,
+        actor_opt_state=actor_optimizer(config).init(actor_params),
+        critic_opt_state=critic_optimizer(config).init(critic_params),
+        step=jnp.zeros((), jnp.int32),
+    )
+
+
+def act(config: TD3Config, actor_params: Params, obs: Array, goal: Array) -> Array:
+    """Deterministic action ``scale * tanh(.)``: obs [..., O], goal [..., G] -> [..., A]."""
+    actor = _actor(config, _action_dim(actor_params, config))
+    return actor.apply(actor_params, _mask_obs(config, obs), goal)
+
+
+def explore(
+    config: TD3Config, actor_params: Params, obs: Array, goal: Array, key: Array, sigma: float
+) -> Array:
+    """Behaviour action: ``act`` + N(0, sigma) (absolute units), clipped to ``±action_scale``.
+
+    HIGL uses Gaussian exploration with sigma 1 at both levels. Shapes as :func:`act`.
+    """
+    action = act(config, actor_params, obs, goal)
+    noise = sigma * jax.random.normal(key, action.shape, action.dtype)
+    return jnp.clip(action + noise, -config.action_scale, config.action_scale)
+
+
+def q_values(
+    config: TD3Config, critic_params: Params, obs: Array, goal: Array, action: Array
+) -> tuple[Array, Array]:
+    """Twin Q values: obs [..., O], goal [..., G], action [..., A] -> (q1 [...], q2 [...])."""
+    return _critic(config).apply(critic_params, _mask_obs(config, obs), goal, action)
+
+
+def _critic_loss_fn(config: TD3Config, pred: Array, target: Array) -> Array:
+    if config.huber:
+        return jnp.mean(optax.huber_loss(pred, target, delta=1.0))
+    return jnp.mean(jnp.square(pred - target))
+
+
+def _polyak(tau: float, online: Params, target: Params) -> Params:
+    return jax.tree.map(lambda p, t: tau * p + (1.0 - tau) * t, online, target)
+
+
+def update(
+    config: TD3Config,
+    state: TD3State,
+    batch: Transition,
+    key: Array,
+    actor_extra_loss: Callable[[Array], Array] | None = None,
+) -> tuple[TD3State, dict[str, Array]]:
+    """One TD3 step on ``batch`` (every field with leading [B]).
+
+    The critic is updated on every call; the actor (loss ``-mean Q1 + actor_extra_loss``) and
+    the Polyak targets on every ``policy_freq``-th call (``lax.cond``; with the HIGL default
+    ``policy_freq = 1`` unconditionally). ``actor_extra_loss(actions [B, A]) -> []`` receives
+    the current actor's actions on ``(batch.obs, batch.goal)`` (HIGL's landmark loss closure).
+
+    Metrics (scalars): ``critic_loss``, ``actor_loss`` (0 on steps without actor update),
+    ``actor_extra_loss``, ``actor_updated`` (0/1), ``q_mean`` (Q1 on the batch before the
+    update), ``target_q_mean``.
+    """
+    if batch.action.ndim != 2 or batch.obs.ndim != 2 or batch.goal.ndim != 2:
+        raise ValueError(
+            "batch must carry a leading [B]: obs [B,O], goal [B,G], action [B,A]; got "
+            f"{batch.obs.shape}, {batch.goal.shape}, {batch.action.shape}"
+        )
+    if batch.reward.shape != batch.action.shape[:1] or batch.done.shape != batch.action.shape[:1]:
+        raise ValueError(
+            f"reward and done must be [B], got {batch.reward.shape}, {batch.done.shape}"
+        )
+    action_dim = batch.action.shape[-1]
+    actor_net = _actor(config, action_dim)
+    scale = config.action_scale
+    noise_unit = scale if config.noise_scaled else 1.0
+
+    # --- critic: clipped double-Q target with target policy smoothing
+    noise = config.policy_noise * noise_unit * jax.random.normal(key, batch.action.shape)
+    noise = jnp.clip(noise, -config.noise_clip * noise_unit, config.noise_clip * noise_unit)
+    next_obs = _mask_obs(config, batch.next_obs)
+    next_action = actor_net.apply(state.target_actor_params, next_obs, batch.next_goal)
+    next_action = jnp.clip(next_action + noise, -scale, scale)
+    tq1, tq2 = q_values(
+        config, state.target_critic_params, batch.next_obs, batch.next_goal, next_action
+    )
+    target = config.reward_scale * batch.reward + (
+        1.0 - batch.done
+    ) * config.discount * jnp.minimum(tq1, tq2)
+    target = jax.lax.stop_gradient(target)
+
+    def critic_loss(params: Params) -> tuple[Array, Array]:
+        q1, q2 = q_values(config, params, batch.obs, batch.goal, batch.action)
+        loss = _critic_loss_fn(config, q1, target) + _critic_loss_fn(config, q2, target)
+        return loss, q1
+
+    (c_loss, q1), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
+    c_updates, critic_opt_state = critic_optimizer(config).update(
+        c_grads, state.critic_opt_state, state.critic_params
+    )
+    critic_params = optax.apply_updates(state.critic_params, c_updates)
+
+    # --- actor and targets (delayed)
+    def actor_loss(params: Params) -> tuple[Array, Array]:
+        actions = actor_net.apply(params, _mask_obs(config, batch.obs), batch.goal)
+        q, _ = q_values(config, critic_params, batch.obs, batch.goal, actions)
+        extra = jnp.zeros((), q.dtype) if actor_extra_loss is None else actor_extra_loss(actions)
+        return -jnp.mean(q) + extra, extra
+
+    def actor_step(_: None) -> tuple[Params, optax.OptState, Params, Params, Array, Array]:
+        (a_loss, extra), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor_params)
+        a_updates, a_opt = actor_optimizer(config).update(a_grads, state.actor_opt_state)
+        actor_params = optax.apply_updates(state.actor_params, a_updates)
+        return (
+            actor_params,
+            a_opt,
+            _polyak(config.tau, actor_params, state.target_actor_params),
+            _polyak(config.tau, critic_params, state.target_critic_params),
+            a_loss,
+            extra,
+        )
+
+    def no_actor_step(_: None) -> tuple[Params, optax.OptState, Params, Params, Array, Array]:
+        zero = jnp.zeros((), c_loss.dtype)
+        return (
+            state.actor_params,
+            state.actor_opt_state,
+            state.target_actor_params,
+            state.target_critic_params,
+            zero,
+            zero,
+        )
+
+    if config.policy_freq == 1:
+        updated = jnp.ones((), jnp.bool_)
+        outs = actor_step(None)
+    else:
+        updated = (state.step + 1) % config.policy_freq == 0
+        outs = jax.lax.cond(updated, actor_step, no_actor_step, None)
+    actor_params, actor_opt_state, target_actor, target_critic, a_loss, extra = outs
+
+    new_state = TD3State(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_actor_params=target_actor,
+        target_critic_params=target_critic,
+        actor_opt_state=actor_opt_state,
+        critic_opt_state=critic_opt_state,
+        step=state.step + 1,
+    )
+    metrics = {
+        "critic_loss": c_loss,
+        "actor_loss": a_loss,
+        "actor_extra_loss": extra,
+        "actor_updated": updated.astype(c_loss.dtype),
+        "q_mean": jnp.mean(q1),
+        "target_q_mean": jnp.mean(target),
+    }
+    return new_state, metrics
