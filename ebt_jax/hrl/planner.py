@@ -29,6 +29,7 @@ HIGL's ``dist_direct_goal`` also adds ``D[goal, goal]``, which is exactly 0 (har
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Literal
 
@@ -147,6 +148,12 @@ def _soft_average(s: jax.Array, heat: float, axis: int) -> jax.Array:
     return jnp.where(any_finite, avg, -jnp.inf)
 
 
+def _soft_average_finite(s: jax.Array, heat: float, axis: int) -> jax.Array:
+    """:func:`_soft_average` for inputs without -inf (same formula, without the masks)."""
+    w = jax.nn.softmax(heat * s, axis=axis)
+    return jnp.sum(w * s, axis=axis)
+
+
 def _maxplus_soft(a: jax.Array, b: jax.Array, heat: float) -> jax.Array:
     """HIGL ``_value_iteration``: softmax(heat * (a[i,k] + b[k,j]))-weighted mean over k."""
     return _soft_average(a[:, :, None] + b[None, :, :], heat, axis=1)
@@ -189,25 +196,28 @@ def _shortest_paths_with_goal_columns(
     """
     n = w_ll.shape[0]
     d0 = jnp.where(jnp.eye(n, dtype=bool), 0.0, w_ll)
+    goal_col = jnp.arange(n + w_lg.shape[1]) >= n
+    # With a finite cut penalty the graph has no -inf edge (cut edges are finite, HIGL's
+    # -1e6), so the soft product needs no masks; the "no candidate" entry is then a finite
+    # value far below any path (weight exactly 0 in the softmax, w * s = 0).
+    finite = math.isfinite(config.cut_penalty)
+    never = jnp.finfo(w_ll.dtype).min / 4 if finite else -jnp.inf
+    soft = _soft_average_finite if finite else _soft_average
 
-    def body(carry, _):
-        d, g = carry
-        # Middle node k ranges over the landmarks and the goal itself (k = goal: g[i] + 0);
-        # other goals carry ~-1e6 outgoing values and get zero weight, as in HIGL's joint graph.
-        through = d[:, :, None] + g[None, :, :]  # [L(i), L(k), B]
-        direct = g[:, None, :]  # [L(i), 1, B]
+    def body(m, _):
+        # m = [D_ll | D_lg]: one product per squaring for landmark and goal columns together.
+        # Middle node k ranges over the landmarks and, for a goal column, the goal itself
+        # (k = goal: m[i, b] + 0); other goals carry ~-1e6 outgoing values and get zero weight,
+        # as in HIGL's joint graph. For landmark columns the extra candidate is -inf (weight 0).
+        through = m[:, None, :n].swapaxes(1, 2) + m[None, :, :]  # [L(i), L(k), L+B(j)]
+        direct = jnp.where(goal_col, m, never)[:, None, :]  # [L(i), 1, L+B]
         a = jnp.concatenate([through, direct], axis=1)
         if config.method == "hard":
-            g_new = jnp.max(a, axis=1)
-            d_new = _maxplus_hard(d, d)
-        else:
-            g_new = _soft_average(a, config.heat, axis=1)
-            # The goal as middle node adds g[i, b] + (-cut_penalty): zero weight, dropped.
-            d_new = _maxplus_soft(d, d, config.heat)
-        return (d_new, g_new), None
+            return jnp.max(a, axis=1), None
+        return soft(a, config.heat, axis=1), None
 
-    (d, g), _ = jax.lax.scan(body, (d0, w_lg), None, length=config.iterations)
-    return d, g
+    m, _ = jax.lax.scan(body, jnp.concatenate([d0, w_lg], axis=1), None, length=config.iterations)
+    return m[:, :n], m[:, n:]
 
 
 def select_landmark(
@@ -246,6 +256,32 @@ def select_landmark(
     selected = jnp.where(use_goal[:, None], goals, landmarks[idx])
     index = jnp.where(use_goal, -1, idx).astype(jnp.int32)
     return selected, index
+
+
+def _pair_grid(src, dst, src_obs):
+    """All ``(src[s], dst[t])`` pairs, row-major: ``src [S, 2], dst [T, 2] -> ([S*T, 2], [S*T, 2], obs)``."""
+    s, t = src.shape[0], dst.shape[0]
+    x_obs = None if src_obs is None else jnp.repeat(src_obs, t, axis=0)
+    return jnp.repeat(src, t, axis=0), jnp.tile(dst, (s, 1)), x_obs
+
+
+def _pair_values_once(pair_value_fn, groups):
+    """Values of several pair lists ``[(x [P_i, 2], y [P_i, 2], x_obs [P_i, O] | None)]`` from
+    one ``pair_value_fn`` call on their concatenation; returns ``[v_i [P_i]]``.
+
+    The value function is row-wise (a network applied to each pair), so this equals one call per
+    list, at the operation count of one.
+    """
+    sizes = [g[0].shape[0] for g in groups]
+    x = jnp.concatenate([g[0] for g in groups])
+    y = jnp.concatenate([g[1] for g in groups])
+    with_obs = [g[2] is not None for g in groups]
+    if any(with_obs) and not all(with_obs):
+        raise ValueError("pass source observations for every pair list or for none")
+    x_obs = jnp.concatenate([g[2] for g in groups]) if all(with_obs) else None
+    v = _call_pair_value(pair_value_fn, x, y, x_obs)
+    bounds = [sum(sizes[:i]) for i in range(1, len(sizes))]
+    return jnp.split(v, bounds)
 
 
 def _pair_rows(pair_value_fn, src, dst, src_obs):
@@ -298,10 +334,21 @@ def plan(
         )
     if (landmark_obs is None) != (current_obs is None):
         raise ValueError("pass both landmark_obs and current_obs, or neither")
-    _, d_lg = landmark_goal_paths(pair_value_fn, landmarks, goals, config, landmark_obs)
-    v_cl = _pair_rows(pair_value_fn, current, landmarks, current_obs)  # [B, L]
-    v_cg = _call_pair_value(pair_value_fn, current, goals, current_obs)  # [B]
-    return select_landmark(v_cl, d_lg.T, v_cg, landmarks, goals, config)
+    n, b = landmarks.shape[0], current.shape[0]
+    # Every pair value the plan needs, in ONE call of the value function (one network pass):
+    # landmark -> landmark [L*L], landmark -> goal [L*B], current -> landmark [B*L], current -> goal [B].
+    groups = [
+        _pair_grid(landmarks, landmarks, landmark_obs),
+        _pair_grid(landmarks, goals, landmark_obs),
+        _pair_grid(current, landmarks, current_obs),
+        (current, goals, current_obs),
+    ]
+    v_ll, v_lg, v_cl, v_cg = _pair_values_once(pair_value_fn, groups)
+    w_ll = build_graph(v_ll.reshape(n, n), config)
+    v_lg = jnp.minimum(v_lg.reshape(n, b), config.cap)
+    w_lg = _cut_reserve(v_lg, jnp.max(v_lg, axis=0), config)
+    _, d_lg = _shortest_paths_with_goal_columns(w_ll, w_lg, config)
+    return select_landmark(v_cl.reshape(b, n), d_lg.T, v_cg, landmarks, goals, config)
 
 
 def goal_graph(

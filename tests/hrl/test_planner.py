@@ -263,3 +263,40 @@ def test_plan_vmap_over_seeds_is_bit_identical():
         sel, idx = jax.jit(run)(k)
         np.testing.assert_array_equal(np.asarray(sel_b[i]), np.asarray(sel))
         np.testing.assert_array_equal(np.asarray(idx_b[i]), np.asarray(idx))
+
+
+@pytest.mark.parametrize("method", ["hard", "soft"])
+def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
+    """``plan`` evaluates every pair in one value-function call (one network pass) and equals
+    the per-group formulation: landmark graph, landmark -> goal columns, current -> landmark,
+    current -> goal, each valued by its own call."""
+    from ebt_jax.hrl.planner import _cut_reserve, _pair_rows, _shortest_paths_with_goal_columns
+
+    cfg = PlannerConfig(method=method)
+    landmarks, pv = geometric_world(5, n_landmarks=12, radius=4.0)
+    lms = jnp.asarray(landmarks)
+    rng = np.random.default_rng(2)
+    cur = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
+    goals = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
+    obs_l = jnp.asarray(rng.normal(size=(12, 3)), jnp.float32)
+    obs_c = jnp.asarray(rng.normal(size=(7, 3)), jnp.float32)
+    calls = []
+
+    def pv_obs(x, y, x_obs):
+        calls.append(x.shape[0])
+        return pv(x, y) - 0.1 * jnp.abs(x_obs[:, 0])
+
+    sel, idx = plan(pv_obs, lms, cur, goals, cfg, landmark_obs=obs_l, current_obs=obs_c)
+    assert calls == [12 * 12 + 12 * 7 + 7 * 12 + 7]
+    # the same plan from one call per pair group
+    v_ll = _pair_rows(pv_obs, lms, lms, obs_l)
+    w_ll = build_graph(v_ll, cfg)
+    v_lg = jnp.minimum(_pair_rows(pv_obs, lms, goals, obs_l), cfg.cap)
+    w_lg = _cut_reserve(v_lg, jnp.max(v_lg, axis=0), cfg)
+    _, d_lg = _shortest_paths_with_goal_columns(w_ll, w_lg, cfg)
+    v_cl = _pair_rows(pv_obs, cur, lms, obs_c)
+    v_cg = pv_obs(cur, goals, obs_c)
+    want_sel, want_idx = select_landmark(v_cl, d_lg.T, v_cg, lms, goals, cfg)
+    np.testing.assert_array_equal(np.asarray(idx), np.asarray(want_idx))
+    np.testing.assert_array_equal(np.asarray(sel), np.asarray(want_sel))
+    assert (np.asarray(idx) >= 0).any()  # some landmark (not only goals) is chosen
