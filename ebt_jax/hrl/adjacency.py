@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.flatten_util import ravel_pytree
 
 from ebt_jax.rl.networks import MLP
 
@@ -98,7 +99,7 @@ class AdjacencyState:
     """Embedding parameters, Adam state, adjacency over cells and the visited-cell mask."""
 
     params: dict
-    opt_state: optax.OptState
+    opt_state: optax.OptState  # Adam over the flat (ravel_pytree) embedding parameters
     adjacency: jax.Array  # [C, C] bool, symmetric, diagonal True
     visited: jax.Array  # [C] bool
     config: AdjacencyConfig = flax.struct.field(pytree_node=False)  # static: grid and window
@@ -114,7 +115,7 @@ def adjacency_init(key: jax.Array, config: AdjacencyConfig) -> AdjacencyState:
     c = config.n_cells
     return AdjacencyState(
         params=params,
-        opt_state=_optimizer(config).init(params),
+        opt_state=_optimizer(config).init(ravel_pytree(params)[0]),
         adjacency=jnp.eye(c, dtype=bool),
         visited=jnp.zeros((c,), bool),
         config=config,
@@ -206,8 +207,10 @@ def _step(config, state, i, j, weight):
         )
 
     loss, grads = jax.value_and_grad(loss_fn)(state.params)
-    updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, updates)
+    # Adam on the flat parameter vector: one elementwise pass instead of one per leaf.
+    flat, unravel = ravel_pytree(state.params)
+    updates, opt_state = _optimizer(config).update(ravel_pytree(grads)[0], state.opt_state, flat)
+    params = unravel(optax.apply_updates(flat, updates))
     # A batch with no real pair must not move Adam (its moments would still decay).
     any_pair = jnp.sum(weight) > 0
     new = state.replace(params=params, opt_state=opt_state)

@@ -25,6 +25,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
+from jax.flatten_util import ravel_pytree
 
 from ebt_jax.rl.networks import MLP
 
@@ -54,7 +55,7 @@ class RNDState:
 
     predictor: dict
     target: dict
-    opt_state: optax.OptState
+    opt_state: optax.OptState  # Adam over the flat (ravel_pytree) predictor parameters
 
 
 def _net(config: RNDConfig) -> MLP:
@@ -74,7 +75,7 @@ def rnd_init(key: jax.Array, config: RNDConfig, in_dim: int) -> RNDState:
     net = _net(config)
     predictor = net.init(kp, x)
     target = net.init(kt, x)
-    return RNDState(predictor, target, _optimizer(config).init(predictor))
+    return RNDState(predictor, target, _optimizer(config).init(ravel_pytree(predictor)[0]))
 
 
 def _check_x(state: RNDState, x: jax.Array) -> None:
@@ -101,8 +102,10 @@ def rnd_update(config: RNDConfig, state: RNDState, x: jax.Array) -> tuple[RNDSta
         return jnp.mean((net.apply(params, x) - target_feat) ** 2)
 
     loss, grads = jax.value_and_grad(loss_fn)(state.predictor)
-    updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.predictor)
-    predictor = optax.apply_updates(state.predictor, updates)
+    # Adam on the flat parameter vector: one elementwise pass instead of one per leaf.
+    flat, unravel = ravel_pytree(state.predictor)
+    updates, opt_state = _optimizer(config).update(ravel_pytree(grads)[0], state.opt_state, flat)
+    predictor = unravel(optax.apply_updates(flat, updates))
     return state.replace(predictor=predictor, opt_state=opt_state), {"rnd/loss": loss}
 
 

@@ -181,3 +181,40 @@ def test_adjacency_vmap_over_seeds_matches_per_seed_runs():
         )
         for a, b in zip(jax.tree.leaves(st_b.params), jax.tree.leaves(st.params), strict=True):
             np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def test_update_equals_two_pass_per_leaf_adam_reference():
+    """Adam on the flat parameter vector equals optax.adam leaf by leaf."""
+    import optax
+
+    from ebt_jax.hrl.adjacency import contrastive_loss
+
+    st = adjacency_init(jax.random.key(0), SMALL)
+    st = adjacency_add_trajectories(st, walks(jax.random.key(1), 4, 30))
+    params, opt = st.params, optax.adam(SMALL.lr).init(st.params)
+    centers = cell_centers(SMALL)
+    for t in range(4):
+        key = jax.random.key(20 + t)
+        new, m = adjacency_update(SMALL, st, key, 32)
+        # the pairs adjacency_update drew (same sampling code as the module)
+        ki, kj = jax.random.split(key)
+        i = jax.random.categorical(ki, jnp.where(st.visited, 0.0, -jnp.inf), shape=(32,))
+        other = st.visited[None, :] & (jnp.arange(SMALL.n_cells)[None, :] != i[:, None])
+        j = jax.random.categorical(kj, jnp.where(other, 0.0, -jnp.inf), axis=-1)
+
+        def loss_fn(p, i=i, j=j, label=st.adjacency[i, j]):
+            return contrastive_loss(
+                SMALL, embed(p, centers[i]), embed(p, centers[j]), label, jnp.ones(32)
+            )
+
+        want, grads = jax.value_and_grad(loss_fn)(params)
+        upd, opt = optax.adam(SMALL.lr).update(grads, opt, params)
+        params = optax.apply_updates(params, upd)
+        np.testing.assert_allclose(m["adjacency/loss"], want, rtol=1e-5)
+        st = new
+    for a, b in zip(jax.tree.leaves(st.params), jax.tree.leaves(params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    assert not np.allclose(
+        np.asarray(jax.tree.leaves(params)[0]),
+        np.asarray(jax.tree.leaves(adjacency_init(jax.random.key(0), SMALL).params)[0]),
+    )

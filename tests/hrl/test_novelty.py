@@ -159,3 +159,33 @@ def test_rnd_and_store_vmap_over_seeds_matches_per_seed_runs():
         s = jax.jit(upd)(k)
         for a, b in zip(jax.tree.leaves(sb), jax.tree.leaves(s), strict=True):
             np.testing.assert_array_equal(np.asarray(a[i]), np.asarray(b))
+
+
+def test_flat_adam_update_equals_per_leaf_adam():
+    """rnd_update's Adam on the flat parameter vector equals optax.adam leaf by leaf."""
+    import optax
+    from jax.flatten_util import ravel_pytree
+
+    from ebt_jax.rl.networks import MLP
+
+    cfg = RNDConfig(hidden=(32, 16), out_dim=8)
+    st = rnd_init(jax.random.key(0), cfg, 7)
+    net = MLP(cfg.hidden, cfg.out_dim)
+    pred, opt = st.predictor, optax.adam(cfg.lr).init(st.predictor)
+    for i in range(4):
+        x = states(jax.random.key(10 + i), 0.0, 3.0, 64)
+        target = net.apply(st.target, x)
+
+        def loss_fn(p, x=x, target=target):
+            return jnp.mean((net.apply(p, x) - target) ** 2)
+
+        want_loss, grads = jax.value_and_grad(loss_fn)(pred)
+        upd, opt = optax.adam(cfg.lr).update(grads, opt, pred)
+        pred = optax.apply_updates(pred, upd)
+        st, m = rnd_update(cfg, st, x)
+        np.testing.assert_allclose(m["rnd/loss"], want_loss, rtol=1e-6)
+    for a, b in zip(jax.tree.leaves(st.predictor), jax.tree.leaves(pred), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(
+        st.opt_state[0].nu, ravel_pytree(opt[0].nu)[0], rtol=1e-5, atol=1e-12
+    )
