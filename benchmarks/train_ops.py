@@ -151,6 +151,15 @@ class Instr:
             raise ValueError(f"conditional {self.name} without branch computations")
         return [f, t]  # index order: false (0), true (1)
 
+    def operands(self) -> list[str]:
+        """Names of the operands (the ``%name`` tokens inside the opcode's parentheses)."""
+        start = self.line.index(f"{self.opcode}(") + len(self.opcode) + 1
+        depth, end = 1, start
+        while end < len(self.line) and depth:
+            depth += {"(": 1, ")": -1}.get(self.line[end], 0)
+            end += 1
+        return re.findall(r"%([\w.\-]+)", self.line[start:end])
+
     @property
     def op_name(self) -> str:
         m = _OP_NAME.search(self.line)
@@ -221,23 +230,34 @@ class Counter:
         items = [(v, *k) for k, v in self.detailed().items() if part is None or k[0] == part]
         return sorted(items, reverse=True)[:n]
 
-    def _part(self, ins: Instr, default: str) -> str:
-        """An instruction's part; a fusion without ``op_name`` takes its fused ops' majority part."""
-        if ins.op_name or ins.opcode != "fusion":
+    def _part(self, ins: Instr, default: str, local: dict[str, str]) -> str:
+        """An instruction's part from its ``op_name``; without one (XLA drops it on some
+        rewrites), a fusion takes its fused ops' majority part, else the part of its first
+        operand that has one (``local``: parts of this computation's instructions so far),
+        else ``default`` (the enclosing loop's or branch's part)."""
+        if ins.op_name:
             return part_of(ins.op_name, default)
-        votes: dict[str, int] = defaultdict(int)
-        for sub in self.comps.get(ins.attr("calls"), ()):
-            if sub.op_name:
-                votes[part_of(sub.op_name, default)] += 1
-        return max(votes, key=votes.get) if votes else default
+        if ins.opcode == "fusion":
+            votes: dict[str, int] = defaultdict(int)
+            for sub in self.comps.get(ins.attr("calls"), ()):
+                if sub.op_name:
+                    votes[part_of(sub.op_name, default)] += 1
+            if votes:
+                return max(votes, key=votes.get)
+        for operand in ins.operands():
+            if local.get(operand, default) != default:
+                return local[operand]
+        return default
 
     def _comp(self, name: str, default: str) -> dict[tuple[str, str, str], float]:
         # Not memoised: the same computation may sit under different parts (rare; cheap enough).
         out: dict[tuple[str, str, str], float] = defaultdict(float)
         if name not in self.comps:
             raise ValueError(f"computation {name!r} referenced but not found")
+        local: dict[str, str] = {}
         for ins in self.comps[name]:
-            part = self._part(ins, default)
+            part = self._part(ins, default, local)
+            local[ins.name] = part
             if ins.opcode == "while":
                 m = _TRIP.search(ins.line)
                 if m is None:

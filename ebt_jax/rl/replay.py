@@ -11,6 +11,7 @@ The high-level buffer is the same structure with :class:`Segment` items that car
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import flax.struct
@@ -24,12 +25,66 @@ Array = jax.Array
 
 @flax.struct.dataclass
 class ReplayBuffer:
-    """Fixed-capacity circular storage: every leaf of ``data`` is ``[capacity, ...]``."""
+    """Fixed-capacity circular storage of pytree items as flat rows.
 
-    data: Any  # pytree like the example item, each leaf with a leading [capacity]
+    Every item is stored as one row per dtype: the leaves of one dtype are flattened and laid
+    side by side, so ``add`` is one scatter and ``sample`` one gather per dtype (not one per
+    leaf); ``data`` gives the items back as a pytree with every leaf ``[capacity, ...]``.
+    """
+
+    rows: dict  # dtype name -> [capacity, D] rows (the leaves of that dtype, side by side)
     position: Array  # int32 [] next write index
     size: Array  # int32 [] number of valid items (<= capacity)
     capacity: int = flax.struct.field(pytree_node=False)  # static number of slots
+    layout: Any = flax.struct.field(pytree_node=False)  # static _Layout of the item pytree
+
+    @property
+    def data(self) -> Any:
+        """The stored items as a pytree like the example item, every leaf ``[..., capacity, ...]``."""
+        return self.layout.unflatten(self.rows)
+
+
+class _Layout(NamedTuple):
+    """Where each leaf of an item lives: ``(dtype name, offset, shape)`` in leaf order."""
+
+    treedef: Any
+    leaves: tuple  # ((dtype name, offset, shape), ...)
+
+    @staticmethod
+    def of(example_item: Any) -> _Layout:
+        leaves, treedef = jax.tree.flatten(example_item)
+        widths: dict[str, int] = {}
+        spec = []
+        for leaf in leaves:
+            shape = tuple(int(d) for d in jnp.shape(leaf))
+            dtype = jnp.asarray(leaf).dtype.name
+            spec.append((dtype, widths.get(dtype, 0), shape))
+            widths[dtype] = widths.get(dtype, 0) + math.prod(shape)
+        return _Layout(treedef, tuple(spec))
+
+    def widths(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for dtype, offset, shape in self.leaves:
+            out[dtype] = max(out.get(dtype, 0), offset + math.prod(shape))
+        return out
+
+    def flatten(self, items: Any, n: int) -> dict:
+        """Items with leading ``[n]`` -> ``{dtype: [n, D]}`` rows."""
+        parts: dict[str, list] = {}
+        for (dtype, _, shape), leaf in zip(self.leaves, jax.tree.leaves(items), strict=True):
+            if tuple(leaf.shape[1:]) != shape:
+                raise ValueError(f"item shape {tuple(leaf.shape[1:])} != stored shape {shape}")
+            parts.setdefault(dtype, []).append(jnp.reshape(leaf, (n, -1)).astype(dtype))
+        return {dtype: jnp.concatenate(p, axis=1) for dtype, p in parts.items()}
+
+    def unflatten(self, rows: dict) -> Any:
+        """``{dtype: [..., D]}`` rows -> the item pytree with leaves ``[..., *shape]``."""
+        leaves = []
+        for dtype, offset, shape in self.leaves:
+            r = rows[dtype]
+            block = r[..., offset : offset + math.prod(shape)]
+            leaves.append(block.reshape(r.shape[:-1] + shape))
+        return jax.tree.unflatten(self.treedef, leaves)
 
 
 class Segment(NamedTuple):
@@ -94,11 +149,10 @@ def init(example_item: Any, capacity: int) -> ReplayBuffer:
     leaves = jax.tree.leaves(example_item)
     if not leaves:
         raise ValueError("example_item has no array leaves")
-    data = jax.tree.map(
-        lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_item
-    )
+    layout = _Layout.of(example_item)
+    rows = {dtype: jnp.zeros((capacity, w), dtype) for dtype, w in layout.widths().items()}
     zero = jnp.zeros((), jnp.int32)
-    return ReplayBuffer(data=data, position=zero, size=zero, capacity=capacity)
+    return ReplayBuffer(rows=rows, position=zero, size=zero, capacity=capacity, layout=layout)
 
 
 def add(buffer: ReplayBuffer, items: Any) -> ReplayBuffer:
@@ -106,17 +160,16 @@ def add(buffer: ReplayBuffer, items: Any) -> ReplayBuffer:
     n = _leading_dim(items)
     if n > buffer.capacity:
         raise ValueError(f"cannot add {n} items to a buffer of capacity {buffer.capacity}")
-    if jax.tree.structure(items) != jax.tree.structure(buffer.data):
+    if jax.tree.structure(items) != buffer.layout.treedef:
         raise TypeError("items do not have the buffer's pytree structure")
     index = (buffer.position + jnp.arange(n, dtype=jnp.int32)) % buffer.capacity
-
-    def write(store: Array, new: Array) -> Array:
-        if new.shape[1:] != store.shape[1:]:
-            raise ValueError(f"item shape {new.shape[1:]} != stored shape {store.shape[1:]}")
-        return store.at[index].set(new.astype(store.dtype), unique_indices=True)
-
+    new = buffer.layout.flatten(items, n)
+    rows = {
+        dtype: store.at[index].set(new[dtype], unique_indices=True)
+        for dtype, store in buffer.rows.items()
+    }
     return buffer.replace(
-        data=jax.tree.map(write, buffer.data, items),
+        rows=rows,
         position=(buffer.position + n) % buffer.capacity,
         size=jnp.minimum(buffer.size + n, buffer.capacity),
     )
@@ -135,4 +188,4 @@ def sample_indices(buffer: ReplayBuffer, key: Array, batch_size: int) -> Array:
 def sample(buffer: ReplayBuffer, key: Array, batch_size: int) -> Any:
     """Uniformly sampled items (with replacement): every leaf ``[batch_size, ...]``."""
     index = sample_indices(buffer, key, batch_size)
-    return jax.tree.map(lambda x: x[index], buffer.data)
+    return buffer.layout.unflatten({dtype: r[index] for dtype, r in buffer.rows.items()})

@@ -1,0 +1,98 @@
+"""benchmarks/train_ops.py: the HLO op counter weights loops and branches as documented, and the
+benchmark runs at the tiny preset and writes a well-formed SPEC §I file (no timing asserts)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from benchmarks import train_ops  # noqa: E402
+
+
+def _ops(fn, *args, schedule=None):
+    text = jax.jit(fn).lower(*args).compile().as_text()
+    counter = train_ops.Counter(text, schedule)
+    return counter, counter.count()
+
+
+def _loop(n):
+    def f(x, w):
+        def body(c, _):
+            with jax.named_scope("low_update"):
+                c = jnp.tanh(c @ w)
+                return c / (1.0 + jnp.sum(c * c)), None
+
+        return jax.lax.scan(body, x, None, length=n)[0]
+
+    return f
+
+
+def test_loop_bodies_are_weighted_by_their_trip_counts_and_parts_come_from_scopes():
+    x, w = jnp.ones((8, 16)), jnp.ones((16, 16)) * 0.1
+    _, c16 = _ops(_loop(16), x, w)
+    _, c48 = _ops(_loop(48), x, w)
+    body = (c48["low_update"] - c16["low_update"]) / 32
+    assert body >= 2 and body == int(body)  # a matmul and a reduction at least, per iteration
+    assert c16["low_update"] == pytest.approx(16 * body)
+
+
+def test_schedule_conditionals_use_their_run_fraction_and_others_the_largest_branch():
+    def f(p, x):
+        def heavy(x):
+            with jax.named_scope("planner"):
+                return jnp.sin(x @ x.T).sum() + jnp.cos(x).sum() * jnp.max(x)
+
+        return jax.lax.cond(p, heavy, lambda x: jnp.sum(x), x)
+
+    args = (jnp.bool_(True), jnp.ones((8, 8)))
+    counter, full = _ops(f, *args, schedule={"planner": 1.0})
+    (cond,) = counter.conditionals
+    assert cond["rule"] == "schedule:planner" and sorted(cond["weights"]) == [0.0, 1.0]
+    _, half = _ops(f, *args, schedule={"planner": 0.5})
+    heavy_ops, light_ops = max(cond["branch_ops"]), min(cond["branch_ops"])
+    total = sum(full.values())
+    assert sum(half.values()) == pytest.approx(total - 0.5 * heavy_ops + 0.5 * light_ops)
+    counter, _ = _ops(f, *args, schedule={})
+    assert counter.conditionals[0]["rule"] == "max"
+
+
+def test_loop_without_known_trip_count_is_an_error():
+    text = (
+        jax.jit(lambda x: jax.lax.while_loop(lambda c: c[0] < c[1], lambda c: (c[0] + 1, c[1]), x))
+        .lower((jnp.int32(0), jnp.int32(5)))
+        .compile()
+        .as_text()
+    )
+    counter = train_ops.Counter(text)
+    if "known_trip_count" in text:  # XLA may prove a bound; then nothing to check here
+        pytest.skip("XLA annotated a trip count")
+    with pytest.raises(ValueError, match="known_trip_count"):
+        counter.count()
+
+
+def test_tiny_run_writes_well_formed_json(tmp_path):
+    payload = train_ops.main(
+        ["--preset", "tiny", "--backends", "kinematic", "--no-timing", "--seeds", "2",
+         "--results-dir", str(tmp_path)]
+    )  # fmt: skip
+    data = json.loads((tmp_path / "train_ops.json").read_text())
+    assert data == payload
+    assert set(data) >= {"device", "versions", "rows", "ratios"}
+    assert isinstance(data["ratios"], dict)
+    rows = {r["name"]: r for r in data["rows"]}
+    for r in data["rows"]:
+        assert set(r) == {"name", "batch", "value", "unit"}
+        assert isinstance(r["value"], float) and r["batch"] == 2
+    parts = [rows[f"train_ops/ours/kinematic/{p}"]["value"] for p in train_ops.PARTS]
+    assert all(v >= 0 for v in parts)
+    assert rows["train_ops/ours/kinematic/total"]["value"] == pytest.approx(sum(parts))
+    # every phase of the trainer is attributed (none is silently zero)
+    for p in ("low_update", "high_update", "planner", "env_actor", "evaluation", "rnd"):
+        assert rows[f"train_ops/ours/kinematic/{p}"]["value"] > 0, p
