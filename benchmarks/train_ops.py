@@ -442,6 +442,53 @@ def time_config(cfg) -> dict:
     }
 
 
+def _mlp_params(sizes: list[int]) -> int:
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
+
+
+def roofline(cfg, obs_dim: int = 7) -> dict[str, float]:
+    """Matmul FLOPs and parameter-state bytes per env step (per seed) from the model sizes.
+
+    A dense pass over a batch of R rows costs ``2 R P`` FLOPs for P weights; a backward pass
+    twice that. Per env step: ``low_updates_per_step`` TD3 updates (actor 4 passes: target,
+    actor-loss forward, backward x2; twin critic 6: target, loss forward, backward x2, actor-loss
+    forward, backward to the action), ``rnd_updates_per_step`` RND updates (predictor 3, target
+    1), and per high-level update (one per k steps x ``high_updates_per_subgoal``) the same TD3
+    update, HIRO relabelling (``candidate_goals`` x k actor rows per sample) and, with the planner
+    on, the pair values of ``L^2 + 2 L B + B`` pairs (actor + twin critic). Bytes: each update
+    reads and writes parameters, targets, both Adam moments and reads the gradients (4 bytes).
+    """
+    a = cfg.agent
+    h = list(a.hidden)
+    actor = _mlp_params([obs_dim + 2, *h, 2])
+    twin = 2 * _mlp_params([obs_dim + 4, *h, 1])
+    rnd = _mlp_params([obs_dim, 300, 300, 128])
+    b = a.batch_size
+    td3 = 2 * b * (4 * actor + 6 * twin)
+    rnd_f = 2 * b * 4 * rnd
+    n_lm = a.n_landmark_coverage + a.n_landmark_novelty
+    pairs = n_lm * n_lm + 2 * n_lm * b + b
+    high_per_step = cfg.high_updates_per_subgoal / a.k
+    high = td3 + 2 * b * a.candidate_goals * a.k * actor + 2 * pairs * (actor + twin)
+    flops = cfg.low_updates_per_step * td3 + cfg.rnd_updates_per_step * rnd_f + high_per_step * high
+    td3_bytes = 4 * (actor + twin) * (2 * 4 + 1)  # p, target, mu, nu read+write; grads read
+    rnd_bytes = 4 * rnd * (2 * 3 + 2)  # p, mu, nu read+write; grads and target read
+    byts = (cfg.low_updates_per_step + high_per_step) * td3_bytes
+    byts += cfg.rnd_updates_per_step * rnd_bytes
+    return {"flops_per_env_step": flops, "bytes_per_env_step": byts}
+
+
+def matmul_gflops(n: int = 512, repeats: int = 20) -> float:
+    """This machine's measured f32 matmul throughput (GFLOP/s), ``n x n`` by ``n x n`` in JAX."""
+    import jax
+    import jax.numpy as jnp
+
+    x = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
+    f = jax.jit(lambda a: a @ a)
+    dt = _load_common().time_fn(f, x, repeats=repeats, warmup=2)
+    return 2 * n**3 / dt / 1e9
+
+
 def measure_tree(args) -> dict:
     """Everything measured on the ``ebt_jax`` this process imports."""
     import ebt_jax
@@ -580,6 +627,19 @@ def main(argv=None) -> dict:
     trees["ours"] = measure_tree(args)
     trees["ours"]["timing_seeds"] = args.timing_seeds
     rows, ratios = build_rows(trees, args.seeds)
+    rf = roofline(paper_config(args.preset, "kinematic", 1))
+    gf = matmul_gflops()
+    rows += [
+        row("roofline/matmul_flops_per_env_step", 1, rf["flops_per_env_step"], "FLOP per env step"),
+        row("roofline/state_bytes_per_env_step", 1, rf["bytes_per_env_step"], "bytes per env step"),
+        row("roofline/cpu_matmul_gflops", 1, gf, "GFLOP/s (f32 512x512 matmul, this CPU)"),
+        row(
+            "roofline/cpu_flops_floor_env_steps_per_s",
+            1,
+            gf * 1e9 / rf["flops_per_env_step"],
+            "env steps/s at the measured matmul rate",
+        ),
+    ]
     common = _load_common()
     extra = {"mujoco", "mujoco-mjx", "optax"}
     path = common.write_results(

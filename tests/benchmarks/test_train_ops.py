@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 
 import jax
@@ -64,17 +65,12 @@ def test_schedule_conditionals_use_their_run_fraction_and_others_the_largest_bra
 
 
 def test_loop_without_known_trip_count_is_an_error():
-    text = (
-        jax.jit(lambda x: jax.lax.while_loop(lambda c: c[0] < c[1], lambda c: (c[0] + 1, c[1]), x))
-        .lower((jnp.int32(0), jnp.int32(5)))
-        .compile()
-        .as_text()
-    )
-    counter = train_ops.Counter(text)
-    if "known_trip_count" in text:  # XLA may prove a bound; then nothing to check here
-        pytest.skip("XLA annotated a trip count")
+    x, w = jnp.ones((8, 16)), jnp.ones((16, 16))
+    text = jax.jit(_loop(16)).lower(x, w).compile().as_text()
+    assert '"known_trip_count":{"n":"16"}' in text
+    stripped = re.sub(r'"known_trip_count":\{"n":"\d+"\},?', "", text)
     with pytest.raises(ValueError, match="known_trip_count"):
-        counter.count()
+        train_ops.Counter(stripped).count()
 
 
 def test_tiny_run_writes_well_formed_json(tmp_path):
