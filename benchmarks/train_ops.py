@@ -348,9 +348,16 @@ def install_fallback_scopes() -> list[str]:
 
 
 def paper_config(preset_name: str, backend: str, seeds: int, chunk_steps: int | None = None):
-    from ebt_jax.train import preset
+    import ebt_jax.train as train_mod
 
-    cfg = preset(preset_name, checkpoint=False, out_dir="/tmp/train_ops", num_seeds=seeds)
+    if hasattr(train_mod, "HostConfig"):
+        # host options (out_dir, checkpoint) live outside the compiled config; the Trainer's
+        # default HostConfig is never used to write here (nothing is fitted)
+        cfg = train_mod.preset(preset_name, num_seeds=seeds)
+    else:  # the baseline commit's API: host options were TrainConfig fields
+        cfg = train_mod.preset(
+            preset_name, checkpoint=False, out_dir="/tmp/train_ops", num_seeds=seeds
+        )
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
     if chunk_steps is not None:
         total = max(

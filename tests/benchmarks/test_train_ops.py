@@ -85,7 +85,9 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
     rows = {r["name"]: r for r in data["rows"]}
     for r in data["rows"]:
         assert set(r) == {"name", "batch", "value", "unit"}
-        assert isinstance(r["value"], float) and r["batch"] == 2
+        # op counts are for the 2-seed program; roofline rows are per seed
+        want_batch = 1 if r["name"].startswith("roofline/") else 2
+        assert isinstance(r["value"], float) and r["batch"] == want_batch, r["name"]
     parts = [rows[f"train_ops/ours/kinematic/{p}"]["value"] for p in train_ops.PARTS]
     assert all(v >= 0 for v in parts)
     assert rows["train_ops/ours/kinematic/total"]["value"] == pytest.approx(sum(parts))
