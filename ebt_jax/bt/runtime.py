@@ -603,6 +603,24 @@ class _Ticker:
         return x.replace(status=jnp.where(halt, jnp.int8(_INV), x.status))
 
 
+def _walk_static(t: _Ticker, x: _Ctx, program: Program, size: int) -> _Ctx:
+    """The (node, enter/return) steps of a concrete program, unrolled in Python: only the steps
+    the structure has are traced (the fast, structure-specialised tick)."""
+    branches = np.asarray(program.step_branch)
+    step_nodes = np.asarray(program.step_node)
+    for s in range(2 * size):
+        branch = int(branches[s])
+        if branch == 0:
+            continue
+        i = int(step_nodes[s])
+        kind = branch % c.NUM_KINDS
+        if branch < c.NUM_KINDS:
+            x = t.enter(x, i, kind, True)
+        else:
+            x = t.close(x, i, kind, True)
+    return x
+
+
 def _concrete(program: Program) -> bool:
     """Whether the program's arrays are known at trace time (closed over, not a traced arg)."""
     try:
@@ -648,18 +666,7 @@ def tick(
         acted=jnp.int32(-1),
     )
     if isinstance(store, _Static):
-        branches = np.asarray(program.step_branch)
-        step_nodes = np.asarray(program.step_node)
-        for s in range(2 * store.size):
-            branch = int(branches[s])
-            if branch == 0:
-                continue
-            i = int(step_nodes[s])
-            kind = branch % c.NUM_KINDS
-            if branch < c.NUM_KINDS:
-                x = t.enter(x, i, kind, True)
-            else:
-                x = t.close(x, i, kind, True)
+        x = _walk_static(t, x, program, store.size)
     else:
 
         def body(s, x):
@@ -736,18 +743,7 @@ def tick_batch(
         blackboard=blackboard,
         acted=jnp.full((batch,), -1, jnp.int32),
     )
-    branches = np.asarray(program.step_branch)
-    step_nodes = np.asarray(program.step_node)
-    for s in range(2 * size):
-        branch = int(branches[s])
-        if branch == 0:
-            continue
-        i = int(step_nodes[s])
-        kind = branch % c.NUM_KINDS
-        if branch < c.NUM_KINDS:
-            x = t.enter(x, i, kind, True)
-        else:
-            x = t.close(x, i, kind, True)
+    x = _walk_static(t, x, program, size)
     status = store.join(x.status, jnp.int8, status0, base[0])
     new_state = TreeState(
         status=status,
