@@ -10,8 +10,8 @@ callable ``executor(trainer, state, goals, episodes, seed) -> report`` where ``g
 ``{"success"|"violations"|"steps": [G, S, E] numpy}`` of :func:`ebt_jax.evaluate.evaluate_trainer`
 (E = ``episodes`` deterministic episodes per goal and seed; ``steps`` = env steps to reach the goal,
 or the episode length when not reached). ``"policy"`` is HIGL's evaluation (the subgoal policy on
-the final goal every k steps); ``"tree"`` is the paper's Fig. 3 execution tree, taken from
-``ebt_jax.agents.ebt.evaluate_tree`` (same signature) when that module exists. HIGL and HIGL Safe
+the final goal every k steps); ``"tree"`` is the paper's Fig. 3 execution tree,
+``ebt_jax.agents.ebt.evaluate_tree`` (same signature). HIGL and HIGL Safe
 rows use ``"policy"``, the EBT row ``"tree"`` on the higl_safe checkpoint (SPEC §E: one trained
 model yields both rows) unless an ``ebt`` run is given.
 """
@@ -19,6 +19,7 @@ model yields both rows) unless an ``ebt`` run is given.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import os
 import time
@@ -44,7 +45,7 @@ ROW_CHECKPOINTS = {
     "ebt": ("higl_safe", "ebt"),
 }
 # Fields that do not change what a run learns: ignored when recognising a run's preset.
-_NOT_PRESET_FIELDS = ("out_dir", "checkpoint", "tensorboard", "num_seeds", "seed", "total_steps")
+_NOT_PRESET_FIELDS = ("num_seeds", "seed", "total_steps")
 
 Executor = Callable[..., dict]
 
@@ -59,7 +60,7 @@ def policy_executor(trainer, state, goals, episodes: int, seed: int) -> dict:
 def load_tree_executor() -> Executor:
     """``ebt_jax.agents.ebt.evaluate_tree``, or a clear error when the EBT executor is not there."""
     try:
-        from ebt_jax.agents import ebt
+        ebt = importlib.import_module("ebt_jax.agents.ebt")
     except ImportError as e:
         raise RuntimeError(
             "the EBT row of Table I needs the Fig. 3 tree executor `ebt_jax.agents.ebt.evaluate_tree"
@@ -136,15 +137,17 @@ class LoadedRun:
 
 
 def load_run(run_dir: str) -> LoadedRun:
-    """Load the newest complete checkpoint of an ``ebt-jax train`` run directory."""
-    from ebt_jax.train import Trainer, config_from_json
+    """Load the newest complete checkpoint of an ``ebt-jax train`` run directory (which may have
+    been moved: its path is a host option, not part of the config)."""
+    from ebt_jax.train import HostConfig, Trainer, config_from_json
 
     cfg_path = os.path.join(run_dir, "config.json")
     if not os.path.exists(cfg_path):
         raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
     with open(cfg_path) as f:
         cfg = config_from_json(f.read())
-    trainer = Trainer(dataclasses.replace(cfg, out_dir=run_dir), log=lambda s: None)
+    host = HostConfig(out_dir=run_dir, checkpoint=False)
+    trainer = Trainer(cfg, host, log=lambda s: None)
     restored = trainer.restore()
     if restored is None:
         raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
@@ -162,13 +165,13 @@ def train_run(
     log: Callable[[str], None] = print,
 ) -> LoadedRun:
     """Train ``agent`` with a preset for ``seeds`` seeds (one compiled sweep) into ``run_dir``."""
-    from ebt_jax.train import Trainer, preset
+    from ebt_jax.train import HostConfig, Trainer, preset
 
-    over: dict[str, Any] = dict(num_seeds=seeds, out_dir=run_dir)
+    over: dict[str, Any] = dict(num_seeds=seeds)
     if total_steps is not None:
         over["total_steps"] = total_steps
     cfg = preset(preset_name, agent, **over)
-    trainer = Trainer(cfg, log=log)
+    trainer = Trainer(cfg, HostConfig(out_dir=run_dir), log=log)
     state, history = trainer.fit(resume=resume)
     return LoadedRun(run_dir, trainer, state, int(history[-1]["steps"]) if history else 0)
 
@@ -395,7 +398,7 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
 
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """
-    from ebt_jax.train import Trainer, config_from_json, preset, read_history
+    from ebt_jax.train import HostConfig, Trainer, config_from_json, preset, read_history
 
     if cfg.smoothing_window < 1:
         raise ValueError("smoothing_window must be >= 1")
@@ -436,9 +439,8 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
             complete=int(c["steps"][-1]) == tcfg.total_steps,
         )
     for agent in () if cfg.from_run else cfg.agents:
-        over: dict[str, Any] = dict(
-            num_seeds=cfg.seeds, out_dir=os.path.join(cfg.runs, f"figure5_{cfg.preset}_{agent}")
-        )
+        host = HostConfig(out_dir=os.path.join(cfg.runs, f"figure5_{cfg.preset}_{agent}"))
+        over: dict[str, Any] = dict(num_seeds=cfg.seeds)
         if cfg.total_steps is not None:
             over["total_steps"] = cfg.total_steps
         if cfg.num_envs is not None:
@@ -450,13 +452,15 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
         log(f"== {agent}: {tcfg.num_seeds} seeds x {tcfg.total_steps} steps, backend "
             f"{tcfg.env.backend}, device {device}")  # fmt: skip
         t0 = time.perf_counter()
-        _, history = Trainer(tcfg, log=log).fit(resume=cfg.resume, time_budget_s=cfg.time_budget_s)
+        _, history = Trainer(tcfg, host, log=log).fit(
+            resume=cfg.resume, time_budget_s=cfg.time_budget_s
+        )
         wall = time.perf_counter() - t0
         c = fig5.curve_arrays(history)
         result["agents"][agent] = fig5.entry(
             c,
             **labels(tcfg),
-            run_dir=tcfg.out_dir,
+            run_dir=host.out_dir,
             device=device,
             wall_clock_s=wall,
             complete=int(c["steps"][-1]) == tcfg.total_steps,

@@ -41,8 +41,8 @@ PARAM_PREFIXES = (
     ".agent.high.actor_params",
     ".agent.high.critic_params",
 )
-REPLAY_OBS = ".low_buf.data.obs"
-REPLAY_COUNTERS = (".low_buf.size", ".low_buf.position")
+REPLAY_OBS = ".agent.low_buf.data.obs"
+REPLAY_COUNTERS = (".agent.low_buf.size", ".agent.low_buf.position")
 SHIPPED_AGENTS = ("higl", "higl_safe", "ebt")
 
 
@@ -165,7 +165,7 @@ def write_shipped(
 class ShippedAgent:
     """A loaded shipped agent: its run config and the shipped leaves (float32, leading seed axis)."""
 
-    # the training run's TrainConfig (num_seeds = number of shipped seeds, checkpoints off)
+    # the training run's TrainConfig (num_seeds = number of shipped seeds)
     config: object
     # TrainState path -> array [S, ...] (replay observations: [S, n, O], the first n buffer slots)
     params: Mapping[str, np.ndarray]
@@ -203,9 +203,7 @@ def load_shipped(agent: str, directory: str | None = None) -> ShippedAgent:
     if _digest([stored[k] for k in sorted(stored)]) != meta.get("sha256"):
         raise _corrupt(agent, path, "checksum mismatch")
     cfg = config_from_json(json.dumps(meta["config"]))
-    cfg = dataclasses.replace(
-        cfg, num_seeds=len(meta["seeds"]), out_dir=f"runs/shipped_{agent}", checkpoint=False
-    )
+    cfg = dataclasses.replace(cfg, num_seeds=len(meta["seeds"]))
     params = {}
     for e in meta["leaves"]:
         x = stored[e["key"]]
@@ -257,9 +255,11 @@ def into_state(template, shipped: ShippedAgent):
 def load_shipped_run(agent: str, directory: str | None = None):
     """A :class:`ebt_jax.results.experiments.LoadedRun` of the shipped agent (trainer + state)."""
     from ebt_jax.results.experiments import LoadedRun
-    from ebt_jax.train import Trainer
+    from ebt_jax.train import HostConfig, Trainer
 
     shipped = load_shipped(agent, directory)
-    trainer = Trainer(shipped.config, log=lambda s: None)
+    # execution only: nothing is written (no checkpoints, no metrics)
+    host = HostConfig(out_dir=f"runs/shipped_{agent}", checkpoint=False)
+    trainer = Trainer(shipped.config, host, log=lambda s: None)
     state = into_state(trainer.init_state(), shipped)
     return LoadedRun(f"shipped:{path_for(agent, directory)}", trainer, state, shipped.meta["steps"])

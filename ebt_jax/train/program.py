@@ -1,6 +1,6 @@
 """The compiled training program (SPEC §F): pure per-seed functions over a ``TrainState``.
 
-``make_train(cfg)`` returns ``Program(init, run_chunk, train, evaluate)``:
+``make_train(cfg)`` returns ``Program(init, run_chunk, train, evaluate, agent)``:
 
 - ``init(key) -> TrainState``;
 - ``run_chunk(state, chunk) -> (state, metrics)``: ``chunk_episodes`` lockstep training episodes
@@ -16,7 +16,7 @@ A sweep is ``jax.vmap`` over the seed axis (``Trainer`` does this and shards the
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,12 +41,14 @@ class TrainState:
 
 
 class Program(NamedTuple):
-    """The pure per-seed functions of one run config."""
+    """The pure per-seed functions of one run config, and the agent they drive."""
 
     init: Callable
     run_chunk: Callable
     train: Callable
     evaluate: Callable
+    # the agent object (ebt_jax.agents.types.Agent) the functions were built with
+    agent: Any
 
 
 def make_env(cfg: TrainConfig) -> PointMaze:
@@ -103,4 +105,4 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
     def train(key: jax.Array):
         return jax.lax.scan(run_chunk, init(key), jnp.arange(cfg.num_chunks))
 
-    return Program(init=init, run_chunk=run_chunk, train=train, evaluate=evaluate)
+    return Program(init=init, run_chunk=run_chunk, train=train, evaluate=evaluate, agent=agent)

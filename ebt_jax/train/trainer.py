@@ -107,6 +107,8 @@ class Trainer:
         self._init = jax.jit(jax.vmap(program.init))
         self._run_chunk = jax.jit(jax.vmap(program.run_chunk, in_axes=(0, None)), donate_argnums=0)
         self.evaluate = program.evaluate
+        # the run's agent object (e.g. a HIGLAgent): executors outside training read it
+        self.agent = program.agent
 
     @property
     def devices_used(self) -> int:

@@ -50,7 +50,7 @@ def test_round_trip_keeps_the_execution_leaves(made):
             assert any(e["stored_dtype"] == "float16" for e in s.meta["leaves"])
             n = s.params[shipped.REPLAY_OBS].shape[1]
             assert 1 <= n <= 64
-            size = int(orig[".low_buf.size"][0])
+            size = int(orig[".agent.low_buf.size"][0])
             idx = np.unique(np.linspace(0, size - 1, min(size, 64)).round().astype(int))[:n]
             np.testing.assert_allclose(
                 s.params[shipped.REPLAY_OBS][0],
@@ -80,8 +80,9 @@ def test_table1_from_shipped_agents(made, tmp_path, tiny_table1):
         goals=tiny_table1["cfg"].goals,
         out_dir=str(tmp_path),
     )
-    out = ex.run_table1(cfg, executors={"tree": ex.policy_executor}, log=lambda s: None)
+    out = ex.run_table1(cfg, log=lambda s: None)  # the EBT row: the real Fig. 3 tree
     assert out["table"]["runs"]["ebt"]["run_dir"].startswith("shipped:")
+    assert out["table"]["runs"]["ebt"]["executor"] == "tree"
     assert out["table"]["runs"]["ebt"]["agent_trained"] == "higl_safe"
     assert out["table"]["steps"] == 400 and out["table"]["preset"] == "tiny"
 

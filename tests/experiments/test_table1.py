@@ -117,7 +117,7 @@ def test_table1_json_keys_and_labels(tiny_table1):
     assert table["paper"]["agents"]["higl"]["violations"]["mean"] == 8.1
     runs = table["runs"]
     assert runs["ebt"]["executor"] == "tree" and runs["higl"]["executor"] == "policy"
-    assert runs["ebt"]["executor_fn"].endswith("tree_stand_in")
+    assert runs["ebt"]["executor_fn"] == "ebt_jax.agents.ebt.evaluate.evaluate_tree"
     # the EBT row executes the higl_safe checkpoint (SPEC §E)
     assert runs["ebt"]["run_dir"] == runs["higl_safe"]["run_dir"]
     assert runs["ebt"]["agent_trained"] == "higl_safe"

@@ -6,6 +6,8 @@
 - `tree`: the Fig. 3 tree (`fig3_tree`, `execution_tree`), its `Blackboard` and real leaves;
 - `execute`: batched execution by the tree or by the policies alone (`run`, `execute_tree`,
   `execute_policy`);
+- `evaluate`: a trained run executed by the tree on goals (`evaluate_tree`, the EBT row of
+  Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`);
 - `demo`: the same tree over stub leaves (`ebt-jax demo`).
 """
 
@@ -16,6 +18,7 @@ from ebt_jax.agents.ebt.components import (
     from_higl_replay,
     replay_states,
 )
+from ebt_jax.agents.ebt.evaluate import TREE_AGENTS, check_tree_agent, evaluate_tree
 from ebt_jax.agents.ebt.execute import (
     EXECUTORS,
     Execution,
@@ -46,8 +49,11 @@ __all__ = [
     "ExecConfig",
     "Execution",
     "StepRecords",
+    "TREE_AGENTS",
+    "check_tree_agent",
     "coverage_landmarks",
     "display_program",
+    "evaluate_tree",
     "execute_policy",
     "execute_tree",
     "execution_tree",
