@@ -139,13 +139,9 @@ class LoadedRun:
 def load_run(run_dir: str) -> LoadedRun:
     """Load the newest complete checkpoint of an ``ebt-jax train`` run directory (which may have
     been moved: its path is a host option, not part of the config)."""
-    from ebt_jax.train import HostConfig, Trainer, config_from_json
+    from ebt_jax.train import HostConfig, Trainer
 
-    cfg_path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(cfg_path):
-        raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
-    with open(cfg_path) as f:
-        cfg = config_from_json(f.read())
+    cfg = run_config(run_dir)
     host = HostConfig(out_dir=run_dir, checkpoint=False)
     trainer = Trainer(cfg, host, log=lambda s: None)
     restored = trainer.restore()
@@ -153,6 +149,34 @@ def load_run(run_dir: str) -> LoadedRun:
         raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
     state, chunk = restored
     return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps)
+
+
+SHIPPED_PREFIX = "shipped:"
+
+
+def run_config(source: str):
+    """The ``TrainConfig`` of a run directory (its config.json) or of ``shipped:<agent>``, read
+    without loading any checkpoint (for checks before anything is compiled)."""
+    if source.startswith(SHIPPED_PREFIX):
+        from ebt_jax.shipped import load_shipped
+
+        return load_shipped(source[len(SHIPPED_PREFIX) :]).config
+    from ebt_jax.train import config_from_json
+
+    cfg_path = os.path.join(source, "config.json")
+    if not os.path.exists(cfg_path):
+        raise FileNotFoundError(f"{cfg_path} not found: is {source!r} an `ebt-jax train` run?")
+    with open(cfg_path) as f:
+        return config_from_json(f.read())
+
+
+def load_source(source: str) -> LoadedRun:
+    """:func:`load_run` of a run directory, or the shipped agent of ``shipped:<agent>``."""
+    if source.startswith(SHIPPED_PREFIX):
+        from ebt_jax.shipped import load_shipped_run
+
+        return load_shipped_run(source[len(SHIPPED_PREFIX) :])
+    return load_run(source)
 
 
 def train_run(

@@ -7,7 +7,8 @@
 - `execute`: batched execution by the tree or by the policies alone (`run`, `execute_tree`,
   `execute_policy`);
 - `evaluate`: a trained run executed by the tree on goals (`evaluate_tree`, the EBT row of
-  Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`);
+  Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`), one seed's components
+  (`seed_components`) and one explained episode of a run (`explain_trained`);
 - `demo`: the same tree over stub leaves (`ebt-jax demo`).
 """
 
@@ -18,7 +19,13 @@ from ebt_jax.agents.ebt.components import (
     from_higl_replay,
     replay_states,
 )
-from ebt_jax.agents.ebt.evaluate import TREE_AGENTS, check_tree_agent, evaluate_tree
+from ebt_jax.agents.ebt.evaluate import (
+    TREE_AGENTS,
+    check_tree_agent,
+    evaluate_tree,
+    explain_trained,
+    seed_components,
+)
 from ebt_jax.agents.ebt.execute import (
     EXECUTORS,
     Execution,
@@ -54,6 +61,7 @@ __all__ = [
     "coverage_landmarks",
     "display_program",
     "evaluate_tree",
+    "explain_trained",
     "execute_policy",
     "execute_tree",
     "execution_tree",
@@ -64,5 +72,6 @@ __all__ = [
     "init_blackboard",
     "node_names",
     "replay_states",
+    "seed_components",
     "run",
 ]

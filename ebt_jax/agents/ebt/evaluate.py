@@ -5,6 +5,7 @@
 two executors alike. Per seed of the run, the components are the seed's trained policies with the
 paper's landmarks (`from_higl_replay`: 20 coverage landmarks by FPS over replay states keeping
 delta clearance); per goal, `run("tree", ...)` executes `episodes` episodes in lockstep.
+`explain_trained` explains one episode of one seed (`ebt-jax explain`).
 
 Keys: the episodes of seed column s start from `split(PRNGKey(seed), S)[s]`, the key
 `evaluate_trainer` gives its episodes (every goal of a seed shares it there too), so the tree and
@@ -14,12 +15,13 @@ the policy rows start their episodes from the same states; the landmarks of seed
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import jax
 import numpy as np
 
-from ebt_jax.agents.ebt.components import from_higl_replay
+from ebt_jax.agents.ebt.components import Components, from_higl_replay
 from ebt_jax.agents.ebt.execute import run
 from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.higl import HIGLAgent
@@ -37,6 +39,51 @@ def check_tree_agent(agent_name: str) -> None:
             f"the Fig. 3 tree executes {' or '.join(TREE_AGENTS)} checkpoints (the safe agents' "
             f"learned components); this run trained {agent_name!r}: use the policy executor"
         )
+
+
+def _check_source(trainer: Any, num_landmarks: int | None) -> None:
+    """ValueError unless ``trainer``'s agent yields Components and ``num_landmarks`` fits."""
+    if not isinstance(trainer.agent, HIGLAgent):
+        name = type(trainer.agent).__name__
+        raise ValueError(f"the EBT's components come from a HIGL-family agent; got {name}")
+    n_cov = trainer.cfg.agent.n_landmark_coverage
+    if num_landmarks is not None and not 0 <= num_landmarks <= n_cov:
+        raise ValueError(f"num_landmarks must be in [0, {n_cov}], got {num_landmarks}")
+
+
+def num_seeds_of(state: Any) -> int:
+    """S, the leading seed axis of a ``TrainState``."""
+    return int(jax.tree.leaves(state.agent)[0].shape[0])
+
+
+def seed_components(
+    trainer: Any,
+    state: Any,
+    seed_index: int,
+    key: jax.Array,
+    num_landmarks: int | None = None,
+) -> Components:
+    """The Components of seed ``seed_index`` of a run's ``TrainState`` (leading seed axis S):
+    the seed's trained policies and its coverage landmarks drawn with ``key``
+    (``from_higl_replay``), only the first ``num_landmarks`` when given (0: the goal alone)."""
+    _check_source(trainer, num_landmarks)
+    S = num_seeds_of(state)
+    if not 0 <= seed_index < S:
+        raise ValueError(f"seed index {seed_index} is outside the run's {S} seeds (0..{S - 1})")
+    seed_state = jax.tree.map(lambda x: x[seed_index], state.agent)
+    components = from_higl_replay(trainer.agent, seed_state, key)
+    if num_landmarks is not None:
+        components = components.replace(landmark_obs=components.landmark_obs[:num_landmarks])
+    return components
+
+
+def check_goals(trainer: Any, goals: Any) -> np.ndarray:
+    """``goals`` as float32 ``[G, 2]``; ValueError on a bad shape, a goal in a wall or outside."""
+    goals = np.asarray(goals, np.float32)
+    if goals.ndim != 2 or goals.shape[1] != 2 or goals.shape[0] < 1:
+        raise ValueError(f"goals must have shape [G, 2] with G >= 1, got {goals.shape}")
+    trainer.env.check_goals(goals)
+    return goals
 
 
 def evaluate_tree(
@@ -61,32 +108,19 @@ def evaluate_tree(
     A goal inside a wall or out of bounds, a run of another agent, or a bad episode count raise
     ``ValueError`` before anything is compiled.
     """
-    goals = np.asarray(goals, np.float32)
-    if goals.ndim != 2 or goals.shape[1] != 2 or goals.shape[0] < 1:
-        raise ValueError(f"goals must have shape [G, 2] with G >= 1, got {goals.shape}")
-    trainer.env.check_goals(goals)
+    goals = check_goals(trainer, goals)
     check_tree_agent(trainer.cfg.agent.name)
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
-    agent = trainer.agent
-    n_cov = trainer.cfg.agent.n_landmark_coverage
-    if num_landmarks is not None and not 0 <= num_landmarks <= n_cov:
-        raise ValueError(f"num_landmarks must be in [0, {n_cov}], got {num_landmarks}")
-    if not isinstance(agent, HIGLAgent):
-        raise ValueError(
-            f"the tree's components come from a HIGL-family agent; got {type(agent).__name__}"
-        )
-    S = jax.tree.leaves(state.agent)[0].shape[0]
+    _check_source(trainer, num_landmarks)
+    S = num_seeds_of(state)
     base = jax.random.PRNGKey(seed)
     episode_keys = jax.random.split(base, S)
     landmark_keys = jax.random.split(jax.random.fold_in(base, LANDMARK_STREAM), S)
     names = ("success", "violations", "steps", "ticks", "stalls")
     out = {n: np.zeros((len(goals), S, episodes), np.float32) for n in names}
     for s in range(S):
-        seed_state = jax.tree.map(lambda x, s=s: x[s], state.agent)
-        components = from_higl_replay(agent, seed_state, landmark_keys[s])
-        if num_landmarks is not None:
-            components = components.replace(landmark_obs=components.landmark_obs[:num_landmarks])
+        components = seed_components(trainer, state, s, landmark_keys[s], num_landmarks)
         for g, goal in enumerate(goals):
             ex = run("tree", components, trainer.env, goal, episode_keys[s], episodes, config)
             stats = jax.device_get(ex.stats)
@@ -94,3 +128,36 @@ def evaluate_tree(
                 out[n][g, s] = np.asarray(stats[n])
     out["goals"] = goals
     return out
+
+
+def explain_trained(
+    trainer: Any,
+    state: Any,
+    goal: Any,
+    out_dir: str,
+    executor: str = "tree",
+    seed_index: int = 0,
+    key: int = 0,
+) -> dict:
+    """Explain one episode of seed ``seed_index`` of a trained run to ``goal`` (x, y):
+    ``ebt_jax.explain.explain`` on the seed's Components, into ``out_dir``.
+
+    executor "tree" (higl_safe / ebt runs) or "policy" (any run). ``key``: the episode's start
+    and landmarks (split). Returns ``{"summary": text, "paths": {name: path}}``. A bad goal,
+    executor or seed index raises ``ValueError`` before anything is compiled.
+    """
+    from ebt_jax import explain
+
+    if executor not in ("tree", "policy"):
+        raise ValueError(f"unknown executor {executor!r}; choose tree or policy")
+    goal = check_goals(trainer, [goal])[0]
+    if executor == "tree":
+        check_tree_agent(trainer.cfg.agent.name)
+    k_landmarks, k_episode = jax.random.split(jax.random.PRNGKey(key))
+    components = seed_components(trainer, state, seed_index, k_landmarks)
+    summary = explain.explain(components, trainer.env, goal, k_episode, out_dir, executor=executor)
+    names = ["records.jsonl", "summary.txt", "stats.json", "episode.png"]
+    if executor == "tree":
+        names += ["trees.txt", "trees_py_trees.txt"]
+    paths = {n: os.path.join(out_dir, n) for n in names if os.path.exists(os.path.join(out_dir, n))}
+    return {"summary": summary, "paths": paths}
