@@ -38,14 +38,21 @@ def evaluate_trainer(
     return out
 
 
-def evaluate_run_dir(run_dir: str, goals=None, episodes: int = 20, seed: int = 1234) -> dict:
+def evaluate_run_dir(
+    run_dir: str, goals=None, episodes: int = 20, seed: int = 1234, executor: str | None = None
+) -> dict:
     """Evaluate the newest checkpoint of a run directory (which may have been moved) on ``goals``
-    (default: the paper's five); writes ``eval.json`` and ``trajectory.png`` into it.
+    (default: the paper's five), executed by ``executor``: ``"policy"`` (HIGL's evaluation) or
+    ``"tree"`` (the Fig. 3 EBT, higl_safe / ebt runs); None: the agent's own (policy for higl
+    and higl_safe, tree for ebt). Writes ``eval.json`` and ``trajectory.png`` (policy) or
+    ``eval_tree.json`` and ``eval_tree/`` (tree: one explained episode to the first goal,
+    ``episode.png`` among its files) into the run directory.
 
-    Returns ``{"text": report table, "json": path, "png": path, "result": eval.json content}``.
+    Returns ``{"text": report table, "json": path, "png": path, "result": the JSON content}``.
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
-    in a wall, bad arguments) before anything is compiled.
+    in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
+    from ebt_jax.results.experiments import AGENT_EXECUTOR
     from ebt_jax.train import HostConfig, Trainer, config_from_json
 
     cfg_path = os.path.join(run_dir, "config.json")
@@ -61,17 +68,29 @@ def evaluate_run_dir(run_dir: str, goals=None, episodes: int = 20, seed: int = 1
         goals = tuple(zip(goals[::2], goals[1::2], strict=True))
     with open(cfg_path) as f:
         cfg = config_from_json(f.read())
+    executor = AGENT_EXECUTOR[cfg.agent.name] if executor is None else executor
+    if executor not in ("policy", "tree"):
+        raise ValueError(f"unknown executor {executor!r}; choose policy or tree")
+    if executor == "tree":
+        from ebt_jax.agents import ebt
+
+        ebt.check_tree_agent(cfg.agent.name)
     trainer = Trainer(cfg, HostConfig(out_dir=run_dir, checkpoint=False), log=lambda s: None)
     trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
     restored = trainer.restore()
     if restored is None:
         raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
     state, chunk = restored
-    report = evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
-    head = (f"{run_dir}: {cfg.agent.name}, {cfg.num_seeds} seeds, checkpoint after chunk {chunk} "
-            f"({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
+    if executor == "tree":
+        report = ebt.evaluate_tree(trainer, state, goals, episodes=episodes, seed=seed)
+    else:
+        report = evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
+    head = (f"{run_dir}: {cfg.agent.name} executed by the {executor}, {cfg.num_seeds} seeds, "
+            f"checkpoint after chunk {chunk} ({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
     result = {
         "run_dir": run_dir,
+        "agent": cfg.agent.name,
+        "executor": executor,
         "env_steps_per_seed": chunk * cfg.eval_every_steps,
         "episodes": episodes,
         "goals": np.asarray(report["goals"]).tolist(),
@@ -81,12 +100,21 @@ def evaluate_run_dir(run_dir: str, goals=None, episodes: int = 20, seed: int = 1
         ],
         "all": summarize(report),
     }
-    path = os.path.join(run_dir, "eval.json")
+    if executor == "tree":
+        result["stalls"] = int(np.sum(report["stalls"]))
+    name = "eval.json" if executor == "policy" else f"eval_{executor}.json"
+    path = os.path.join(run_dir, name)
     with open(path, "w") as f:
         json.dump(result, f, indent=1)
-    png = plot_eval_trajectory(
-        trainer, state, os.path.join(run_dir, "trajectory.png"), goal=tuple(goals[0])
-    )
+    if executor == "tree":
+        shown = ebt.explain_trained(
+            trainer, state, goals[0], os.path.join(run_dir, "eval_tree"), executor="tree"
+        )
+        png = shown["paths"]["episode.png"]
+    else:
+        png = plot_eval_trajectory(
+            trainer, state, os.path.join(run_dir, "trajectory.png"), goal=tuple(goals[0])
+        )
     return {"text": head + "\n" + format_report(report), "json": path, "png": png, "result": result}
 
 

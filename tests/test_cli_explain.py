@@ -1,0 +1,138 @@
+"""`ebt-jax explain` and `ebt-jax eval --executor tree` on a tiny higl_safe run trained here."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from ebt_jax import cli
+from ebt_jax.agents.ebt import execute
+from ebt_jax.train import HostConfig, Trainer, config_json, preset
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def safe_run(tmp_path_factory):
+    """A 2-seed tiny higl_safe run directory (config.json, checkpoints/, metrics)."""
+    out = str(tmp_path_factory.mktemp("cli") / "higl_safe")
+    Trainer(
+        preset("tiny", "higl_safe", num_seeds=2), HostConfig(out_dir=out), log=lambda s: None
+    ).fit()
+    return out
+
+
+def _read(path):
+    with open(path) as f:
+        return [json.loads(line) for line in f]
+
+
+def _covered(summary: str) -> list[int]:
+    steps = []
+    for line in summary.splitlines():
+        m = re.match(r"steps? (\d+)(?:–(\d+))?:", line)
+        if m:
+            steps.extend(range(int(m.group(1)), int(m.group(2) or m.group(1)) + 1))
+    return steps
+
+
+@pytest.mark.parametrize("executor", ["tree", "policy"])
+def test_explain_writes_records_and_a_summary_covering_every_step(
+    safe_run, tmp_path, capsys, executor
+):
+    out = tmp_path / executor
+    cli.main(["explain", safe_run, "--goal", "3", "6.5", "--executor", executor,
+              "--seed", "1", "--out", str(out)])  # fmt: skip
+    printed = capsys.readouterr().out
+    records = _read(out / "records.jsonl")
+    stats = json.loads((out / "stats.json").read_text())
+    summary = (out / "summary.txt").read_text()
+    assert len(records) == int(stats["steps"]) > 0
+    assert sorted(_covered(summary)) == list(range(len(records)))  # every step exactly once
+    assert summary.strip() in printed
+    assert (out / "episode.png").stat().st_size > 10_000
+    for name in ("records.jsonl", "summary.txt", "episode.png"):
+        assert str(out / name) in printed
+    if executor == "tree":
+        assert set(records[0]["statuses"]) == set(execute.node_names())
+        assert "SafeMoveTo" in (out / "trees.txt").read_text()
+        assert str(out / "trees.txt") in printed
+    else:
+        assert "statuses" not in records[0] and not (out / "trees.txt").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--goal", "2", "4"], "wall"),  # inside the U-maze's inner wall
+        (["--goal", "50", "0"], "goal"),  # out of bounds
+        (["--seed", "2"], "seed index 2"),  # the run has seeds 0 and 1
+    ],
+)
+def test_explain_refuses_bad_input_before_anything_compiles(
+    safe_run, tmp_path, monkeypatch, args, message
+):
+    def no_compile(*a, **k):
+        raise AssertionError("compiled before refusing")
+
+    monkeypatch.setattr(jax, "jit", no_compile)
+    with pytest.raises(SystemExit, match=message):
+        cli.main(["explain", safe_run, "--out", str(tmp_path), *args])
+    assert not os.listdir(tmp_path)
+
+
+def test_tree_is_refused_for_a_higl_run_before_loading(tmp_path, monkeypatch):
+    run = tmp_path / "higl"
+    run.mkdir()
+    (run / "config.json").write_text(config_json(preset("tiny", "higl")))  # no checkpoint needed
+
+    def no_compile(*a, **k):
+        raise AssertionError("compiled before refusing")
+
+    monkeypatch.setattr(jax, "jit", no_compile)
+    for argv in (
+        ["eval", str(run), "--executor", "tree"],
+        ["explain", str(run), "--executor", "tree"],
+    ):
+        with pytest.raises(SystemExit, match="tree executes higl_safe or ebt checkpoints"):
+            cli.main(argv)
+
+
+def test_eval_with_the_tree_executor(safe_run, capsys):
+    cli.main(["eval", safe_run, "--executor", "tree", "--episodes", "2", "--goals", "0", "8", "3", "6.5"])  # fmt: skip
+    printed = capsys.readouterr().out
+    report = json.loads(open(os.path.join(safe_run, "eval_tree.json")).read())
+    assert report["executor"] == "tree" and report["agent"] == "higl_safe"
+    assert report["goals"] == [[0.0, 8.0], [3.0, 6.5]] and len(report["per_goal"]) == 2
+    assert 0.0 <= report["all"]["success_rate"] <= 1.0 and report["stalls"] == 0
+    png = os.path.join(safe_run, "eval_tree", "episode.png")
+    assert os.path.getsize(png) > 0 and png in printed
+    assert "executed by the tree" in printed
+    # the default for a higl_safe run is HIGL's evaluation (policy), written beside it
+    cli.main(["eval", safe_run, "--episodes", "2", "--goals", "0", "8"])
+    assert json.loads(open(os.path.join(safe_run, "eval.json")).read())["executor"] == "policy"
+
+
+def test_help_lists_the_experiment_subcommands():
+    out = subprocess.run(
+        [sys.executable, "-m", "ebt_jax.cli", "--help"], capture_output=True, text=True, cwd=ROOT,
+        env={**os.environ, "COLUMNS": "200"},
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    for name in ("train", "eval", "explain", "table1", "figure5", "bench"):
+        assert name in out.stdout
+    explain_help = subprocess.run(
+        [sys.executable, "-m", "ebt_jax.cli", "explain", "--help"], capture_output=True,
+        text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"},
+    ).stdout  # fmt: skip
+    for flag in ("--goal", "--executor", "--seed", "--out"):
+        assert flag in explain_help
+    table_help = subprocess.run(
+        [sys.executable, "-m", "ebt_jax.cli", "table1", "--help"], capture_output=True,
+        text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"},
+    ).stdout  # fmt: skip
+    assert "--episodes-per-goal" in table_help and "--shipped" in table_help
