@@ -1,7 +1,10 @@
 """``ebt-jax`` command line (SPEC §J): one tyro CLI, every subcommand from :data:`COMMANDS`.
 
     ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
-    ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N]
+    ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy]
+    ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR]
+    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --higl-run DIR ...]
+    ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
     ebt-jax demo [--batch 8 --ticks 12]
     ebt-jax bench NAME [--args "..."]
 
@@ -17,14 +20,16 @@ import io
 import os
 import sys
 from collections.abc import Callable
-from typing import Literal
+from typing import Annotated, Literal
 
+import numpy as np
 import tyro
 
 with contextlib.redirect_stdout(io.StringIO()):
     # MJX prints "Failed to import warp" for its optional Warp backend; users need not see it.
     import mujoco.mjx  # noqa: F401
 
+from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
 
 # `ebt-jax train` without a preset runs the quick preset of higl.
@@ -74,9 +79,11 @@ def eval(  # noqa: A001 (the subcommand's name)
     goals: tuple[float, ...] | None = None,
     episodes: int = 20,
     seed: int = 1234,
+    executor: Literal["tree", "policy"] | None = None,
 ) -> None:
     """Evaluate the newest checkpoint of a run directory on the paper's five goals (or --goals),
-    every seed, deterministic episodes; writes eval.json and trajectory.png into it.
+    every seed, deterministic episodes; writes eval.json and trajectory.png into it (tree
+    executor: eval_tree.json and one explained episode in eval_tree/).
 
     Args:
         run_dir: a directory written by `ebt-jax train` (config.json, checkpoints/); it may
@@ -84,15 +91,94 @@ def eval(  # noqa: A001 (the subcommand's name)
         goals: x y pairs (default: the paper's five goals).
         episodes: episodes per goal and seed.
         seed: evaluation key (start jitter).
+        executor: policy (HIGL's evaluation) or tree (the Fig. 3 EBT; higl_safe / ebt runs);
+            default: the agent's own (policy for higl and higl_safe, tree for ebt).
     """
     from ebt_jax import evaluate
 
     try:
-        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed)
+        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor)
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"ebt-jax eval: {e}") from None
     print(out["text"])
     print(f"wrote {out['json']} and {out['png']}")
+
+
+def explain(
+    run: tyro.conf.Positional[str],
+    goal: tuple[float, float] = (3.0, 6.5),
+    executor: Literal["tree", "policy"] | None = None,
+    seed: int = 0,
+    out: str | None = None,
+    key: int = 0,
+) -> None:
+    """Explain one episode of a trained agent (SPEC §G): per-step records (JSONL), the tree with
+    statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
+
+    Args:
+        run: a run directory of `ebt-jax train` (its newest checkpoint), or shipped:<agent>.
+        goal: x y of the episode's goal (inside the maze, not in a wall).
+        executor: tree (the Fig. 3 EBT; higl_safe / ebt runs) or policy (HIGL's evaluation: the
+            same records without tree fields); default: tree where the run allows it.
+        seed: which seed of the run (sweep index) is explained.
+        out: where the files go (default: <run>/explain_<executor>).
+        key: the episode's start jitter and the tree's landmark draw.
+    """
+    from ebt_jax.agents import ebt
+    from ebt_jax.results import experiments
+    from ebt_jax.shipped import ShippedAgentError
+    from ebt_jax.train import make_env
+
+    try:
+        # every check on the config alone, before any checkpoint is read or anything compiles
+        cfg = experiments.run_config(run)
+        if executor is None:
+            executor = "tree" if cfg.agent.name in ebt.TREE_AGENTS else "policy"
+        if executor == "tree":
+            ebt.check_tree_agent(cfg.agent.name)
+        make_env(cfg).check_goals(np.asarray([goal], np.float32))
+        if not 0 <= seed < cfg.num_seeds:
+            raise ValueError(f"seed index {seed} is outside the run's {cfg.num_seeds} seeds")
+        if out is None:
+            base = run if not run.startswith(experiments.SHIPPED_PREFIX) else "runs"
+            name = run.replace(":", "_") if base == "runs" else ""
+            out = os.path.join(base, name, f"explain_{executor}")
+        loaded = experiments.load_source(run)
+    except (FileNotFoundError, ValueError, ShippedAgentError) as e:
+        raise SystemExit(f"ebt-jax explain: {e}") from None
+    shown = ebt.explain_trained(
+        loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key
+    )
+    print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed")
+    print(shown["summary"], end="")
+    print("wrote " + ", ".join(shown["paths"].values()))
+
+
+# the defaults of `ebt-jax table1` / `ebt-jax figure5` (module-level: one instance each)
+DEFAULT_TABLE1 = Table1Config()
+DEFAULT_FIGURE5 = Figure5Config()
+
+
+def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TABLE1) -> None:
+    """Table I (SPEC §H): train (or load, or take the shipped) HIGL, HIGL Safe and EBT, execute
+    each on the five goals, write the table (Markdown, CSV, JSON) beside the paper's values."""
+    from ebt_jax.results.experiments import run_table1
+
+    try:
+        run_table1(config)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"ebt-jax table1: {e}") from None
+
+
+def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_FIGURE5) -> None:
+    """Fig. 5 (SPEC §H): training curves (eval success on (0, 8), violations) of each agent,
+    mean ± std over seeds, JSON and PNG."""
+    from ebt_jax.results.experiments import run_figure5
+
+    try:
+        run_figure5(config)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"ebt-jax figure5: {e}") from None
 
 
 def demo(batch: int = 8, ticks: int = 12) -> None:
@@ -145,6 +231,9 @@ def bench(name: tyro.conf.Positional[BenchName], args: str = "") -> None:
 COMMANDS: dict[str, Callable[..., None]] = {
     "train": train,
     "eval": eval,
+    "explain": explain,
+    "table1": table1,
+    "figure5": figure5,
     "demo": demo,
     "bench": bench,
 }
