@@ -80,7 +80,8 @@ def test_agent_config_rejects_bad_values():
 
 def test_chunk_has_no_host_callbacks(tiny_trainer):
     """The compiled chunk is one device program: no callbacks to the host inside the step."""
-    init, run_chunk, _, _ = make_train(tiny_trainer.cfg, tiny_trainer.env)
+    program = make_train(tiny_trainer.cfg, tiny_trainer.env)
+    init, run_chunk = program.init, program.run_chunk
     ts = jax.eval_shape(init, jax.random.PRNGKey(0))
     jaxpr = jax.make_jaxpr(run_chunk)(ts, jnp.int32(0))
     text = str(jaxpr)
