@@ -28,13 +28,19 @@ def _higl(cfg, env):
     return make_higl(cfg, env)
 
 
+def _ebt(cfg, env):
+    from ebt_jax.agents.ebt.training import make_ebt
+
+    return make_ebt(cfg, env)
+
+
 _SAFE = dict(safe=True, landmark_clearance=0.5)
 
 AGENTS: dict[str, AgentEntry] = {
     "higl": AgentEntry(make=_higl),
     "higl_safe": AgentEntry(make=_higl, defaults=_SAFE),
-    # until agents/ebt lands: trained as higl_safe (its learned components are higl_safe's)
-    "ebt": AgentEntry(make=_higl, defaults=_SAFE),
+    # higl_safe's components, trained by the training EBT (agents/ebt/training.py)
+    "ebt": AgentEntry(make=_ebt, defaults=_SAFE),
 }
 
 

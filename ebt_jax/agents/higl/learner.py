@@ -163,19 +163,27 @@ def update_novel_store(agent: HIGLAgent, state: HIGLState, ep_obs):
     return state.replace(novel=novel)
 
 
-def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
-    """HIGL's episode-end schedule: store, novelty store, controller, manager, adjacency, RND."""
-    cfg, n = agent.config, agent.schedule
-    state, stats = store_episode(agent, state, ep)
-    k_low, k_high, k_adj, k_rnd = jax.random.split(key, 4)
-    use_novelty = cfg.n_landmark_novelty > 0
-    if use_novelty:
-        with jax.named_scope("rnd"):
-            state = update_novel_store(agent, state, ep.obs.reshape(-1, ep.obs.shape[-1]))
+def learn_keys(key):
+    """The four keys of one episode-end: ``(k_low, k_high, k_adj, k_rnd)``."""
+    return tuple(jax.random.split(key, 4))
+
+
+def uses_novelty(agent: HIGLAgent) -> bool:
+    """Whether RND novelty (its store and predictor updates) is part of the schedule."""
+    return agent.config.n_landmark_novelty > 0
+
+
+def fuses_rnd(agent: HIGLAgent) -> bool:
+    """RND reads the same replay but shares no parameters with the controller, so when both run
+    equally often (HIGL: once per env step each) one loop does both: half the sequential steps."""
+    return uses_novelty(agent) and agent.schedule.rnd == agent.schedule.low
+
+
+def update_low_and_rnd(agent: HIGLAgent, state: HIGLState, k_low, k_rnd):
+    """The controller's ``schedule.low`` TD3 steps (and the RND steps when fused, see
+    :func:`fuses_rnd`). Returns ``(state, low metrics [low], rnd losses [rnd] or None)``."""
+    n, fuse_rnd = agent.schedule, fuses_rnd(agent)
     low_keys, rnd_keys = jax.random.split(k_low, n.low), jax.random.split(k_rnd, n.rnd)
-    # RND reads the same replay but shares no parameters with the controller, so when both run
-    # equally often (HIGL: once per env step each) one loop does both: half the sequential steps.
-    fuse_rnd = use_novelty and n.rnd == n.low
 
     def low_body(state, keys):
         state, m = update_low(agent, state, keys[0])
@@ -186,44 +194,91 @@ def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
 
     with jax.named_scope("low_update"):
         state, low_m = jax.lax.scan(low_body, state, (low_keys, rnd_keys if fuse_rnd else low_keys))
-    rnd_loss = low_m.pop("rnd_loss", None)
-    planner_on = global_step >= cfg.planner_start_step
+    return state, low_m, low_m.pop("rnd_loss", None)
+
+
+def planner_on(agent: HIGLAgent, global_step):
+    """Whether the manager's updates use the planner's landmark at ``global_step``."""
+    return global_step >= agent.config.planner_start_step
+
+
+def update_high_steps(agent: HIGLAgent, state: HIGLState, k_high, planner_on):
+    """The manager's ``schedule.high`` TD3 steps. Returns ``(state, metrics [high])``."""
     with jax.named_scope("high_update"):
-        state, high_m = jax.lax.scan(
+        return jax.lax.scan(
             lambda s, kk: update_high(agent, s, kk, planner_on),
             state,
-            jax.random.split(k_high, n.high),
+            jax.random.split(k_high, agent.schedule.high),
         )
+
+
+def add_trajectories(agent: HIGLAgent, state: HIGLState, ep: Episode):
+    """Accumulate the episode's achieved-goal trajectories into the adjacency labels."""
     with jax.named_scope("adjacency"):
         ag_traj = jnp.concatenate(
             [agent.env.achieved_goal(ep.obs[:1]), agent.env.achieved_goal(ep.next_obs)]
         )
         adj = adjacency.adjacency_add_trajectories(state.adj, jnp.swapaxes(ag_traj, 0, 1))
-        retrain = (global_step // cfg.adj_every_steps) > (
-            (global_step - n.steps_per_episode) // cfg.adj_every_steps
+        return state.replace(adj=adj)
+
+
+def adjacency_due(agent: HIGLAgent, global_step):
+    """Whether the episode ending at ``global_step`` crossed an ``adj_every_steps`` boundary."""
+    every = agent.config.adj_every_steps
+    return (global_step // every) > ((global_step - agent.schedule.steps_per_episode) // every)
+
+
+def retrain_adjacency(agent: HIGLAgent, state: HIGLState, k_adj):
+    """HRAC retraining of the adjacency net. Returns ``(state, last epoch's loss)``."""
+    with jax.named_scope("adjacency"):
+        adj, loss = _retrain_adjacency(agent, state.adj, k_adj)
+        return state.replace(adj=adj), loss
+
+
+def update_rnd_steps(agent: HIGLAgent, state: HIGLState, k_rnd):
+    """The RND predictor's ``schedule.rnd`` steps (when not fused). Returns ``(state, losses)``."""
+    with jax.named_scope("rnd"):
+        return jax.lax.scan(
+            lambda s, kk: update_rnd(agent, s, kk),
+            state,
+            jax.random.split(k_rnd, agent.schedule.rnd),
         )
-        adj, adj_loss = jax.lax.cond(
-            retrain,
-            lambda a, kk: _retrain_adjacency(agent, a, kk),
-            lambda a, kk: (a, jnp.float32(jnp.nan)),
-            adj,
-            k_adj,
-        )
-        state = state.replace(adj=adj)
-    if use_novelty and not fuse_rnd:
-        with jax.named_scope("rnd"):
-            state, rnd_loss = jax.lax.scan(lambda s, kk: update_rnd(agent, s, kk), state, rnd_keys)
-    elif not use_novelty:
-        rnd_loss = jnp.zeros((1,))
-    metrics = {
+
+
+def learn_metrics(stats, low_m, high_m, adj_loss, rnd_loss) -> dict:
+    """An episode-end's scalar metrics from its steps' outputs (``rnd_loss`` [R] or None)."""
+    return {
         **stats,
         **{f"low/{name}": v.mean() for name, v in low_m.items()},
         **{f"high/{name}": v.mean() for name, v in high_m.items()},
         # NaN on episodes without a retraining (the chunk metric is the nanmean)
         "adjacency/loss": adj_loss,
-        "rnd/loss": rnd_loss.mean(),
+        "rnd/loss": (rnd_loss if rnd_loss is not None else jnp.zeros((1,))).mean(),
     }
-    return state, metrics
+
+
+def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
+    """HIGL's episode-end schedule: store, novelty store, controller, manager, adjacency, RND."""
+    state, stats = store_episode(agent, state, ep)
+    k_low, k_high, k_adj, k_rnd = learn_keys(key)
+    if uses_novelty(agent):
+        with jax.named_scope("rnd"):
+            state = update_novel_store(agent, state, ep.obs.reshape(-1, ep.obs.shape[-1]))
+    state, low_m, rnd_loss = update_low_and_rnd(agent, state, k_low, k_rnd)
+    state, high_m = update_high_steps(agent, state, k_high, planner_on(agent, global_step))
+    state = add_trajectories(agent, state, ep)
+    with jax.named_scope("adjacency"):
+        adj, adj_loss = jax.lax.cond(
+            adjacency_due(agent, global_step),
+            lambda a, kk: _retrain_adjacency(agent, a, kk),
+            lambda a, kk: (a, jnp.float32(jnp.nan)),
+            state.adj,
+            k_adj,
+        )
+        state = state.replace(adj=adj)
+    if uses_novelty(agent) and not fuses_rnd(agent):
+        state, rnd_loss = update_rnd_steps(agent, state, k_rnd)
+    return state, learn_metrics(stats, low_m, high_m, adj_loss, rnd_loss)
 
 
 def _retrain_adjacency(agent: HIGLAgent, adj, key):
