@@ -1,8 +1,20 @@
-"""Execution cost of the Fig. 3 tree (SPEC §I, issue 12): tree-executed env steps/s over
-policy-executed env steps/s, same components, same batch, same env.
+"""Cost of the EBT's trees (SPEC §I, issue 12), two sections:
 
-    python -m benchmarks.ebt [--batch 2500] [--episode-length 500] [--backends kinematic,mjx]
-                             [--hidden 300,300] [--repeats 3] [--results-dir DIR]
+- execution: tree-executed env steps/s over policy-executed env steps/s (the Fig. 3 tree), same
+  components, same batch, same env;
+- training: training env steps/s of `ebt` (higl_safe's learning as the training EBT) over
+  `higl_safe` (the plain loop), same preset, one steady chunk each (`time_steady_chunk`), both
+  trainers built in this run and timed alternately, each at its fastest of `train-repeats`.
+
+    python -m benchmarks.ebt [--sections execution,training] [--batch 2500]
+                             [--episode-length 500] [--backends kinematic,mjx]
+                             [--hidden 300,300] [--repeats 3] [--train-preset paper]
+                             [--train-seeds 1] [--train-chunk-steps N] [--train-repeats 3]
+                             [--results-dir DIR]
+
+A section not run this time keeps its rows, ratios and workload from the existing ebt.json
+(marked `"carried_from_previous_file": true` in its workload entry): each ratio is computed from
+rows of the run that measured it.
 
 The workload is Table I's: `batch` episodes of `episode_length` steps to goal (0, 8), HIGL-sized
 networks (300-300) and 20 coverage landmarks. The networks are freshly initialised, not trained
@@ -12,8 +24,8 @@ the most steps a batch can take. Landmarks are FPS picks among free-space points
 clearance (a stand-in for replay states). Steps/s counts the env steps actually taken; the executors are timed alternately, each at
 its fastest of `repeats` runs (the machine may be shared).
 Rows: `execution_{tree,policy}_{backend}` env steps/s; ratios `tree_vs_policy_execution_{backend}`
-and `tree_vs_policy_execution` (the smallest over the backends run). Writes
-benchmarks/results/ebt.json.
+and `tree_vs_policy_execution` (the smallest over the backends run); `training_{agent}_{preset}`
+env steps/s (all seeds), ratio `ebt_vs_higl_safe_training`. Writes benchmarks/results/ebt.json.
 """
 
 from __future__ import annotations
@@ -21,17 +33,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import tempfile
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks._common import time_fn, write_results
+from benchmarks._common import RESULTS_DIR, device_name, time_fn, time_steady_chunk, write_results
 from ebt_jax.agents import agent_config, ebt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.higl import make_higl
 from ebt_jax.envs import PointMaze
-from ebt_jax.train import preset
+from ebt_jax.train import HostConfig, Trainer, preset
 
 GOAL = (0.0, 8.0)
 
@@ -84,41 +98,144 @@ def measure(backend: str, batch: int, episode_length: int, hidden, repeats: int)
     return {e: steps[e] / best[e] for e in fns}
 
 
+TRAINING_AGENTS = ("higl_safe", "ebt")
+SECTIONS = {"execution": "execution_", "training": "training_"}
+SECTION_RATIOS = {"execution": "tree_vs_policy_execution", "training": "ebt_vs_higl_safe_training"}
+
+
+def training_trainer(agent: str, preset_name: str, seeds: int, chunk_steps: int | None) -> Trainer:
+    """A trainer of `agent` on preset `preset_name` (chunk of `chunk_steps` env steps per seed if
+    given), host side silent and without checkpoints."""
+    cfg = preset(preset_name, agent, num_seeds=seeds)
+    if chunk_steps is not None:
+        cfg = dataclasses.replace(
+            cfg, eval_every_steps=chunk_steps, total_steps=max(cfg.total_steps, chunk_steps)
+        )
+    host = HostConfig(out_dir=tempfile.mkdtemp(prefix=f"bench_ebt_{agent}_"), checkpoint=False)
+    return Trainer(cfg, host, log=lambda s: None)
+
+
+def measure_training(
+    preset_name: str, seeds: int, chunk_steps: int | None, repeats: int
+) -> dict[str, float]:
+    """{agent: training env steps/s (all seeds)} for higl_safe and ebt: one steady chunk each
+    (`time_steady_chunk`), timed alternately, each at its fastest of `repeats`."""
+    trainers = {a: training_trainer(a, preset_name, seeds, chunk_steps) for a in TRAINING_AGENTS}
+    best = dict.fromkeys(trainers, float("inf"))
+    for _ in range(repeats):
+        for agent, trainer in trainers.items():
+            seconds, _ = time_steady_chunk(trainer)
+            best[agent] = min(best[agent], seconds)
+    return {a: t.cfg.eval_every_steps * t.cfg.num_seeds / best[a] for a, t in trainers.items()}
+
+
+def _previous(results_dir: str | None) -> dict:
+    path = Path(results_dir) if results_dir is not None else RESULTS_DIR
+    path = path / "ebt.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _carried(previous: dict, section: str) -> tuple[list, dict, dict | None]:
+    """Rows, ratios and workload of `section` in a previous ebt.json (a file from before the
+    training section has a flat execution workload)."""
+    rows = [r for r in previous.get("rows", []) if r["name"].startswith(SECTIONS[section])]
+    ratios = {
+        k: v for k, v in previous.get("ratios", {}).items() if k.startswith(SECTION_RATIOS[section])
+    }
+    workload = previous.get("workload", {})
+    if section == "execution" and "episode_length" in workload:
+        workload = {"execution": workload}
+    work = workload.get(section)
+    return rows, ratios, (None if work is None else {**work, "carried_from_previous_file": True})
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sections", default="execution,training")
     p.add_argument("--batch", type=int, default=2500)
     p.add_argument("--episode-length", type=int, default=500)
     p.add_argument("--backends", default="kinematic,mjx")
     p.add_argument("--hidden", default="300,300")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--train-preset", default="paper", choices=["paper", "quick", "tiny"])
+    p.add_argument("--train-seeds", type=int, default=1)
+    p.add_argument("--train-chunk-steps", type=int, default=None)
+    p.add_argument("--train-repeats", type=int, default=3)
     p.add_argument("--results-dir", default=None)
     args = p.parse_args(argv)
+    sections = args.sections.split(",")
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown or not sections:
+        raise ValueError(f"--sections: unknown {unknown}; choose from {tuple(SECTIONS)}")
     hidden = tuple(int(h) for h in args.hidden.split(","))
-    rows, ratios = [], {}
-    for backend in args.backends.split(","):
-        sps = measure(backend, args.batch, args.episode_length, hidden, args.repeats)
-        for executor, value in sps.items():
-            rows.append(
-                {
-                    "name": f"execution_{executor}_{backend}",
-                    "batch": args.batch,
-                    "value": value,
-                    "unit": "env steps/s",
-                }
+    previous = _previous(args.results_dir)
+    carry = [s for s in SECTIONS if s not in sections]
+    if carry and previous and previous.get("device") != device_name():
+        raise ValueError(
+            f"ebt.json was measured on {previous.get('device')!r}, this run is on "
+            f"{device_name()!r}: run every section (--sections execution,training) here"
+        )
+    rows, ratios, workload = [], {}, {}
+    for section in SECTIONS:
+        if section not in sections:
+            carried_rows, carried_ratios, work = _carried(previous, section)
+            rows += carried_rows
+            ratios.update(carried_ratios)
+            if work is not None:
+                workload[section] = work
+            continue
+        if section == "execution":
+            exec_ratios = {}
+            for backend in args.backends.split(","):
+                sps = measure(backend, args.batch, args.episode_length, hidden, args.repeats)
+                for executor, value in sps.items():
+                    rows.append(
+                        {
+                            "name": f"execution_{executor}_{backend}",
+                            "batch": args.batch,
+                            "value": value,
+                            "unit": "env steps/s",
+                        }
+                    )
+                exec_ratios[f"tree_vs_policy_execution_{backend}"] = sps["tree"] / sps["policy"]
+            exec_ratios["tree_vs_policy_execution"] = min(exec_ratios.values())
+            ratios.update(exec_ratios)
+            workload["execution"] = {
+                "episode_length": args.episode_length,
+                "hidden": list(hidden),
+                "landmarks": 20,
+                "goal": list(GOAL),
+                "networks": "freshly initialised (no goal reached: every episode runs its full length)",
+                "repeats": args.repeats,
+            }
+        else:
+            sps = measure_training(
+                args.train_preset, args.train_seeds, args.train_chunk_steps, args.train_repeats
             )
-        ratios[f"tree_vs_policy_execution_{backend}"] = sps["tree"] / sps["policy"]
-    ratios["tree_vs_policy_execution"] = min(ratios.values())
+            for agent, value in sps.items():
+                rows.append(
+                    {
+                        "name": f"training_{agent}_{args.train_preset}",
+                        "batch": args.train_seeds,
+                        "value": value,
+                        "unit": "env steps/s (all seeds)",
+                    }
+                )
+            ratios["ebt_vs_higl_safe_training"] = sps["ebt"] / sps["higl_safe"]
+            cfg = preset(args.train_preset, "ebt")
+            workload["training"] = {
+                "preset": args.train_preset,
+                "seeds": args.train_seeds,
+                "chunk_steps": args.train_chunk_steps or cfg.eval_every_steps,
+                "backend": cfg.env.backend,
+                "timed": "one steady chunk per agent past planner_start_step (time_steady_chunk)",
+                "repeats": args.train_repeats,
+            }
     path = write_results("ebt", rows, ratios, results_dir=args.results_dir)
-    # The workload beside the SPEC §I keys (rows carry only the batch size).
+    # The workloads beside the SPEC §I keys (rows carry only the batch size).
     payload = json.loads(path.read_text())
-    payload["workload"] = {
-        "episode_length": args.episode_length,
-        "hidden": list(hidden),
-        "landmarks": 20,
-        "goal": list(GOAL),
-        "networks": "freshly initialised (no goal reached: every episode runs its full length)",
-        "repeats": args.repeats,
-    }
+    payload["sections_measured"] = sections
+    payload["workload"] = workload
     path.write_text(json.dumps(payload, indent=2) + "\n")
     return ratios
 
