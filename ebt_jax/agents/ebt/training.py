@@ -20,7 +20,8 @@ Every leaf calls the one definition of its step in ``ebt_jax.agents.higl.learner
 parameters as the plain higl_safe loop. The tree is memoryless per episode: its state is
 re-initialised every tick, so its statuses never carry a seed axis. It is ticked with
 ``bt.tick_batch`` over a batch of one, where every leaf whose tick status is not static is one
-``lax.cond``; its predicate comes from the condition leaves, which read the unbatched
+``lax.cond`` (the unbatched ``bt.tick`` of a concrete program evaluates every leaf and selects,
+which would retrain the adjacency net every episode); its predicate comes from the condition leaves, which read the unbatched
 ``global_step``, so under the trainer's seed ``vmap`` the expensive leaves (RetrainAdjacency, the
 planner's high update) stay real conditionals and run only on the episodes that tick them.
 
