@@ -70,11 +70,14 @@ class Progress:
 def progress_line(p: Progress) -> str:
     """One human-readable line per chunk."""
     m = p.metrics
+    # a training tree (the EBT agent) reports which learning leaves ran: fraction of episodes
+    tree = sorted(n for n in m if n.startswith("tree/"))
+    ran = "  ran " + " ".join(f"{n[5:]} {np.mean(m[n]):.2f}" for n in tree) if tree else ""
     return (
         f"[{p.chunk:4d}/{p.num_chunks}] steps {p.steps:>8d}/seed  {p.steps_per_s:9.0f} env-steps/s  "
         f"ETA {p.eta_s:6.0f}s  eval success {np.mean(m['eval/success']):5.2f}  "
         f"eval viol {np.mean(m['eval/violations']):6.2f}  "
-        f"train viol/ep {np.mean(m['train/violations']):6.1f}"
+        f"train viol/ep {np.mean(m['train/violations']):6.1f}{ran}"
     )
 
 
