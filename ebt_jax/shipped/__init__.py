@@ -107,6 +107,10 @@ def write_shipped(
         jax.tree_util.keystr(p): np.asarray(x)
         for p, x in jax.tree_util.tree_leaves_with_path(state)
     }
+    # the replay buffer stores flat rows; its observations are a view (``ReplayBuffer.data``)
+    buf = getattr(getattr(state, "agent", None), "low_buf", None)
+    if buf is not None:
+        leaves[REPLAY_OBS] = np.asarray(buf.data.obs)
     num_seeds = next(iter(leaves.values())).shape[0]
     seeds = list(range(num_seeds)) if seeds is None else [int(s) for s in seeds]
     if not seeds or any(s < 0 or s >= num_seeds for s in seeds):
@@ -243,6 +247,20 @@ def into_state(template, shipped: ShippedAgent):
         return jnp.asarray(v, x.dtype)
 
     state = jax.tree_util.tree_map_with_path(put, template)
+    if REPLAY_OBS in shipped.params:
+        # replay observations go into the first slots of the buffer's rows (a view, not a leaf)
+        seen.add(REPLAY_OBS)
+        obs = shipped.params[REPLAY_OBS]
+        buf = state.agent.low_buf
+        data = buf.data
+        if obs.shape[0] != data.obs.shape[0] or obs.shape[2:] != data.obs.shape[2:]:
+            raise ShippedAgentError(
+                f"shipped {agent!r}: {REPLAY_OBS} {obs.shape} does not fit the state's "
+                f"{data.obs.shape}; remake it with `{make_command(agent)}`"
+            )
+        data = data._replace(obs=data.obs.at[:, : obs.shape[1]].set(jnp.asarray(obs)))
+        rows = jax.vmap(lambda d: buf.layout.flatten(d, buf.capacity))(data)
+        state = state.replace(agent=state.agent.replace(low_buf=buf.replace(rows=rows)))
     missing = sorted(set(shipped.params) - seen)
     if missing:
         raise ShippedAgentError(
