@@ -84,7 +84,7 @@ def _ints(text: str) -> list[int]:
 
 def part_env(args) -> list[dict]:
     rows = []
-    for backend in ("mjx", "kinematic"):
+    for backend in args.env_backends.split(","):
         env = PointMaze(backend=backend, sensors=True)
         for b in _ints(args.env_batches):
             rate = env_sps.env_rate(env, b, args.env_steps, args.repeats)
@@ -261,6 +261,7 @@ def parse(argv):
     a("--skip", default="", help=f"comma-separated parts to skip, of {','.join(PARTS)}")
     a("--repeats", type=int, default=3, help="timed repeats (median) of env and bt_tick")
     a("--env-batches", default="1,1024,16384")
+    a("--env-backends", default="mjx,kinematic")
     a("--env-steps", type=int, default=100, help="steps per timed env scan")
     a("--c-steps", type=int, default=5000, help="MuJoCo C steps timed")
     a("--tick-batches", default="1,1024,65536")
