@@ -26,10 +26,13 @@ def made(tiny_table1, tmp_path_factory):
 
 
 def _leaves(state):
-    return {
+    leaves = {
         jax.tree_util.keystr(p): np.asarray(x)
         for p, x in jax.tree_util.tree_leaves_with_path(state)
     }
+    # replay observations are a view of the buffer's flat rows, not a leaf of their own
+    leaves[shipped.REPLAY_OBS] = np.asarray(state.agent.low_buf.data.obs)
+    return leaves
 
 
 def test_round_trip_keeps_the_execution_leaves(made):
