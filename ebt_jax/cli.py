@@ -188,7 +188,7 @@ def demo(batch: int = 8, ticks: int = 12) -> None:
         batch: trees ticked side by side.
         ticks: ticks to run.
     """
-    from ebt_jax.bt.demo import run_demo
+    from ebt_jax.agents.ebt.demo import run_demo
 
     print(run_demo(batch=batch, ticks=ticks))
 
