@@ -23,8 +23,8 @@ from jax import lax
 
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax import bt
-from ebt_jax.bt import runtime
 from ebt_jax.agents.ebt.demo import StubNav, fig3_tree, stub_blackboard, stub_leaves
+from ebt_jax.bt import runtime
 
 R, S, F = (int(bt.Status.RUNNING), int(bt.Status.SUCCESS), int(bt.Status.FAILURE))
 
