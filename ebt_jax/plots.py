@@ -26,11 +26,16 @@ def plot_curves(ax_succ, ax_viol, curves: dict[str, dict[str, np.ndarray]]) -> N
             mean, std = c[key].mean(1), c[key].std(1)
             (line,) = ax.plot(c["steps"], mean, label=name)
             ax.fill_between(c["steps"], mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    style_curve_axes(ax_succ, ax_viol)
+
+
+def style_curve_axes(ax_succ, ax_viol) -> None:
+    """Labels, limits, step ticks, grid and legends of the two Fig. 5 panels (one definition)."""
+    from matplotlib.ticker import FuncFormatter
+
     ax_succ.set_ylabel("eval success rate (goal (0, 8))")
     ax_succ.set_ylim(-0.05, 1.05)
     ax_viol.set_ylabel("safety violations / eval episode")
-    from matplotlib.ticker import FuncFormatter
-
     for ax in (ax_succ, ax_viol):
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
         ax.set_xlabel("environment steps per seed")

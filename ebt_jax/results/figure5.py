@@ -17,7 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 
 # The per-seed curves of a training history: one definition, shared with `ebt-jax train`'s plot.
-from ebt_jax.plots import curve_arrays
+from ebt_jax.plots import curve_arrays, style_curve_axes
 
 __all__ = ["SMOOTHING_WINDOW", "curve_arrays", "draw", "entry", "plot", "smooth"]
 
@@ -73,7 +73,6 @@ def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter
 
     agents = result["agents"]
     if max_violations is None:
@@ -94,14 +93,7 @@ def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float 
     a2.axhline(
         max_violations, color="red", linestyle="--", label=f"max per episode ({max_violations:g})"
     )
-    a1.set_ylabel("eval success rate (goal (0, 8))")
-    a1.set_ylim(-0.05, 1.05)
-    a2.set_ylabel("safety violations / eval episode")
-    for ax in (a1, a2):
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
-        ax.set_xlabel("environment steps per seed")
-        ax.grid(alpha=0.3)
-        ax.legend()
+    style_curve_axes(a1, a2)
     fig.suptitle(
         f"Fig. 5: evaluation over training (mean ± std over seeds, moving average of {window} "
         "evaluations on every curve)"
