@@ -389,14 +389,22 @@ class Maze:
         return readings_from_distance(dist, self.sensor_range)
 
     # ----- MJCF ----------------------------------------------------------------------------
-    def to_mjcf(self, timestep: float = 0.02, walls: str = "higl") -> str:
+    def to_mjcf(
+        self,
+        timestep: float = 0.02,
+        walls: str = "higl",
+        iterations: int = 100,
+        ls_iterations: int = 50,
+    ) -> str:
         """MJCF text of this maze for a wall model: wall boxes, the point agent, 8 rangefinders.
 
         ``walls="higl"``: HIGL's PointMaze-v1 physics (``point.xml`` + ``maze_env.py``): RK4,
         MuJoCo's default solver, a floor plane, walls 2 high (z ∈ [0, 2]) colliding with the
         sphere (r 0.5, centre z 0.5) and the heading arrow (box 0.5×0.1×0.1 at x 0.6), condim 3,
         friction (1, 0.5, 0.5), density 100, default solref/solimp: soft contacts, so the body
-        can penetrate walls and contact forces build up qvel, as in HIGL.
+        can penetrate walls and contact forces build up qvel, as in HIGL. ``iterations`` and
+        ``ls_iterations`` cap that solver's Newton and line-search iterations (MuJoCo's defaults
+        100 and 50; :class:`~ebt_jax.envs.PointMazeConfig` sets them).
 
         ``walls="contact"`` (SPEC §B): frictionless (condim 1) sphere–wall contacts only, a direct
         ``solref`` (stiffness 1/h², damping 1/h) with impedance 0.9999 so one step of the Newton
@@ -433,7 +441,8 @@ class Maze:
         if higl:
             head = [
                 '  <compiler angle="radian" inertiafromgeom="true"/>',
-                f'  <option timestep="{h}" integrator="RK4"/>',
+                f'  <option timestep="{h}" integrator="RK4" iterations="{int(iterations)}" '
+                f'ls_iterations="{int(ls_iterations)}"/>',
                 "  <default>",
                 '    <joint armature="0" damping="0" limited="false"/>',
                 '    <geom conaffinity="0" condim="3" density="100" friction="1 0.5 0.5" '

@@ -119,6 +119,12 @@ class PointMazeConfig:
     # obs vx, vy, ω: "qvel" (physics velocity, HIGL's obs; 0 in the higl twin),
     # "displacement" (realised move / dt) or "zero"
     obs_velocity: str = "displacement"
+    # walls="higl" physics: caps on the Newton solver's iterations and line-search iterations.
+    # MuJoCo's defaults are 100 / 50; the solver converges well before 10 / 10 here (a 256 × 300
+    # wall-pressing rollout differs from 100 / 50 by ≤ 1e-4 in qpos) at about 3× the speed of
+    # the batched MJX step, whose while loops run until the slowest element stops.
+    solver_iterations: int = 10
+    solver_ls_iterations: int = 10
 
 
 class PointMaze(brax_envs.Env):
@@ -173,7 +179,12 @@ class PointMaze(brax_envs.Env):
             )
         self.start = np.asarray(start, np.float32)
         self.eval_goal = self.maze.check_points(cfg.eval_goal, "eval_goal")
-        xml = self.maze.to_mjcf(timestep=cfg.dt, walls=cfg.walls)
+        xml = self.maze.to_mjcf(
+            timestep=cfg.dt,
+            walls=cfg.walls,
+            iterations=cfg.solver_iterations,
+            ls_iterations=cfg.solver_ls_iterations,
+        )
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
         self._agent_body = self.mj_model.body("agent").id
         self._ray_z = RAY_Z[cfg.walls]
@@ -468,6 +479,10 @@ def _validate_config(cfg: PointMazeConfig) -> None:
         v = getattr(cfg, name)
         if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite non-negative number, got {v!r}")
+    for name in ("solver_iterations", "solver_ls_iterations"):
+        v = getattr(cfg, name)
+        if not isinstance(v, int | np.integer) or v < 1:
+            raise ValueError(f"{name} must be a positive int, got {v!r}")
     if not (isinstance(cfg.dt, int | float) and cfg.dt > 0):
         raise ValueError(f"dt must be positive, got {cfg.dt!r}")
     if cfg.walls == "contact" and cfg.move_scale >= 0.5:

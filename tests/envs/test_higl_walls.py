@@ -281,3 +281,30 @@ def _arrow_touches(c) -> bool:
     """Whether MuJoCo C found a contact of the arrow box with a wall in its last step."""
     arrow = c.model.geom("arrow").id
     return any(arrow in (con.geom1, con.geom2) for con in c.data.contact[: c.data.ncon])
+
+
+def test_solver_caps_change_no_step_of_the_default_solver(mjx_run, actions, mjx_higl_env):
+    """The env's Newton caps (solver_iterations / solver_ls_iterations, 10 / 10) against
+    MuJoCo's defaults (100 / 50), MuJoCo C from the same pre-states, wall-pushing steps
+    included: the solver has converged before the caps, so every step agrees."""
+    from ebt_jax.envs import PointMaze
+
+    cfg = mjx_higl_env.config
+    assert (cfg.solver_iterations, cfg.solver_ls_iterations) == (10, 10)
+    assert mjx_higl_env.mj_model.opt.ls_iterations == 10
+    full = PointMaze(backend="kinematic", walls="higl", solver_iterations=100,
+                     solver_ls_iterations=50)
+    assert full.mj_model.opt.iterations == 100 and full.mj_model.opt.ls_iterations == 50
+    capped, default = CPointMaze(mjx_higl_env), CPointMaze(full)
+    q, v = mjx_run["qpos"], mjx_run["qvel"]
+    err = []
+    for p0, v0, a in zip(q[:-1].reshape(-1, 3), v[:-1].reshape(-1, 3), actions.reshape(-1, 2),
+                         strict=True):
+        capped.set_pose(p0, v0)
+        default.set_pose(p0, v0)
+        a1, a2 = capped.step(a), default.step(a)
+        err.append(np.abs(np.concatenate([a1 - a2, capped.data.qvel - default.data.qvel])))
+    err = np.array(err)
+    assert err[:, :3].max() < 1e-6 and err[:, 3:].max() < 1e-4, err.max(0)
+    with pytest.raises(ValueError, match="solver_ls_iterations"):
+        PointMaze(backend="kinematic", solver_ls_iterations=0)
