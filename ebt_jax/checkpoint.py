@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 
 import jax
 import numpy as np
@@ -28,9 +29,18 @@ def _signature(tree) -> list[list]:
 class Checkpoints:
     """The checkpoints of one run: ``save(step, state)``, ``latest_step()``, ``restore(template)``."""
 
-    def __init__(self, directory: str, config_json: str, max_to_keep: int = 2):
+    def __init__(
+        self,
+        directory: str,
+        config_json: str,
+        max_to_keep: int = 2,
+        normalize: Callable[[dict], dict] | None = None,
+    ):
+        """``normalize`` maps a stored config to this version's form (fields added since it was
+        written filled in) before it is compared with ``config_json``."""
         self.directory = os.path.abspath(directory)
         self.config = json.loads(config_json)
+        self.normalize = normalize
         options = ocp.CheckpointManagerOptions(
             max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
         )
@@ -82,6 +92,11 @@ class Checkpoints:
                 f"{where} has no readable config ({type(e).__name__}: {e})"
             ) from e
         have = meta["config"]
+        if self.normalize is not None:
+            try:
+                have = self.normalize(have)
+            except (TypeError, ValueError) as e:
+                raise CheckpointError(f"{where} holds an unreadable config: {e}") from e
         if have != self.config:
             diff = sorted(
                 k for k in set(self.config) | set(have) if self.config.get(k) != have.get(k)

@@ -239,15 +239,29 @@ def config_json(cfg: TrainConfig) -> str:
     return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=str)
 
 
+# Fields added after runs were written with them absent: the value those runs used (not the new
+# default), so that an older run directory is evaluated and resumed with the physics it trained in.
+LEGACY_VALUES: dict[str, object] = {
+    # MuJoCo's own caps, before PointMazeConfig made them fields
+    "config.env.solver_iterations": 100,
+    "config.env.solver_ls_iterations": 50,
+}
+
+
 def _from_dict(cls, data: dict, where: str):
-    """Rebuild a (nested) frozen config dataclass from its ``dataclasses.asdict`` form."""
+    """Rebuild a (nested) frozen config dataclass from its ``dataclasses.asdict`` form; a field
+    the data lacks takes its :data:`LEGACY_VALUES` entry, else its default."""
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ValueError(f"{where}: unknown fields {unknown} (written by another ebt-jax version?)")
-    kwargs = {}
+    kwargs = {
+        name: LEGACY_VALUES[f"{where}.{name}"]
+        for name in fields
+        if name not in data and f"{where}.{name}" in LEGACY_VALUES
+    }
     for name, value in data.items():
         default = fields[name].default
         if dataclasses.is_dataclass(default):
@@ -259,8 +273,15 @@ def _from_dict(cls, data: dict, where: str):
     return cls(**kwargs)
 
 
+def normalize_config(data: dict) -> dict:
+    """A stored config (dict) in this version's form: missing fields filled as
+    :func:`config_from_json` fills them."""
+    return json.loads(config_json(_from_dict(TrainConfig, data, "config")))
+
+
 def config_from_json(text: str) -> TrainConfig:
-    """The :class:`TrainConfig` of a run directory's ``config.json`` (missing fields: defaults)."""
+    """The :class:`TrainConfig` of a run directory's ``config.json`` (missing fields: their
+    :data:`LEGACY_VALUES` entry, else defaults)."""
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:

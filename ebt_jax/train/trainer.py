@@ -16,7 +16,7 @@ import numpy as np
 
 from ebt_jax.checkpoint import Checkpoints
 from ebt_jax.envs import PointMaze
-from ebt_jax.train.config import HostConfig, TrainConfig, config_json
+from ebt_jax.train.config import HostConfig, TrainConfig, config_json, normalize_config
 from ebt_jax.train.program import TrainState, make_env, make_train
 
 
@@ -138,7 +138,9 @@ class Trainer:
     def checkpoints(self) -> Checkpoints:
         """The run directory's checkpoint manager."""
         path = os.path.join(self.host.out_dir, "checkpoints")
-        return Checkpoints(path, self.config_json(), self.host.max_to_keep)
+        return Checkpoints(
+            path, self.config_json(), self.host.max_to_keep, normalize=normalize_config
+        )
 
     def restore(self) -> tuple[TrainState, int] | None:
         """``(state, chunks done)`` of the newest checkpoint, or None when there is none."""

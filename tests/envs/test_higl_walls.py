@@ -292,14 +292,16 @@ def test_solver_caps_change_no_step_of_the_default_solver(mjx_run, actions, mjx_
     cfg = mjx_higl_env.config
     assert (cfg.solver_iterations, cfg.solver_ls_iterations) == (10, 10)
     assert mjx_higl_env.mj_model.opt.ls_iterations == 10
-    full = PointMaze(backend="kinematic", walls="higl", solver_iterations=100,
-                     solver_ls_iterations=50)
+    full = PointMaze(
+        backend="kinematic", walls="higl", solver_iterations=100, solver_ls_iterations=50
+    )
     assert full.mj_model.opt.iterations == 100 and full.mj_model.opt.ls_iterations == 50
     capped, default = CPointMaze(mjx_higl_env), CPointMaze(full)
     q, v = mjx_run["qpos"], mjx_run["qvel"]
     err = []
-    for p0, v0, a in zip(q[:-1].reshape(-1, 3), v[:-1].reshape(-1, 3), actions.reshape(-1, 2),
-                         strict=True):
+    for p0, v0, a in zip(
+        q[:-1].reshape(-1, 3), v[:-1].reshape(-1, 3), actions.reshape(-1, 2), strict=True
+    ):
         capped.set_pose(p0, v0)
         default.set_pose(p0, v0)
         a1, a2 = capped.step(a), default.step(a)

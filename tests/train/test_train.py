@@ -256,6 +256,29 @@ def test_config_json_round_trip():
         config_from_json("{")
 
 
+def test_run_written_before_a_field_existed_reads_with_the_value_it_ran_with(tmp_path):
+    """config.json / checkpoints written before PointMazeConfig had the solver caps: they read
+    as MuJoCo's caps (100 / 50, what that run stepped with), not the new defaults, and the
+    checkpoint restores under the normalised config and under no other."""
+    from ebt_jax.checkpoint import CheckpointError, Checkpoints
+    from ebt_jax.train import config_from_json, config_json
+    from ebt_jax.train.config import normalize_config
+
+    cfg = preset("tiny", "higl")
+    old = json.loads(config_json(cfg))
+    for field in ("solver_iterations", "solver_ls_iterations"):
+        del old["env"][field]
+    loaded = config_from_json(json.dumps(old))
+    assert (loaded.env.solver_iterations, loaded.env.solver_ls_iterations) == (100, 50)
+    assert (cfg.env.solver_iterations, cfg.env.solver_ls_iterations) == (10, 10)
+    state = {"w": np.arange(3.0, dtype=np.float32)}
+    Checkpoints(str(tmp_path), json.dumps(old)).save(1, state)
+    same = Checkpoints(str(tmp_path), config_json(loaded), normalize=normalize_config)
+    np.testing.assert_array_equal(same.restore(state)["w"], state["w"])
+    with pytest.raises(CheckpointError, match="different config"):
+        Checkpoints(str(tmp_path), config_json(cfg), normalize=normalize_config).restore(state)
+
+
 def test_eval_cli_reports_a_run_directory(tiny_trainer, tmp_path, capsys):
     from ebt_jax import cli
 
