@@ -111,6 +111,7 @@ def explain(
     seed: int = 0,
     out: str | None = None,
     key: int = 0,
+    backend: Literal["mjx", "kinematic"] | None = None,
 ) -> None:
     """Explain one episode of a trained agent (SPEC §G): per-step records (JSONL), the tree with
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
@@ -123,6 +124,7 @@ def explain(
         seed: which seed of the run (sweep index) is explained.
         out: where the files go (default: <run>/explain_<executor>).
         key: the episode's start jitter and the tree's landmark draw.
+        backend: execute on this physics backend instead of the one the agent trained on.
     """
     from ebt_jax.agents import ebt
     from ebt_jax.results import experiments
@@ -143,13 +145,15 @@ def explain(
             base = run if not run.startswith(experiments.SHIPPED_PREFIX) else "runs"
             name = run.replace(":", "_") if base == "runs" else ""
             out = os.path.join(base, name, f"explain_{executor}")
-        loaded = experiments.load_source(run)
+        loaded = experiments.load_source(run, backend)
     except (FileNotFoundError, ValueError, ShippedAgentError) as e:
         raise SystemExit(f"ebt-jax explain: {e}") from None
     shown = ebt.explain_trained(
         loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key
     )
-    print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed")
+    on = loaded.trainer.cfg.env.backend
+    print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed, "
+          f"executed on {on}" + (f" (trained on {cfg.env.backend})" if on != cfg.env.backend else ""))  # fmt: skip
     print(shown["summary"], end="")
     print("wrote " + ", ".join(shown["paths"].values()))
 

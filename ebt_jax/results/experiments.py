@@ -134,6 +134,8 @@ class LoadedRun:
     state: Any
     # environment steps per seed the checkpoint was trained for
     steps: int
+    # the backend it trained on when executed on another (on_backend); None: the trainer's
+    trained_backend: str | None = None
 
 
 def load_run(run_dir: str) -> LoadedRun:
@@ -170,13 +172,33 @@ def run_config(source: str):
         return config_from_json(f.read())
 
 
-def load_source(source: str) -> LoadedRun:
-    """:func:`load_run` of a run directory, or the shipped agent of ``shipped:<agent>``."""
+def load_source(source: str, backend: str | None = None) -> LoadedRun:
+    """:func:`load_run` of a run directory, or the shipped agent of ``shipped:<agent>``;
+    ``backend``: executed on that physics backend (:func:`on_backend`)."""
     if source.startswith(SHIPPED_PREFIX):
         from ebt_jax.shipped import load_shipped_run
 
-        return load_shipped_run(source[len(SHIPPED_PREFIX) :])
-    return load_run(source)
+        run = load_shipped_run(source[len(SHIPPED_PREFIX) :])
+    else:
+        run = load_run(source)
+    return on_backend(run, backend)
+
+
+def on_backend(run: LoadedRun, backend: str | None) -> LoadedRun:
+    """``run`` executed on another physics backend (``"mjx"`` | ``"kinematic"``; None: its own):
+    the same learned state, a trainer whose env differs only in ``env.backend``. Labels record
+    the executed backend and ``trained_backend``."""
+    from ebt_jax.envs.point_maze import BACKENDS
+    from ebt_jax.train import Trainer
+
+    cfg = run.trainer.cfg
+    if backend is None or backend == cfg.env.backend:
+        return run
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
+    moved = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
+    trainer = Trainer(moved, run.trainer.host, log=run.trainer.log)
+    return dataclasses.replace(run, trainer=trainer, trained_backend=cfg.env.backend)
 
 
 def train_run(
@@ -209,6 +231,7 @@ def run_labels(run: LoadedRun) -> dict:
         "preset": infer_preset(cfg),
         "steps": run.steps,
         "backend": cfg.env.backend,
+        "trained_backend": run.trained_backend or cfg.env.backend,
         "walls": walls_of(cfg),
         "seeds": cfg.num_seeds,
         "base_seed": cfg.seed,
@@ -263,6 +286,9 @@ class Table1Config:
     name: str = "table1"
     # device label (None: jax's first device)
     device: str | None = None
+    # execute every agent on this physics backend instead of the one it trained on (e.g. the
+    # kinematic twin for a quick table on a CPU); the table records both
+    backend: Literal["mjx", "kinematic"] | None = None
 
     def validate(self) -> None:
         """Fail before anything is compiled on options that cannot run."""
@@ -347,7 +373,7 @@ def run_table1(
 
     records, labels = {}, {}
     for agent in cfg.agents:
-        run = get(agent)
+        run = on_backend(get(agent), cfg.backend)
         run.trainer.env.check_goals(goals)
         exec_name = AGENT_EXECUTOR[agent]
         t0 = time.perf_counter()

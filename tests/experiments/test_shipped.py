@@ -1,6 +1,7 @@
 """Shipped agents: made from a real (tiny) run, loaded back, executed; missing/corrupt files fail
 with the command that makes them."""
 
+import dataclasses
 import json
 import os
 
@@ -119,3 +120,20 @@ def test_maker_refuses_a_run_of_another_agent(made, tmp_path):
         make.main(["--run", made["runs"]["higl"]["run_dir"], "--agent", "higl_safe",
                    "--out-dir", str(tmp_path)])  # fmt: skip
     assert not os.listdir(tmp_path)
+
+
+def test_a_loaded_run_executes_on_another_backend(made):
+    """`--backend`: the same learned state, a trainer whose env differs only in its backend."""
+    from ebt_jax.shipped import load_shipped_run
+
+    run = load_shipped_run("ebt", made["d16"])
+    assert run.trainer.cfg.env.backend == "kinematic"
+    assert ex.on_backend(run, None) is run and ex.on_backend(run, "kinematic") is run
+    moved = ex.on_backend(run, "mjx")
+    assert moved.state is run.state and moved.trained_backend == "kinematic"
+    assert moved.trainer.env.config.backend == "mjx"
+    assert dataclasses.replace(moved.trainer.cfg.env, backend="kinematic") == run.trainer.cfg.env
+    labels = ex.run_labels(moved)
+    assert (labels["backend"], labels["trained_backend"]) == ("mjx", "kinematic")
+    with pytest.raises(ValueError, match="unknown backend"):
+        ex.on_backend(run, "brax")
