@@ -5,6 +5,7 @@
     ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR]
     ebt-jax table1 [--preset quick --seeds 2 | --shipped | --higl-run DIR ...]
     ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
+    ebt-jax sweep [--presets quick tiny --agents higl ebt --seeds 2 --set agent.critic_lr=1e-3,3e-3 ...]
     ebt-jax demo [--batch 8 --ticks 12]
     ebt-jax bench NAME [--args "..."]
 
@@ -30,6 +31,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     import mujoco.mjx  # noqa: F401
 
 from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E402
+from ebt_jax.results.sweep import SweepConfig  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
 
 # `ebt-jax train` without a preset runs the quick preset of higl.
@@ -158,9 +160,10 @@ def explain(
     print("wrote " + ", ".join(shown["paths"].values()))
 
 
-# the defaults of `ebt-jax table1` / `ebt-jax figure5` (module-level: one instance each)
+# the defaults of `ebt-jax table1` / `figure5` / `sweep` (module-level: one instance each)
 DEFAULT_TABLE1 = Table1Config()
 DEFAULT_FIGURE5 = Figure5Config()
+DEFAULT_SWEEP = SweepConfig()
 
 
 def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TABLE1) -> None:
@@ -183,6 +186,19 @@ def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_F
         run_figure5(config)
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"ebt-jax figure5: {e}") from None
+
+
+def sweep(config: Annotated[SweepConfig, tyro.conf.arg(name="")] = DEFAULT_SWEEP) -> None:
+    """Train a grid of presets × agents × --set FIELD=V1,V2 values, one run directory each under
+    --out-dir (configs identical up to the base seed share one compiled program; a run's seeds
+    are vmapped in it), then write summary.json and summary.md: final and best eval success,
+    steps to >= 0.9 success, violations and wall-clock per run."""
+    from ebt_jax.results.sweep import run_sweep
+
+    try:
+        run_sweep(config)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"ebt-jax sweep: {e}") from None
 
 
 def demo(batch: int = 8, ticks: int = 12) -> None:
@@ -238,6 +254,7 @@ COMMANDS: dict[str, Callable[..., None]] = {
     "explain": explain,
     "table1": table1,
     "figure5": figure5,
+    "sweep": sweep,
     "demo": demo,
     "bench": bench,
 }

@@ -125,11 +125,20 @@ class Trainer:
         other.host = dataclasses.replace(self.host, **changes)
         return other
 
+    def with_seed(self, seed: int) -> Trainer:
+        """The same compiled program for base seed ``seed``: the program never reads
+        ``cfg.seed`` (the seeds' keys are its inputs), so configs that differ only in the base
+        seed share one compile. ``cfg``, checkpoints and config.json carry the new seed."""
+        other = object.__new__(Trainer)
+        other.__dict__.update(self.__dict__)
+        other.cfg = dataclasses.replace(self.cfg, seed=seed)
+        return other
+
     def init_state(self) -> TrainState:
-        keys = seed_keys(self.cfg)
-        if self.sharding is not None:
-            keys = jax.device_put(keys, self.sharding)
-        return self._init(keys)
+        # committed to a device like a restored state (jit's cache tells committed arrays from
+        # uncommitted ones), so fresh and resumed runs of one program share its compiled chunk
+        where = self.sharding if self.sharding is not None else jax.devices()[0]
+        return self._init(jax.device_put(seed_keys(self.cfg), where))
 
     # ---- checkpoints -------------------------------------------------------------------------
     def config_json(self) -> str:
