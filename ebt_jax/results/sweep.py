@@ -371,6 +371,7 @@ def check_run_dirs(runs: Sequence[RunSpec], cfg: SweepConfig) -> None:
     """Refuse, before training, run directories that hold another run (or any run, without
     ``--resume``: a sweep never overwrites results)."""
     from ebt_jax.train import config_json
+    from ebt_jax.train.config import normalize_config
 
     for r in runs:
         d = os.path.join(cfg.out_dir, r.name)
@@ -382,8 +383,12 @@ def check_run_dirs(runs: Sequence[RunSpec], cfg: SweepConfig) -> None:
                 f"{d} already holds a run: pass --resume to continue the sweep, or choose another "
                 "--out-dir"
             )
-        with open(path) as f:
-            have = json.load(f)
+        try:
+            with open(path) as f:
+                # as the trainer reads it on resume: fields added since it was written filled in
+                have = normalize_config(json.load(f))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{path} cannot be read: {e}") from None
         want = json.loads(config_json(r.cfg))
         if have != want:
             diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))

@@ -276,3 +276,16 @@ def test_summary_only_reads_the_folder(swept, tmp_path, monkeypatch):
     assert all(n in printed for n in NAMES)
     with pytest.raises(SystemExit, match="sweep.json not found"):
         cli.main(["sweep", "--out-dir", str(tmp_path), "--summary-only"])
+
+
+def test_resume_refuses_a_run_directory_of_another_config(tmp_path, monkeypatch):
+    from ebt_jax.train import config_json
+
+    _no_compile(monkeypatch)
+    run = tmp_path / "tiny-higl__seed=0"
+    run.mkdir()
+    (run / "config.json").write_text(config_json(preset("tiny", "higl", num_seeds=2, seed=3)))
+    argv = ["sweep", "--presets", "tiny", "--agents", "higl", "--set", "seed=0",
+            "--out-dir", str(tmp_path), "--resume"]  # fmt: skip
+    with pytest.raises(SystemExit, match=re.escape("another config (fields differ: ['seed'])")):
+        cli.main(argv)
