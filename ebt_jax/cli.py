@@ -82,6 +82,7 @@ def eval(  # noqa: A001 (the subcommand's name)
     episodes: int = 20,
     seed: int = 1234,
     executor: Literal["tree", "policy"] | None = None,
+    out: str | None = None,
 ) -> None:
     """Evaluate the newest checkpoint of a run directory on the paper's five goals (or --goals),
     every seed, deterministic episodes; writes eval.json and trajectory.png into it (tree
@@ -95,11 +96,12 @@ def eval(  # noqa: A001 (the subcommand's name)
         seed: evaluation key (start jitter).
         executor: policy (HIGL's evaluation) or tree (the Fig. 3 EBT; higl_safe / ebt runs);
             default: the agent's own (policy for higl and higl_safe, tree for ebt).
+        out: write the JSON here instead of into the run directory.
     """
     from ebt_jax import evaluate
 
     try:
-        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor)
+        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor, out)
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"ebt-jax eval: {e}") from None
     print(out["text"])

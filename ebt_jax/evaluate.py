@@ -39,14 +39,20 @@ def evaluate_trainer(
 
 
 def evaluate_run_dir(
-    run_dir: str, goals=None, episodes: int = 20, seed: int = 1234, executor: str | None = None
+    run_dir: str,
+    goals=None,
+    episodes: int = 20,
+    seed: int = 1234,
+    executor: str | None = None,
+    out: str | None = None,
 ) -> dict:
     """Evaluate the newest checkpoint of a run directory (which may have been moved) on ``goals``
     (default: the paper's five), executed by ``executor``: ``"policy"`` (HIGL's evaluation) or
     ``"tree"`` (the Fig. 3 EBT, higl_safe / ebt runs); None: the agent's own (policy for higl
     and higl_safe, tree for ebt). Writes ``eval.json`` and ``trajectory.png`` (policy) or
     ``eval_tree.json`` and ``eval_tree/`` (tree: one explained episode to the first goal,
-    ``episode.png`` among its files) into the run directory.
+    ``episode.png`` among its files) into the run directory; ``out``: the JSON goes there
+    instead (e.g. ``experiments/results/ebt_execution.json``).
 
     Returns ``{"text": report table, "json": path, "png": path, "result": the JSON content}``.
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
@@ -92,6 +98,10 @@ def evaluate_run_dir(
         "agent": cfg.agent.name,
         "executor": executor,
         "env_steps_per_seed": chunk * cfg.eval_every_steps,
+        "seeds": cfg.num_seeds,
+        "backend": cfg.env.backend,
+        "walls": cfg.env.walls,
+        "device": jax.devices()[0].device_kind,
         "episodes": episodes,
         "goals": np.asarray(report["goals"]).tolist(),
         "per_goal": [
@@ -103,7 +113,9 @@ def evaluate_run_dir(
     if executor == "tree":
         result["stalls"] = int(np.sum(report["stalls"]))
     name = "eval.json" if executor == "policy" else f"eval_{executor}.json"
-    path = os.path.join(run_dir, name)
+    path = os.path.join(run_dir, name) if out is None else out
+    if os.path.dirname(path):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w") as f:
         json.dump(result, f, indent=1)
     if executor == "tree":

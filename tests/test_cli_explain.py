@@ -115,6 +115,12 @@ def test_eval_with_the_tree_executor(safe_run, capsys):
     # the default for a higl_safe run is HIGL's evaluation (policy), written beside it
     cli.main(["eval", safe_run, "--episodes", "2", "--goals", "0", "8"])
     assert json.loads(open(os.path.join(safe_run, "eval.json")).read())["executor"] == "policy"
+    # --out: the same JSON at a chosen path (e.g. experiments/results/ebt_execution.json)
+    out = os.path.join(safe_run, "elsewhere", "ebt_execution.json")
+    cli.main(["eval", safe_run, "--episodes", "2", "--goals", "0", "8", "--out", out])
+    moved = json.loads(open(out).read())
+    assert moved["executor"] == "policy" and moved["backend"] == "kinematic"
+    assert moved["walls"] == "higl" and moved["device"] and moved["seeds"] >= 1
 
 
 def test_help_lists_the_experiment_subcommands():
