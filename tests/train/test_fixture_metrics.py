@@ -1,4 +1,9 @@
-"""Behaviour pin: tiny-preset runs reproduce the recorded metrics bit-identically (CPU).
+"""Behaviour pin: tiny-preset runs reproduce the recorded metrics (CPU).
+
+Float tolerance, not bit identity: XLA's CPU code differs between CPU models (an AMD EPYC
+machine reproduced the file recorded elsewhere to a worst relative difference of 3e-5, in
+``rnd/loss``, and 1e-6 or less everywhere else); a behaviour change moves the metrics by far
+more. Bit identity on one device is what the resume tests check (``test_train.py``).
 
 ``fixture_metrics.json`` holds every per-chunk metric (all seeds) of two runs: the tiny preset
 as one 2-seed ``higl`` sweep and one ``higl_safe`` seed, 2 chunks each. Refactors must leave them
@@ -15,6 +20,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 FIXTURE = os.path.join(HERE, "fixture_metrics.json")
 # wall-clock seconds are not behaviour
 SKIP = ("wall_s",)
+# across CPU models (see above); 3x the largest difference measured
+RTOL, ATOL = 1e-4, 1e-7
 
 
 def run_cases(out_dir: str | None = None) -> dict:
@@ -46,7 +53,7 @@ def _same(want, got, where: str) -> None:
     else:
         w = np.asarray(want, np.float64)
         g = np.asarray(got, np.float64)
-        np.testing.assert_array_equal(w, g, err_msg=where)
+        np.testing.assert_allclose(g, w, rtol=RTOL, atol=ATOL, err_msg=where)
 
 
 def test_tiny_runs_reproduce_recorded_metrics(tmp_path):
