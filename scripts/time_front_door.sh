@@ -11,6 +11,8 @@ tmp=$(mktemp -d /tmp/ebt_front_door.XXXXXX)
 git clone -q "$root" "$tmp/ebt-jax"
 cd "$tmp/ebt-jax"
 cmd=$(grep -m1 '^pip install -e \. &&' README.md)
+# no pip cache: every package is downloaded, as on a fresh machine
+export PIP_NO_CACHE_DIR=1
 python3 -m venv "$tmp/venv"
 # shellcheck disable=SC1091
 source "$tmp/venv/bin/activate"
@@ -27,7 +29,7 @@ import json, os, platform, sys
 path, cmd, rc, start, end, commit, note = sys.argv[1:]
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
 out = {"command": cmd, "rc": int(rc), "wall_s": float(end) - float(start), "commit": commit,
-       "cpu": cpu, "cores": os.cpu_count(), "fresh": "new clone and new virtualenv, packages from the registry",
+       "cpu": cpu, "cores": os.cpu_count(), "fresh": "new clone and new virtualenv, every package downloaded from the registry (no pip cache)",
        "note": note}
 json.dump(out, open(path, "w"), indent=1)
 print(json.dumps(out, indent=1))
