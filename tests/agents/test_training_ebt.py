@@ -68,19 +68,26 @@ def test_ebt_is_the_training_tree_agent_with_safe_defaults():
 
 
 def test_training_through_the_tree_equals_higl_safe():
-    """Same seed and config: identical parameters, optimizer states, replay buffers and metrics
-    after one chunk (vmapped over seeds, as the trainer runs it), and the trace says which
-    learning leaves ran."""
+    """Same seed and config: the same parameters, optimizer states, replay buffers and metrics
+    after one chunk (vmapped over seeds, as the trainer runs it), to float tolerance (the two
+    programs compile to different fusions; on an AMD EPYC one value of 64 differed by 3.7e-9),
+    and the trace says which learning leaves ran."""
     ts_h, m_h = _one_chunk("higl_safe")
     ts_e, m_e = _one_chunk("ebt")
     leaves_h, tree_h = jax.tree.flatten(ts_h)
     leaves_e, tree_e = jax.tree.flatten(ts_e)
     assert tree_h == tree_e
     for a, b in zip(leaves_h, leaves_e, strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        a, b = np.asarray(a), np.asarray(b)
+        if np.issubdtype(a.dtype, np.floating):
+            np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+        else:  # counters, indices, flags: exactly
+            np.testing.assert_array_equal(b, a)
     assert set(m_h) < set(m_e)
     for name in m_h:
-        np.testing.assert_array_equal(np.asarray(m_h[name]), np.asarray(m_e[name]), err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(m_e[name]), np.asarray(m_h[name]), rtol=1e-5, atol=1e-6, err_msg=name
+        )
     # chunk means over the two episodes: which leaves ran in this chunk
     ran = {n[len("tree/") :]: np.asarray(v) for n, v in m_e.items() if n.startswith("tree/")}
     expected = {
