@@ -58,7 +58,7 @@ def evaluate_run_dir(
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
-    from ebt_jax.results.experiments import AGENT_EXECUTOR
+    from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind
     from ebt_jax.train import HostConfig, Trainer, config_from_json
 
     cfg_path = os.path.join(run_dir, "config.json")
@@ -101,7 +101,7 @@ def evaluate_run_dir(
         "seeds": cfg.num_seeds,
         "backend": cfg.env.backend,
         "walls": cfg.env.walls,
-        "device": jax.devices()[0].device_kind,
+        "device": device_kind(),
         "episodes": episodes,
         "goals": np.asarray(report["goals"]).tolist(),
         "per_goal": [

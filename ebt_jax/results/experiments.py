@@ -188,14 +188,12 @@ def on_backend(run: LoadedRun, backend: str | None) -> LoadedRun:
     """``run`` executed on another physics backend (``"mjx"`` | ``"kinematic"``; None: its own):
     the same learned state, a trainer whose env differs only in ``env.backend``. Labels record
     the executed backend and ``trained_backend``."""
-    from ebt_jax.envs.point_maze import BACKENDS
     from ebt_jax.train import Trainer
 
     cfg = run.trainer.cfg
     if backend is None or backend == cfg.env.backend:
         return run
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
+    # an unknown backend is refused by the env the Trainer builds
     moved = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
     trainer = Trainer(moved, run.trainer.host, log=run.trainer.log)
     return dataclasses.replace(run, trainer=trainer, trained_backend=cfg.env.backend)

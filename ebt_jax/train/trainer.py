@@ -118,21 +118,21 @@ class Trainer:
         """How many devices the seed axis is sharded over."""
         return 1 if self.sharding is None else self.sharding.mesh.devices.size
 
+    def _sharing_program(self, **attrs) -> Trainer:
+        """A shallow copy (the same compiled functions) with ``attrs`` replaced."""
+        other = object.__new__(Trainer)
+        other.__dict__.update(self.__dict__, **attrs)
+        return other
+
     def with_host_options(self, **changes) -> Trainer:
         """The same compiled program with other host-side options (``out_dir``, ...)."""
-        other = object.__new__(Trainer)
-        other.__dict__.update(self.__dict__)
-        other.host = dataclasses.replace(self.host, **changes)
-        return other
+        return self._sharing_program(host=dataclasses.replace(self.host, **changes))
 
     def with_seed(self, seed: int) -> Trainer:
         """The same compiled program for base seed ``seed``: the program never reads
         ``cfg.seed`` (the seeds' keys are its inputs), so configs that differ only in the base
         seed share one compile. ``cfg``, checkpoints and config.json carry the new seed."""
-        other = object.__new__(Trainer)
-        other.__dict__.update(self.__dict__)
-        other.cfg = dataclasses.replace(self.cfg, seed=seed)
-        return other
+        return self._sharing_program(cfg=dataclasses.replace(self.cfg, seed=seed))
 
     def init_state(self) -> TrainState:
         # committed to a device like a restored state (jit's cache tells committed arrays from
