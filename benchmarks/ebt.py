@@ -45,6 +45,7 @@ from ebt_jax.agents import agent_config, ebt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.higl import make_higl
 from ebt_jax.envs import PointMaze
+from ebt_jax.results.experiments import PRESETS
 from ebt_jax.train import HostConfig, Trainer, preset
 
 GOAL = (0.0, 8.0)
@@ -157,7 +158,7 @@ def main(argv=None) -> dict:
     p.add_argument("--backends", default="kinematic,mjx")
     p.add_argument("--hidden", default="300,300")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--train-preset", default="paper", choices=["paper", "quick", "tiny"])
+    p.add_argument("--train-preset", default="paper", choices=PRESETS)
     p.add_argument("--train-seeds", type=int, default=1)
     p.add_argument("--train-chunk-steps", type=int, default=None)
     p.add_argument("--train-repeats", type=int, default=3)

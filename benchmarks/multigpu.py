@@ -32,6 +32,7 @@ from benchmarks._common import (  # noqa: E402
     time_steady_chunk,
     write_results,
 )
+from ebt_jax.results.experiments import PRESETS  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
@@ -70,7 +71,7 @@ def main(argv=None) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--agents", nargs="+", default=["higl"], choices=["higl", "higl_safe", "ebt"])
-    p.add_argument("--preset", default="paper", choices=["paper", "quick", "tiny"])
+    p.add_argument("--preset", default="paper", choices=PRESETS)
     p.add_argument("--seeds-per-device", type=int, default=8)
     p.add_argument("--devices", type=int, nargs="+", default=None, help="device counts to run")
     p.add_argument("--chunk-steps", type=int, default=None, help="env steps per timed chunk")

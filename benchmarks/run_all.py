@@ -67,6 +67,7 @@ from benchmarks.ebt import components_for  # noqa: E402
 from ebt_jax.agents import ebt  # noqa: E402
 from ebt_jax.agents.ebt import execute  # noqa: E402
 from ebt_jax.envs import PointMaze  # noqa: E402
+from ebt_jax.results.experiments import PRESETS  # noqa: E402
 
 PARTS = ("env", "bt_tick", "table1", "reference", "train", "train_ops")
 # The paper's five execution goals (Fig. 4; ebt_jax.evaluate.PAPER_GOALS).
@@ -274,11 +275,13 @@ def parse(argv):
     a("--seed", type=int, default=1, help="key of the executed episodes")
     a("--ref-goals", type=int, default=1, help="goals the reference runs")
     a("--ref-episodes", type=int, default=3, help="reference episodes per goal")
-    a("--train-preset", default="paper", choices=("paper", "quick", "tiny"))
+    a("--train-preset", default="paper", choices=PRESETS)
     a("--train-backend", default="mjx", choices=("mjx", "kinematic"))
     a("--train-seeds", type=int, default=4)
     a("--train-chunk-steps", type=int, default=None, help="default: the preset's eval period")
-    a("--train-ops-preset", default="paper", choices=("paper", "quick", "tiny"))
+    a(
+        "--train-ops-preset", default="paper", choices=("paper", "quick", "tiny")
+    )  # the baseline tree's
     a("--train-ops-backends", default="kinematic,mjx")
     a("--train-ops-seeds", type=int, default=4)
     a("--results-dir", default=None, help="default: benchmarks/results")

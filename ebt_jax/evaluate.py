@@ -59,8 +59,9 @@ def evaluate_run_dir(
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
     from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind
-    from ebt_jax.train import HostConfig, Trainer, config_from_json
+    from ebt_jax.train import HostConfig, Trainer, config_from_json, split_source
 
+    run_dir, which = split_source(run_dir)  # RUN_DIR@best: the best evaluation's checkpoint
     cfg_path = os.path.join(run_dir, "config.json")
     if not os.path.exists(cfg_path):
         raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
@@ -83,20 +84,21 @@ def evaluate_run_dir(
         ebt.check_tree_agent(cfg.agent.name)
     trainer = Trainer(cfg, HostConfig(out_dir=run_dir, checkpoint=False), log=lambda s: None)
     trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
-    restored = trainer.restore()
+    restored = trainer.restore(which)
     if restored is None:
-        raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
+        raise FileNotFoundError(f"no complete checkpoint in {trainer.checkpoints(which).directory}")
     state, chunk = restored
     if executor == "tree":
         report = ebt.evaluate_tree(trainer, state, goals, episodes=episodes, seed=seed)
     else:
         report = evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
     head = (f"{run_dir}: {cfg.agent.name} executed by the {executor}, {cfg.num_seeds} seeds, "
-            f"checkpoint after chunk {chunk} ({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
+            f"{which} checkpoint after chunk {chunk} ({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
     result = {
         "run_dir": run_dir,
         "agent": cfg.agent.name,
         "executor": executor,
+        "checkpoint": which,
         "env_steps_per_seed": chunk * cfg.eval_every_steps,
         "seeds": cfg.num_seeds,
         "backend": cfg.env.backend,

@@ -35,7 +35,9 @@ from ebt_jax.results import table1 as tab1
 # config module imports no JAX; a test checks they agree).
 PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
 AGENT_NAMES = ("higl", "higl_safe", "ebt")
-PRESETS = ("paper", "quick", "tiny")
+# the training presets' names (ebt_jax.train.PRESETS, restated without JAX; a test checks)
+PRESETS = ("paper", "cpu", "quick", "tiny")
+PresetName = Literal[PRESETS]
 # How each agent's row is executed by default (SPEC §E).
 AGENT_EXECUTOR = {"higl": "policy", "higl_safe": "policy", "ebt": "tree"}
 # Which trained agents each row may execute (the EBT row: higl_safe's components, SPEC §E).
@@ -136,21 +138,26 @@ class LoadedRun:
     steps: int
     # the backend it trained on when executed on another (on_backend); None: the trainer's
     trained_backend: str | None = None
+    # which checkpoint of the run: "latest" or "best" (the best evaluation's)
+    checkpoint: str = "latest"
 
 
-def load_run(run_dir: str) -> LoadedRun:
+def load_run(source: str) -> LoadedRun:
     """Load the newest complete checkpoint of an ``ebt-jax train`` run directory (which may have
-    been moved: its path is a host option, not part of the config)."""
-    from ebt_jax.train import HostConfig, Trainer
+    been moved: its path is a host option, not part of the config); ``RUN_DIR@best`` loads the
+    checkpoint of its best evaluation instead (``HostConfig.keep_best``)."""
+    from ebt_jax.train import HostConfig, Trainer, split_source
 
+    run_dir, which = split_source(source)
     cfg = run_config(run_dir)
     host = HostConfig(out_dir=run_dir, checkpoint=False)
     trainer = Trainer(cfg, host, log=lambda s: None)
-    restored = trainer.restore()
+    restored = trainer.restore(which)
     if restored is None:
-        raise FileNotFoundError(f"no complete checkpoint in {os.path.join(run_dir, 'checkpoints')}")
+        where = trainer.checkpoints(which).directory
+        raise FileNotFoundError(f"no complete checkpoint in {where}")
     state, chunk = restored
-    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps)
+    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps, checkpoint=which)
 
 
 SHIPPED_PREFIX = "shipped:"
@@ -163,8 +170,9 @@ def run_config(source: str):
         from ebt_jax.shipped import load_shipped
 
         return load_shipped(source[len(SHIPPED_PREFIX) :]).config
-    from ebt_jax.train import config_from_json
+    from ebt_jax.train import config_from_json, split_source
 
+    source = split_source(source)[0]
     cfg_path = os.path.join(source, "config.json")
     if not os.path.exists(cfg_path):
         raise FileNotFoundError(f"{cfg_path} not found: is {source!r} an `ebt-jax train` run?")
@@ -228,6 +236,7 @@ def run_labels(run: LoadedRun) -> dict:
         "agent_trained": cfg.agent.name,
         "preset": infer_preset(cfg),
         "steps": run.steps,
+        "checkpoint": run.checkpoint,
         "backend": cfg.env.backend,
         "trained_backend": run.trained_backend or cfg.env.backend,
         "walls": walls_of(cfg),
@@ -252,7 +261,8 @@ class Table1Config:
 
     # rows of the table (paper: higl, higl_safe, ebt)
     agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
-    # run directory of a trained higl agent; None: train one with `preset`
+    # run directory of a trained higl agent (RUN_DIR@best: its best evaluation's checkpoint); None:
+    # train one with `preset`
     higl_run: str | None = None
     # run directory of a trained higl_safe agent; None: train one with `preset`
     higl_safe_run: str | None = None
@@ -263,7 +273,7 @@ class Table1Config:
     # where the shipped agent files are read from (None: inside the installed package)
     shipped_dir: str | None = None
     # training preset for agents without a run directory
-    preset: Literal["paper", "quick", "tiny"] = "quick"
+    preset: PresetName = "quick"
     # seeds per agent when training (one compiled sweep per agent)
     seeds: int = 2
     # environment steps per seed when training (None: the preset's)
@@ -305,7 +315,9 @@ class Table1Config:
             d = getattr(self, f"{row}_run")
             if d is None:
                 continue
-            path = os.path.join(d, "config.json")
+            from ebt_jax.train import split_source
+
+            path = os.path.join(split_source(d)[0], "config.json")  # RUN_DIR or RUN_DIR@best
             if not os.path.exists(path):
                 raise FileNotFoundError(
                     f"{row}_run={d!r}: no config.json there (not a run directory)"
@@ -413,7 +425,7 @@ class Figure5Config:
     # agents to train (ignored with from_run)
     agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
     # training preset
-    preset: Literal["paper", "quick", "tiny"] = "paper"
+    preset: PresetName = "paper"
     # seeds per agent (one compiled sweep per agent)
     seeds: int = 4
     # override the preset's env steps per seed

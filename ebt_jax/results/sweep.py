@@ -48,7 +48,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from ebt_jax.results import figure5 as fig5
-from ebt_jax.results.experiments import AGENT_NAMES, PRESETS
+from ebt_jax.results.experiments import AGENT_NAMES, PRESETS, PresetName
 
 # an evaluation "solves" the maze at this seed-mean success (SPEC §H: >= 90% on (0, 8))
 SOLVED_SUCCESS = 0.9
@@ -62,7 +62,7 @@ class SweepConfig:
     """A grid of presets × agents × ``--set`` values, each run trained for ``seeds`` seeds."""
 
     # presets of the grid (each crossed with every agent and every --set combination)
-    presets: tuple[Literal["paper", "quick", "tiny"], ...] = ("quick",)
+    presets: tuple[PresetName, ...] = ("quick",)
     # agents of the grid
     agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
     # seeds per run, vmapped in its program (TrainConfig.num_seeds)

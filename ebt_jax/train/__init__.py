@@ -28,6 +28,7 @@ from ebt_jax.train.trainer import (
     read_history,
     seed_keys,
     seed_sharding,
+    split_source,
 )
 
 __all__ = [
@@ -51,5 +52,6 @@ __all__ = [
     "read_history",
     "seed_keys",
     "seed_sharding",
+    "split_source",
     "with_agent",
 ]

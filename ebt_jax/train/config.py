@@ -127,6 +127,9 @@ class HostConfig:
     checkpoint: bool = True
     # newest checkpoints kept
     max_to_keep: int = 2
+    # also keep the checkpoint of the best evaluation so far (mean eval success over the seeds,
+    # the first chunk to reach it) in <out_dir>/checkpoints_best/: load it as RUN_DIR@best
+    keep_best: bool = True
     # also write TensorBoard scalars
     tensorboard: bool = False
 
@@ -134,6 +137,16 @@ class HostConfig:
 def _paper(agent: str) -> TrainConfig:
     """HIGL's budget and nets, MJX physics (a GPU run)."""
     return TrainConfig(agent=agent_config(agent))
+
+
+def _cpu(agent: str) -> TrainConfig:
+    """HIGL's schedule on a 2-core CPU: the kinematic twin (HIGL's wall model, no contact
+    solver) and 128-128 nets instead of 300-300; every other value is the paper's."""
+    return TrainConfig(
+        agent=agent_config(agent, hidden=(128, 128)),
+        env=dataclasses.replace(TRAIN_ENV, backend="kinematic"),
+        total_steps=300_000,
+    )
 
 
 def _quick(agent: str) -> TrainConfig:
@@ -191,7 +204,12 @@ def _tiny(agent: str) -> TrainConfig:
 
 
 # Named configurations: name -> (agent name -> TrainConfig).
-PRESETS: dict[str, Callable[[str], TrainConfig]] = {"paper": _paper, "quick": _quick, "tiny": _tiny}
+PRESETS: dict[str, Callable[[str], TrainConfig]] = {
+    "paper": _paper,
+    "cpu": _cpu,
+    "quick": _quick,
+    "tiny": _tiny,
+}
 
 
 def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:

@@ -144,16 +144,19 @@ class Trainer:
     def config_json(self) -> str:
         return config_json(self.cfg)
 
-    def checkpoints(self) -> Checkpoints:
-        """The run directory's checkpoint manager."""
-        path = os.path.join(self.host.out_dir, "checkpoints")
-        return Checkpoints(
-            path, self.config_json(), self.host.max_to_keep, normalize=normalize_config
-        )
+    def checkpoints(self, which: str = "latest") -> Checkpoints:
+        """The run directory's checkpoint manager: ``"latest"`` (the newest ``max_to_keep``
+        chunks) or ``"best"`` (the best evaluation's chunk, ``HostConfig.keep_best``)."""
+        if which not in CHECKPOINT_SETS:
+            raise ValueError(f"unknown checkpoint set {which!r}; choose one of {CHECKPOINT_SETS}")
+        path = os.path.join(self.host.out_dir, CHECKPOINT_DIRS[which])
+        keep = self.host.max_to_keep if which == "latest" else 1
+        return Checkpoints(path, self.config_json(), keep, normalize=normalize_config)
 
-    def restore(self) -> tuple[TrainState, int] | None:
-        """``(state, chunks done)`` of the newest checkpoint, or None when there is none."""
-        ckpts = self.checkpoints()
+    def restore(self, which: str = "latest") -> tuple[TrainState, int] | None:
+        """``(state, chunks done)`` of the newest checkpoint (``which="best"``: of the best
+        evaluation's), or None when there is none."""
+        ckpts = self.checkpoints(which)
         step = ckpts.latest_step()
         if step is None:
             return None
@@ -178,6 +181,8 @@ class Trainer:
         cfg, host = self.cfg, self.host
         state, start, history = self._start(resume)
         ckpts = self.checkpoints() if host.checkpoint else None
+        best = self.checkpoints("best") if host.checkpoint and host.keep_best else None
+        best_success = _best_success(best, history)
         writers = _Writers(cfg, host, truncate_after=start)
         end = cfg.num_chunks if max_chunks is None else min(cfg.num_chunks, start + max_chunks)
         t0 = time.perf_counter()
@@ -206,6 +211,10 @@ class Trainer:
             writers.write(record, metrics, steps)
             if ckpts is not None:
                 ckpts.save(chunk + 1, state)
+            success = float(np.mean(metrics["eval/success"]))
+            if best is not None and success > best_success:
+                best.save(chunk + 1, state)
+                best_success = success
             slowest = max(slowest, time.perf_counter() - tc) if chunk > start else 0.0
             elapsed, done = time.perf_counter() - t0, chunk + 1 - start
             self.progress(
@@ -232,6 +241,35 @@ class Trainer:
         with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
             f.write(self.config_json())
         return self.init_state(), 0, []
+
+
+# the checkpoint sets of a run directory (Trainer.checkpoints)
+CHECKPOINT_DIRS = {"latest": "checkpoints", "best": "checkpoints_best"}
+CHECKPOINT_SETS = tuple(CHECKPOINT_DIRS)
+
+
+def _best_success(best: Checkpoints | None, history: list[dict]) -> float:
+    """Mean eval success of the kept best checkpoint (-inf when there is none): a resumed run
+    replaces it only by a strictly better evaluation."""
+    step = best.latest_step() if best is not None else None
+    if step is None:
+        return -np.inf
+    done = [r for r in history if r["chunk"] + 1 == step]
+    if not done:  # the best chunk lies beyond the resumed history: it was rolled back
+        return -np.inf
+    return float(np.mean(done[0]["eval/success"]))
+
+
+def split_source(source: str) -> tuple[str, str]:
+    """``"RUN_DIR"`` -> ``(RUN_DIR, "latest")``; ``"RUN_DIR@best"`` -> ``(RUN_DIR, "best")``."""
+    run_dir, sep, which = source.rpartition("@")
+    if not sep:
+        return source, "latest"
+    if which not in CHECKPOINT_SETS:
+        raise ValueError(
+            f"{source!r}: unknown checkpoint set {which!r} after '@'; choose one of {CHECKPOINT_SETS}"
+        )
+    return run_dir, which
 
 
 def check_finite(metrics: dict[str, Any], steps: int) -> None:

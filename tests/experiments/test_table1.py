@@ -201,8 +201,11 @@ def test_table1_config_errors(over, match):
         ex.Table1Config(**over).validate()
 
 
-def test_paper_goals_restated_exactly():
+def test_paper_goals_and_preset_names_restated_exactly():
+    from ebt_jax.train import PRESETS
+
     assert ex.PAPER_GOALS == evaluate.PAPER_GOALS
+    assert ex.PRESETS == tuple(PRESETS)
 
 
 # ---- pure statistics on hand-made records ---------------------------------------------------

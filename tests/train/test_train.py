@@ -135,6 +135,51 @@ def test_resume_equals_uninterrupted(tiny_trainer, tmp_path):
     assert 0 < rows[0]["wall_s"] < rows[1]["wall_s"]  # the resumed run continues the clock
 
 
+def _scripted_success(trainer, successes: dict[int, list[float]], states=None):
+    """``trainer`` whose chunk ``c`` reports eval success ``successes[c]`` (per seed); the
+    training itself is the real one. ``states`` (a list) collects host copies of the states."""
+
+    def run_chunk(state, chunk):
+        state, metrics = trainer._run_chunk(state, chunk)
+        if states is not None:  # a copy: the next chunk donates the state's buffers
+            states.append(jax.tree.map(np.asarray, state))
+        return state, {**metrics, "eval/success": np.asarray(successes[int(chunk)], np.float32)}
+
+    return trainer._sharing_program(_run_chunk=run_chunk)
+
+
+def test_keep_best_keeps_the_first_chunk_of_the_best_mean_success(tiny_trainer, tmp_path):
+    from ebt_jax.results.experiments import load_run
+
+    cfg = dataclasses.replace(tiny_trainer.cfg, total_steps=4 * tiny_trainer.cfg.eval_every_steps)
+    base = tiny_trainer._sharing_program(cfg=cfg)  # the chunk program does not read total_steps
+    out = str(tmp_path / "best")
+    # mean over the two seeds: 0.25, 0.5, 0.5 (a tie keeps the earlier), 0.25
+    script = {0: [0.5, 0.0], 1: [1.0, 0.0], 2: [0.0, 1.0], 3: [0.0, 0.5]}
+    states = []
+    t = _scripted_success(base.with_host_options(out_dir=out), script, states)
+    t.fit(max_chunks=3)
+    assert t.checkpoints("best").steps() == [2]
+    assert t.checkpoints().steps() == [2, 3]
+    # resuming keeps comparing with the kept best: chunk 3's 0.25 does not replace it
+    t.fit(resume=True)
+    assert t.checkpoints("best").steps() == [2] and t.checkpoints().steps() == [3, 4]
+    best, chunks = t.restore("best")
+    assert chunks == 2
+    _assert_trees_equal(best, states[1])
+    run = load_run(out + "@best")
+    assert (run.steps, run.checkpoint) == (2 * cfg.eval_every_steps, "best")
+    assert load_run(out).steps == 4 * cfg.eval_every_steps
+    with pytest.raises(ValueError, match="unknown checkpoint set 'worst'"):
+        load_run(out + "@worst")
+    # off: no best set is written
+    off = tmp_path / "off"
+    _scripted_success(base.with_host_options(out_dir=str(off), keep_best=False), script).fit(
+        max_chunks=1
+    )
+    assert not (off / "checkpoints_best").exists()
+
+
 def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
     t = tiny_trainer
     state = t.init_state()
