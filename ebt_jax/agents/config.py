@@ -87,12 +87,21 @@ class AgentConfig:
     C_sg: float = 10.0
     # training landmarks keep this wall clearance (paper delta = 0.5 for safe agents)
     landmark_clearance: float = 0.0
+    # which subgoal of a replayed segment C_sg judges: "relabelled" (the subgoal the manager
+    # update trains on after HIRO's off-policy correction: r^sg of that action) or "stored"
+    # (the subgoal proposed when acting, penalty fixed into the stored reward; runs before
+    # this field)
+    subgoal_penalty: str = "relabelled"
 
     def __post_init__(self):
         from ebt_jax.agents.registry import AGENTS
 
         if self.name not in AGENTS:
             raise ValueError(f"unknown agent {self.name!r}; choose one of {tuple(AGENTS)}")
+        if self.subgoal_penalty not in ("relabelled", "stored"):
+            raise ValueError(
+                f"subgoal_penalty must be 'relabelled' or 'stored', got {self.subgoal_penalty!r}"
+            )
         if self.td3_init not in ("torch", "flax"):
             raise ValueError(f"td3_init must be 'torch' or 'flax', got {self.td3_init!r}")
         if self.k < 1:

@@ -97,7 +97,7 @@ class Segment(NamedTuple):
     obs: Array  # [O] high-level observation at the segment start (HIGL x)
     goal: Array  # [G] final goal (HIGL g)
     subgoal: Array  # [S] relative subgoal proposed at the start (HIGL sgorig, S = 2)
-    reward: Array  # [] summed (scaled) env reward over the k steps
+    reward: Array  # [] summed (scaled) env reward over the k steps (+ the C_sg penalty if "stored")
     next_obs: Array  # [O] observation after the k steps (HIGL y)
     done: Array  # [] float, 1 = episode terminated inside the segment
     obs_seq: Array  # [k, O_low] low-level observations at which action_seq was taken

@@ -263,6 +263,8 @@ LEGACY_VALUES: dict[str, object] = {
     # MuJoCo's own caps, before PointMazeConfig made them fields
     "config.env.solver_iterations": 100,
     "config.env.solver_ls_iterations": 50,
+    # the unsafe-subgoal penalty was fixed into the stored segment reward
+    "config.agent.subgoal_penalty": "stored",
 }
 
 

@@ -75,9 +75,12 @@ def _episode(agent, xy, violation, goal=(0.0, 8.0)):
     )
 
 
-@pytest.mark.parametrize("name", ["higl", "higl_safe"])
-def test_stored_rewards_use_the_env_verdicts_and_penalise_only_safe_agents(name):
-    agent, state = _agent(name)
+@pytest.mark.parametrize(
+    "name, subgoal_penalty",
+    [("higl", "relabelled"), ("higl_safe", "relabelled"), ("higl_safe", "stored")],
+)
+def test_stored_rewards_use_the_env_verdicts_and_penalise_only_safe_agents(name, subgoal_penalty):
+    agent, state = _agent(name, subgoal_penalty=subgoal_penalty)
     # env 0 stands in open space, env 1 violates every step; subgoal (1, 0) from (2, 4) lies in
     # the inner wall of the U-maze (unsafe), from (0, 0) it is free
     xy = jnp.asarray([[0.0, 0.0], [2.0, 4.0]])
@@ -92,9 +95,47 @@ def test_stored_rewards_use_the_env_verdicts_and_penalise_only_safe_agents(name)
     np.testing.assert_allclose(low.reward[0::2], -1.0)  # -||ag + sg - ag'|| = -1
     np.testing.assert_allclose(low.reward[1::2], -1.0 - pen)
     high = jax.tree.map(lambda x: x[: 2 * T // k], state.high_buf.data)
+    # the subgoal penalty is in the stored reward only in "stored" mode
+    sg_pen = pen if subgoal_penalty == "stored" else 0.0
     np.testing.assert_allclose(high.reward[0::2], -0.1 * k, rtol=1e-6)  # 0.1 * sum of k rewards
-    np.testing.assert_allclose(high.reward[1::2], -0.1 * k - pen, rtol=1e-6)
+    np.testing.assert_allclose(high.reward[1::2], -0.1 * k - sg_pen, rtol=1e-6)
     assert float(stats["train/unsafe_subgoals"]) == 0.5
+
+
+@pytest.mark.parametrize("subgoal_penalty", ["relabelled", "stored"])
+def test_manager_update_penalises_the_subgoal_it_trains_on(subgoal_penalty, monkeypatch):
+    """After HIRO's correction the manager trains on the relabelled subgoal: in "relabelled"
+    mode C_sg judges that subgoal; in "stored" mode the proposal's verdict stays in the reward."""
+    agent, state = _agent("higl_safe", subgoal_penalty=subgoal_penalty)
+    xy = jnp.asarray([[0.0, 0.0], [2.0, 4.0]])  # proposal (1, 0): free from env 0, in a wall from env 1
+    state, _ = learner.store_episode(agent, state, _episode(agent, xy, jnp.asarray([0.0, 0.0])))
+    relabelled = jnp.asarray([-5.0, 0.0])  # out of bounds from both starts: unsafe
+    monkeypatch.setattr(
+        learner.relabel,
+        "off_policy_correction",
+        lambda key, actor, obs_seq, action_seq, ag_seq, subgoal, **kw: jnp.broadcast_to(
+            relabelled, subgoal.shape
+        ),
+    )
+    seen = {}
+
+    def update(cfg, ts, batch, key, actor_extra_loss=None):
+        seen["batch"] = batch
+        return ts, {}
+
+    monkeypatch.setattr(learner.td3, "update", update)
+    learner.update_high(agent, state, jax.random.PRNGKey(2), False)
+    batch = seen["batch"]
+    np.testing.assert_array_equal(batch.action, jnp.broadcast_to(relabelled, batch.action.shape))
+    ag = np.asarray(batch.obs[:, :2])
+    from_wall_env = ag[:, 0] == 2.0  # env 1's segments: their proposal was unsafe
+    assert from_wall_env.any() and (~from_wall_env).any()
+    k = agent.config.k
+    if subgoal_penalty == "relabelled":
+        expected = np.full(len(ag), -0.1 * k - 10.0)  # the relabelled subgoal is unsafe for all
+    else:
+        expected = np.where(from_wall_env, -0.1 * k - 10.0, -0.1 * k)
+    np.testing.assert_allclose(np.asarray(batch.reward), expected, rtol=1e-6)
 
 
 def test_planner_returns_landmarks_or_goals(small_agent):

@@ -75,7 +75,8 @@ def store_episode(agent: HIGLAgent, state: HIGLState, ep: Episode):
             unsafe,
             C_sg=cfg.C_sg,
             scale=cfg.high_reward_scale,
-            safe=cfg.safe,
+            # "relabelled": update_high adds C_sg for the subgoal it trains on
+            safe=cfg.safe and cfg.subgoal_penalty == "stored",
         ),
         next_obs=nxt[:, -1],
         done=last_seg.astype(jnp.float32),
@@ -139,6 +140,11 @@ def update_high(agent: HIGLAgent, state: HIGLState, key, planner_on):
         )
 
     batch = b.to_transition(subgoal)
+    if cfg.safe and cfg.subgoal_penalty == "relabelled":
+        # r^sg of the transition's own action: the penalty is a function of the subgoal alone,
+        # so unlike the env part it is known exactly for the relabelled subgoal
+        unsafe = agent.env.subgoal_unsafe(ag + subgoal).astype(batch.reward.dtype)
+        batch = batch._replace(reward=batch.reward - cfg.C_sg * unsafe)
     high, metrics = td3.update(agent.configs.high, state.high, batch, k_u, actor_extra_loss=extra)
     return state.replace(high=high), metrics
 
