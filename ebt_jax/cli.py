@@ -84,13 +84,13 @@ def eval(  # noqa: A001 (the subcommand's name)
     executor: Literal["tree", "policy"] | None = None,
     out: str | None = None,
 ) -> None:
-    """Evaluate the newest checkpoint of a run directory on the paper's five goals (or --goals),
+    """Evaluate the newest (or best) checkpoint of a run directory on the paper's five goals (or --goals),
     every seed, deterministic episodes; writes eval.json and trajectory.png into it (tree
     executor: eval_tree.json and one explained episode in eval_tree/).
 
     Args:
         run_dir: a directory written by `ebt-jax train` (config.json, checkpoints/); it may
-            have been moved since.
+            have been moved since. RUN_DIR@best: its best evaluation's checkpoint.
         goals: x y pairs (default: the paper's five goals).
         episodes: episodes per goal and seed.
         seed: evaluation key (start jitter).
@@ -121,7 +121,8 @@ def explain(
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
 
     Args:
-        run: a run directory of `ebt-jax train` (its newest checkpoint), or shipped:<agent>.
+        run: a run directory of `ebt-jax train` (its newest checkpoint; RUN_DIR@best: its best
+            evaluation's), or shipped:<agent>.
         goal: x y of the episode's goal (inside the maze, not in a wall).
         executor: tree (the Fig. 3 EBT; higl_safe / ebt runs) or policy (HIGL's evaluation: the
             same records without tree fields); default: tree where the run allows it.
@@ -133,7 +134,7 @@ def explain(
     from ebt_jax.agents import ebt
     from ebt_jax.results import experiments
     from ebt_jax.shipped import ShippedAgentError
-    from ebt_jax.train import make_env
+    from ebt_jax.train import make_env, split_source
 
     try:
         # every check on the config alone, before any checkpoint is read or anything compiles
@@ -146,9 +147,12 @@ def explain(
         if not 0 <= seed < cfg.num_seeds:
             raise ValueError(f"seed index {seed} is outside the run's {cfg.num_seeds} seeds")
         if out is None:
-            base = run if not run.startswith(experiments.SHIPPED_PREFIX) else "runs"
-            name = run.replace(":", "_") if base == "runs" else ""
-            out = os.path.join(base, name, f"explain_{executor}")
+            if run.startswith(experiments.SHIPPED_PREFIX):
+                out = os.path.join("runs", run.replace(":", "_"), f"explain_{executor}")
+            else:
+                run_dir, which = split_source(run)
+                tail = "" if which == "latest" else f"_{which}"
+                out = os.path.join(run_dir, f"explain_{executor}{tail}")
         loaded = experiments.load_source(run, backend)
     except (FileNotFoundError, ValueError, ShippedAgentError) as e:
         raise SystemExit(f"ebt-jax explain: {e}") from None

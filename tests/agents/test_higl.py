@@ -107,7 +107,9 @@ def test_manager_update_penalises_the_subgoal_it_trains_on(subgoal_penalty, monk
     """After HIRO's correction the manager trains on the relabelled subgoal: in "relabelled"
     mode C_sg judges that subgoal; in "stored" mode the proposal's verdict stays in the reward."""
     agent, state = _agent("higl_safe", subgoal_penalty=subgoal_penalty)
-    xy = jnp.asarray([[0.0, 0.0], [2.0, 4.0]])  # proposal (1, 0): free from env 0, in a wall from env 1
+    xy = jnp.asarray(
+        [[0.0, 0.0], [2.0, 4.0]]
+    )  # proposal (1, 0): free from env 0, in a wall from env 1
     state, _ = learner.store_episode(agent, state, _episode(agent, xy, jnp.asarray([0.0, 0.0])))
     relabelled = jnp.asarray([-5.0, 0.0])  # out of bounds from both starts: unsafe
     monkeypatch.setattr(

@@ -65,6 +65,25 @@ def test_bad_configs_fail_fast(overrides, message):
         cfg.validate()
 
 
+def test_every_preset_validates_for_every_agent():
+    from ebt_jax.agents import AGENTS
+    from ebt_jax.train import PRESETS
+
+    for name in PRESETS:
+        for agent in AGENTS:
+            preset(name, agent).validate()
+    cpu, paper = preset("cpu", "higl_safe"), preset("paper", "higl_safe")
+    # the cpu preset is the paper's schedule on the kinematic twin with narrower nets
+    assert (cpu.env.backend, cpu.agent.hidden) == ("kinematic", (128, 128))
+    same = dataclasses.replace(
+        cpu,
+        agent=dataclasses.replace(cpu.agent, hidden=paper.agent.hidden),
+        env=dataclasses.replace(cpu.env, backend=paper.env.backend),
+        total_steps=paper.total_steps,
+    )
+    assert same == paper
+
+
 def test_agent_config_rejects_bad_values():
     from ebt_jax.agents import agent_config
 
@@ -72,6 +91,8 @@ def test_agent_config_rejects_bad_values():
         agent_config("hiro")
     with pytest.raises(ValueError, match="initial_sample"):
         agent_config("higl", initial_sample=5, n_landmark_coverage=20)
+    with pytest.raises(ValueError, match="subgoal_penalty"):
+        agent_config("higl_safe", subgoal_penalty="proposal")
     cfg = preset("tiny", "higl")
     bad = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, k=7))
     with pytest.raises(ValueError, match="multiple of k"):
