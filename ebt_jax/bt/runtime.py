@@ -307,13 +307,20 @@ class _Ticker:
     """The step logic, written once for both stores (see module docstring)."""
 
     def __init__(
-        self, program: Program, store: _Static | _Traced, batch: int | None = None, root=True
+        self,
+        program: Program,
+        store: _Static | _Traced,
+        batch: int | None = None,
+        root=True,
+        compact: int | None = None,
     ):
         self.leaves = program.leaves.leaves
         self.m = store
         # tick_batch: number of trees ticked in lockstep, and which of them are ticked at all.
         self.batch = batch
         self.root_mask = root
+        # tick_batch: an action that at most this many trees tick runs on them alone (gathered)
+        self.compact = compact
 
     # -- control flow -------------------------------------------------------------------------
 
@@ -490,8 +497,33 @@ class _Ticker:
         def skip(b):
             return fail, [old for old, w in zip(jax.tree.leaves(b), written, strict=True) if w]
 
+        def run_gathered(b):
+            # the ticking elements (at most `compact`) gathered, the leaf vmapped over them and
+            # its writes scattered back; unused slots index past the batch and are dropped
+            c = self.compact
+            idx = jnp.nonzero(mask, size=c, fill_value=self.batch)[0]
+            sub = jax.tree.map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), b)
+            s_sub, nb = jax.vmap(fn)(sub)
+            outs = [
+                old.at[idx].set(new, mode="drop")
+                for new, old, w in zip(
+                    jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True
+                )
+                if w
+            ]
+            return fail.at[idx].set(s_sub, mode="drop"), outs
+
+        gather = (
+            self.compact is not None
+            and self.compact < self.batch
+            and not isinstance(self.leaves[leaf], Condition)
+        )
         if ticked is True:
             s, outs = run(bb)
+        elif gather:
+            count = jnp.sum(mask)
+            branch = jnp.where(count == 0, 0, jnp.where(count <= self.compact, 1, 2))
+            s, outs = lax.switch(branch, [skip, run_gathered, run], bb)
         else:
             s, outs = lax.cond(jnp.any(mask), run, skip, bb)
         it = iter(outs)
@@ -691,13 +723,21 @@ def tick(
 
 
 def tick_batch(
-    program: Program, state: TreeState, blackboard: Any, mask: Any = None
+    program: Program,
+    state: TreeState,
+    blackboard: Any,
+    mask: Any = None,
+    compact: int | None = None,
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
     """Tick B copies of one tree in lockstep, computing a leaf only when some copy ticks it.
 
     Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (SPEC §A "leaves cost only
     when ticked"): under plain vmap every leaf runs for every element on every tick, here each
     leaf is one `lax.cond` on "any element ticks it" around the leaf vmapped over the batch.
+    `compact` (an int < B): an Action leaf that at most `compact` copies tick runs on those
+    copies alone, gathered into a batch of `compact` and scattered back, so that an expensive
+    leaf few copies need (a policy when the episodes are out of step) costs a fraction of the
+    batch; more ticking copies run the whole batch as without it. Conditions always run whole.
     `program` must be concrete (closed over, not traced); `state` arrays are [B, max_nodes]
     (`jax.vmap(lambda _: bt.init(program))(jnp.arange(B))`), every blackboard leaf has leading
     axis B. `mask` bool [B] (default all): elements left out are not ticked at all (state,
@@ -731,7 +771,9 @@ def tick_batch(
         if root.shape != (batch,):
             raise ValueError(f"tick_batch: mask must have shape ({batch},), got {root.shape}")
     store = _StaticBatch(program, batch)
-    t = _Ticker(program, store, batch=batch, root=root)
+    if compact is not None and (not isinstance(compact, int) or compact < 1):
+        raise ValueError(f"tick_batch: compact must be a positive int or None, got {compact!r}")
+    t = _Ticker(program, store, batch=batch, root=root, compact=compact)
     status0 = state.status.astype(jnp.int8)
     base = (store.split(status0), store.split(state.cursor), store.split(state.count))
     x = _Ctx(

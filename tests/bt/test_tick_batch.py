@@ -25,7 +25,9 @@ def _init_batch(program, batch):
     return jax.vmap(lambda _: bt.init(program))(jnp.arange(batch))
 
 
-def test_tick_batch_matches_py_trees_on_random_trees():
+@pytest.mark.parametrize("compact", [None, 2])
+def test_tick_batch_matches_py_trees_on_random_trees(compact):
+    """compact=2 of 5 copies: actions run skipped, gathered (1-2 copies) or whole (3-5)."""
     rng = np.random.default_rng(20261215)
     table = make_leaf_table(NUM_C, NUM_A)
     mp = pytest.MonkeyPatch()
@@ -42,7 +44,7 @@ def test_tick_batch_matches_py_trees_on_random_trees():
             def body(carry, t, program=program):
                 state, b = carry
                 b = dict(b, t=jnp.full((BATCH,), t, jnp.int32))
-                _, state, b, trace = bt.tick_batch(program, state, b)
+                _, state, b, trace = bt.tick_batch(program, state, b, compact=compact)
                 return (state, b), (trace.status, b["calls"], b["trail"])
 
             run = jax.jit(lambda s, b, body=body: lax.scan(body, (s, b), jnp.arange(TICKS))[1])
@@ -130,6 +132,36 @@ def test_expensive_leaf_does_not_run_when_no_element_ticks_it():
     plain(state, _bbs([True] * 4))
     jax.effects_barrier()
     assert len(calls) >= 1  # plain vmap runs it although no element ticks it
+
+
+def test_compact_runs_an_action_on_the_gathered_copies_only():
+    example = {"ready": jnp.bool_(True), "x": jnp.float32(0)}
+    program = bt.compile(_guarded_tree(), example_blackboard=example)
+    state = _init_batch(program, 6)
+    gathered = jax.jit(lambda s, b: bt.tick_batch(program, s, b, compact=2))
+    jaxpr = jax.make_jaxpr(lambda s, b: bt.tick_batch(program, s, b, compact=2))(
+        state, _bbs([True] * 6)
+    ).jaxpr
+    shapes = []
+
+    def sin_shapes(jx):
+        for eqn in jx.eqns:
+            if eqn.primitive.name == "sin":
+                shapes.append(tuple(eqn.outvars[0].aval.shape))
+            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                sin_shapes(sub)
+
+    sin_shapes(jaxpr)
+    assert sorted(shapes) == [(2,), (6,)]  # the gathered branch and the whole-batch branch
+    x = np.arange(6, dtype=np.float32)
+    for ready in ([True] * 6, [True, False, True, True, True, True], [False, True, False] * 2,
+                  [False] * 6):  # fmt: skip
+        _, _, out, trace = gathered(state, _bbs(ready))
+        expected = np.where(ready, x, np.sin(x) + 1.0)
+        np.testing.assert_allclose(out["x"], expected, rtol=1e-6)
+        np.testing.assert_array_equal(trace.ticked[:, 2], ~np.asarray(ready))
+    with pytest.raises(ValueError, match="compact must be a positive int"):
+        bt.tick_batch(program, state, _bbs([True] * 6), compact=0)
 
 
 def test_tick_batch_equals_vmap_tick_on_the_fig3_demo():

@@ -128,6 +128,7 @@ def execute_tree(
     )
     move, done_node = program.node_index(MOVE), program.node_index("Done?")
     n_nodes = program.max_nodes
+    compact = config.compact(E)
     state0 = jax.vmap(lambda _: bt.init(program))(jnp.arange(E))
     success = jnp.int8(bt.Status.SUCCESS)
 
@@ -142,7 +143,7 @@ def execute_tree(
 
         def tick(c):
             n, pending, state, bb, moved, done, status, ticked, acted, count = c
-            _, state, bb, tr = bt.tick_batch(program, state, bb, mask=pending)
+            _, state, bb, tr = bt.tick_batch(program, state, bb, mask=pending, compact=compact)
             m = tr.ticked[:, move]
             d = tr.ticked[:, done_node] & (tr.status[:, done_node] == success)
             return (

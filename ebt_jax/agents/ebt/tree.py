@@ -100,12 +100,23 @@ class ExecConfig:
     lk_close: float = 1.0
     # bound on ticks per env step (the tick-until-action loop); Fig. 3 needs at most 2
     max_ticks_per_step: int = 8
+    # an action leaf that at most this fraction of the batch ticks runs on those episodes alone,
+    # gathered (bt.tick_batch's compact): out-of-step episodes ask for subgoals on different
+    # ticks, and the second tick of a slot concerns the few that switched landmark; 0: off
+    compact_fraction: float = 0.125
+
+    def compact(self, batch: int) -> int | None:
+        """The gathered sub-batch size for `batch` episodes (None: off)."""
+        c = int(batch * self.compact_fraction)
+        return c if 1 <= c < batch else None
 
     def __post_init__(self):
         if not self.lk_close > 0:
             raise ValueError(f"lk_close must be > 0, got {self.lk_close}")
         if self.max_ticks_per_step < 1:
             raise ValueError(f"max_ticks_per_step must be >= 1, got {self.max_ticks_per_step}")
+        if not 0.0 <= self.compact_fraction <= 1.0:
+            raise ValueError(f"compact_fraction must be in [0, 1], got {self.compact_fraction}")
 
 
 @struct.dataclass
