@@ -266,7 +266,32 @@ COMMANDS: dict[str, Callable[..., None]] = {
 }
 
 
+# Where compiled programs persist between commands (JAX's persistent compilation cache): a
+# second `table1`, `explain` or `train --resume` of the same config skips XLA compilation.
+# EBT_JAX_CACHE_DIR overrides the place; "off" turns it off.
+CACHE_ENV = "EBT_JAX_CACHE_DIR"
+DEFAULT_CACHE_DIR = os.path.join("~", ".cache", "ebt-jax", "xla")
+
+
+def enable_compilation_cache() -> str | None:
+    """Turn JAX's persistent compilation cache on for this process (programs that took at least
+    a second to compile); returns its directory, or None when it is off. A directory the user
+    gave JAX itself (JAX_COMPILATION_CACHE_DIR) is left as it is."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    where = os.environ.get(CACHE_ENV, DEFAULT_CACHE_DIR)
+    if where.strip().lower() in ("", "off"):
+        return None
+    path = os.path.abspath(os.path.expanduser(where))
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    return path
+
+
 def main(argv: list[str] | None = None) -> None:
+    enable_compilation_cache()
     tyro.extras.subcommand_cli_from_dict(
         COMMANDS,
         prog="ebt-jax",

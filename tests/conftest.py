@@ -3,6 +3,8 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# tests compile fresh: no persistent compilation cache from the CLI (ebt_jax.cli)
+os.environ["EBT_JAX_CACHE_DIR"] = "off"
 
 import jax  # noqa: E402
 from hypothesis import settings  # noqa: E402

@@ -388,6 +388,22 @@ def test_compiled_chunk_names_every_part(tiny_trainer):
         assert re.search(r'loc\("(?:[^"]*/)?' + part + "/", text), f"named scope {part!r} missing"
 
 
+def test_cli_turns_the_persistent_compilation_cache_on_unless_off(tmp_path):
+    code = (
+        "import jax; from ebt_jax import cli; d = cli.enable_compilation_cache(); "
+        "print(d, jax.config.jax_compilation_cache_dir)"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    for setting, expected in ((str(tmp_path / "xla"), str(tmp_path / "xla")), ("off", "None")):
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+            env={**env, "EBT_JAX_CACHE_DIR": setting},
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.split() == [expected, expected]
+    assert (tmp_path / "xla").is_dir()
+
+
 def test_cli_help_lists_every_subcommand():
     from ebt_jax import cli
 
