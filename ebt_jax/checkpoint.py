@@ -35,12 +35,15 @@ class Checkpoints:
         config_json: str,
         max_to_keep: int = 2,
         normalize: Callable[[dict], dict] | None = None,
+        ignore: tuple[str, ...] = (),
     ):
         """``normalize`` maps a stored config to this version's form (fields added since it was
-        written filled in) before it is compared with ``config_json``."""
+        written filled in) before it is compared with ``config_json``; top-level fields in
+        ``ignore`` may differ (e.g. the run's budget, which a longer run may extend)."""
         self.directory = os.path.abspath(directory)
         self.config = json.loads(config_json)
         self.normalize = normalize
+        self.ignore = tuple(ignore)
         options = ocp.CheckpointManagerOptions(
             max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
         )
@@ -97,10 +100,12 @@ class Checkpoints:
                 have = self.normalize(have)
             except (TypeError, ValueError) as e:
                 raise CheckpointError(f"{where} holds an unreadable config: {e}") from e
-        if have != self.config:
-            diff = sorted(
-                k for k in set(self.config) | set(have) if self.config.get(k) != have.get(k)
-            )
+        diff = sorted(
+            k
+            for k in set(self.config) | set(have)
+            if k not in self.ignore and self.config.get(k) != have.get(k)
+        )
+        if diff:
             raise CheckpointError(
                 f"{where} was written by a different config (fields differ: {diff})"
             )

@@ -372,6 +372,7 @@ def check_run_dirs(runs: Sequence[RunSpec], cfg: SweepConfig) -> None:
     ``--resume``: a sweep never overwrites results)."""
     from ebt_jax.train import config_json
     from ebt_jax.train.config import normalize_config
+    from ebt_jax.train.trainer import EXTENDABLE
 
     for r in runs:
         d = os.path.join(cfg.out_dir, r.name)
@@ -390,8 +391,11 @@ def check_run_dirs(runs: Sequence[RunSpec], cfg: SweepConfig) -> None:
         except (TypeError, ValueError) as e:
             raise ValueError(f"{path} cannot be read: {e}") from None
         want = json.loads(config_json(r.cfg))
-        if have != want:
-            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+        # as the trainer compares them: a resumed run may extend its budget
+        diff = sorted(
+            k for k in set(have) | set(want) if k not in EXTENDABLE and have.get(k) != want.get(k)
+        )
+        if diff:
             raise ValueError(f"{d} holds a run of another config (fields differ: {diff})")
 
 

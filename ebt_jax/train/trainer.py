@@ -151,7 +151,9 @@ class Trainer:
             raise ValueError(f"unknown checkpoint set {which!r}; choose one of {CHECKPOINT_SETS}")
         path = os.path.join(self.host.out_dir, CHECKPOINT_DIRS[which])
         keep = self.host.max_to_keep if which == "latest" else 1
-        return Checkpoints(path, self.config_json(), keep, normalize=normalize_config)
+        return Checkpoints(
+            path, self.config_json(), keep, normalize=normalize_config, ignore=EXTENDABLE
+        )
 
     def restore(self, which: str = "latest") -> tuple[TrainState, int] | None:
         """``(state, chunks done)`` of the newest checkpoint (``which="best"``: of the best
@@ -237,12 +239,19 @@ class Trainer:
         if restored is not None:
             state, start = restored
             self.log(f"resumed from chunk {start} of {self.cfg.num_chunks}")
+            self._write_config()  # the budget may have been extended
             return state, start, read_history(self.host.out_dir, self.cfg.num_seeds)[:start]
-        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
-            f.write(self.config_json())
+        self._write_config()
         return self.init_state(), 0, []
 
+    def _write_config(self) -> None:
+        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
+            f.write(self.config_json())
 
+
+# Config fields a resumed run may change: the chunk program never reads the budget, so a run
+# resumed with a larger total_steps continues exactly as a longer run would have.
+EXTENDABLE = ("total_steps",)
 # the checkpoint sets of a run directory (Trainer.checkpoints)
 CHECKPOINT_DIRS = {"latest": "checkpoints", "best": "checkpoints_best"}
 CHECKPOINT_SETS = tuple(CHECKPOINT_DIRS)

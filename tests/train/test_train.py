@@ -201,6 +201,21 @@ def test_keep_best_keeps_the_first_chunk_of_the_best_mean_success(tiny_trainer, 
     assert not (off / "checkpoints_best").exists()
 
 
+def test_resume_may_extend_the_budget_and_continues_as_the_longer_run(tiny_trainer, tmp_path):
+    every = tiny_trainer.cfg.eval_every_steps
+    three = tiny_trainer._sharing_program(  # the chunk program does not read total_steps
+        cfg=dataclasses.replace(tiny_trainer.cfg, total_steps=3 * every)
+    )
+    full, _ = three.with_host_options(out_dir=str(tmp_path / "full")).fit()
+    out = str(tmp_path / "extended")
+    tiny_trainer.with_host_options(out_dir=out).fit()  # its own budget: two chunks
+    extended, history = three.with_host_options(out_dir=out).fit(resume=True)
+    assert [h["chunk"] for h in history] == [0, 1, 2]
+    _assert_trees_equal(full, extended)
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["total_steps"] == 3 * every  # config.json carries the new budget
+
+
 def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
     t = tiny_trainer
     state = t.init_state()
