@@ -13,6 +13,8 @@ cd "$tmp/ebt-jax"
 cmd=$(grep -m1 '^pip install -e \. &&' README.md)
 # no pip cache: every package is downloaded, as on a fresh machine
 export PIP_NO_CACHE_DIR=1
+# and no compiled programs from earlier commands on this machine (ebt_jax.cli's XLA cache)
+export EBT_JAX_CACHE_DIR="$tmp/xla-cache"
 python3 -m venv "$tmp/venv"
 # shellcheck disable=SC1091
 source "$tmp/venv/bin/activate"
