@@ -236,17 +236,14 @@ class Trainer:
         """``(state, first chunk, history so far)``: from the newest checkpoint when resuming."""
         os.makedirs(self.host.out_dir, exist_ok=True)
         restored = self.restore() if resume else None
+        # written on resume too: the budget may have been extended
+        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
+            f.write(self.config_json())
         if restored is not None:
             state, start = restored
             self.log(f"resumed from chunk {start} of {self.cfg.num_chunks}")
-            self._write_config()  # the budget may have been extended
             return state, start, read_history(self.host.out_dir, self.cfg.num_seeds)[:start]
-        self._write_config()
         return self.init_state(), 0, []
-
-    def _write_config(self) -> None:
-        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
-            f.write(self.config_json())
 
 
 # Config fields a resumed run may change: the chunk program never reads the budget, so a run
