@@ -58,13 +58,10 @@ def evaluate_run_dir(
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
-    from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind
-    from ebt_jax.train import HostConfig, Trainer, config_from_json, split_source
+    from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind, load_run, run_config
+    from ebt_jax.train import make_env
 
-    run_dir, which = split_source(run_dir)  # RUN_DIR@best: the best evaluation's checkpoint
-    cfg_path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(cfg_path):
-        raise FileNotFoundError(f"{cfg_path} not found: is {run_dir!r} an `ebt-jax train` run?")
+    cfg = run_config(run_dir)  # RUN_DIR@best: the best evaluation's checkpoint
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
     if goals is None:
@@ -73,8 +70,6 @@ def evaluate_run_dir(
         if len(goals) % 2:
             raise ValueError(f"goals are x y pairs, got {len(goals)} numbers")
         goals = tuple(zip(goals[::2], goals[1::2], strict=True))
-    with open(cfg_path) as f:
-        cfg = config_from_json(f.read())
     executor = AGENT_EXECUTOR[cfg.agent.name] if executor is None else executor
     if executor not in ("policy", "tree"):
         raise ValueError(f"unknown executor {executor!r}; choose policy or tree")
@@ -82,12 +77,10 @@ def evaluate_run_dir(
         from ebt_jax.agents import ebt
 
         ebt.check_tree_agent(cfg.agent.name)
-    trainer = Trainer(cfg, HostConfig(out_dir=run_dir, checkpoint=False), log=lambda s: None)
-    trainer.env.check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
-    restored = trainer.restore(which)
-    if restored is None:
-        raise FileNotFoundError(f"no complete checkpoint in {trainer.checkpoints(which).directory}")
-    state, chunk = restored
+    make_env(cfg).check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
+    run = load_run(run_dir)
+    trainer, state, which, run_dir = run.trainer, run.state, run.checkpoint, run.run_dir
+    chunk = run.steps // cfg.eval_every_steps
     if executor == "tree":
         report = ebt.evaluate_tree(trainer, state, goals, episodes=episodes, seed=seed)
     else:

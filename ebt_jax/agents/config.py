@@ -93,6 +93,11 @@ class AgentConfig:
     # this field)
     subgoal_penalty: str = "relabelled"
 
+    def inert_fields(self) -> tuple[str, ...]:
+        """Fields that cannot change this agent's training (a run's preset label ignores them):
+        `subgoal_penalty` without the safety terms (HIGL has no C_sg to place)."""
+        return () if self.safe else ("subgoal_penalty",)
+
     def __post_init__(self):
         from ebt_jax.agents.registry import AGENTS
 

@@ -23,7 +23,7 @@ import importlib
 import json
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -84,7 +84,8 @@ def default_executors() -> dict[str, Executor | None]:
 
 
 def infer_preset(cfg) -> str:
-    """The preset a run's ``TrainConfig`` was made from, ignoring seeds, budget and host fields:
+    """The preset a run's ``TrainConfig`` was made from, ignoring seeds, budget, host fields and
+    the agent's inert fields (``AgentConfig.inert_fields``):
     ``"quick"``, or ``"paper (env.backend=kinematic)"`` when up to 3 fields were overridden, or
     ``"custom"``."""
     from ebt_jax.train import preset
@@ -99,10 +100,13 @@ def infer_preset(cfg) -> str:
         return out
 
     ours = flat(dataclasses.asdict(cfg))
+    inert = {f"agent.{f}" for f in cfg.agent.inert_fields()}
     best = None
     for name in PRESETS:
         ref = flat(dataclasses.asdict(preset(name, cfg.agent.name)))
-        diff = sorted(k for k in set(ref) | set(ours) if ref.get(k) != ours.get(k))
+        diff = sorted(
+            k for k in set(ref) | set(ours) if k not in inert and ref.get(k) != ours.get(k)
+        )
         if best is None or len(diff) < len(best[1]):
             best = (name, diff)
     name, diff = best
@@ -261,13 +265,14 @@ class Table1Config:
 
     # rows of the table (paper: higl, higl_safe, ebt)
     agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
-    # run directory of a trained higl agent (RUN_DIR@best: its best evaluation's checkpoint); None:
-    # train one with `preset`
-    higl_run: str | None = None
-    # run directory of a trained higl_safe agent; None: train one with `preset`
-    higl_safe_run: str | None = None
-    # run directory executed for the EBT row (higl_safe or ebt); None: the higl_safe run (SPEC §E)
-    ebt_run: str | None = None
+    # run directories of trained higl agents (RUN_DIR@best: its best evaluation's checkpoint),
+    # their seeds pooled in the row; None: train one with `preset`
+    higl_run: tuple[str, ...] | None = None
+    # run directories of trained higl_safe agents (seeds pooled); None: train one with `preset`
+    higl_safe_run: tuple[str, ...] | None = None
+    # run directories executed for the EBT row (higl_safe or ebt; seeds pooled); None: the
+    # higl_safe runs (SPEC §E)
+    ebt_run: tuple[str, ...] | None = None
     # agents without a run directory come from ebt_jax/shipped/ (no training) instead of `preset`
     shipped: bool = False
     # where the shipped agent files are read from (None: inside the installed package)
@@ -298,6 +303,16 @@ class Table1Config:
     # kinematic twin for a quick table on a CPU); the table records both
     backend: Literal["mjx", "kinematic"] | None = None
 
+    def __post_init__(self):
+        # one run directory may be given as a plain string (Python callers)
+        for row in AGENT_NAMES:
+            if isinstance(getattr(self, f"{row}_run"), str):
+                object.__setattr__(self, f"{row}_run", (getattr(self, f"{row}_run"),))
+
+    def row_runs(self, row: str) -> tuple[str, ...]:
+        """The run directories given for `row` (empty: none given)."""
+        return getattr(self, f"{row}_run") or ()
+
     def validate(self) -> None:
         """Fail before anything is compiled on options that cannot run."""
         if not self.agents or len(set(self.agents)) != len(self.agents):
@@ -311,24 +326,83 @@ class Table1Config:
             raise ValueError("seeds and episodes_per_goal must be >= 1")
         if not self.goals or any(len(g) != 2 for g in self.goals):
             raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
-        for row in AGENT_NAMES:
-            d = getattr(self, f"{row}_run")
-            if d is None:
-                continue
-            from ebt_jax.train import split_source
+        from ebt_jax.train import split_source
 
-            path = os.path.join(split_source(d)[0], "config.json")  # RUN_DIR or RUN_DIR@best
-            if not os.path.exists(path):
-                raise FileNotFoundError(
-                    f"{row}_run={d!r}: no config.json there (not a run directory)"
-                )
-            with open(path) as f:
-                trained = json.load(f).get("agent", {}).get("name")
-            if trained not in ROW_CHECKPOINTS[row]:
-                raise ValueError(
-                    f"{row}_run={d!r} trained {trained!r}; the {row} row executes a "
-                    f"{' or '.join(ROW_CHECKPOINTS[row])} checkpoint"
-                )
+        for row in AGENT_NAMES:
+            given = [split_source(d)[0] for d in self.row_runs(row)]
+            if getattr(self, f"{row}_run") is not None and not given:
+                raise ValueError(f"{row}_run is empty; give run directories or leave it out")
+            if len(set(given)) != len(given):
+                raise ValueError(f"{row}_run names a run directory twice: {given}")
+            for d in self.row_runs(row):
+                self._check_run(row, d)
+
+    def _check_run(self, row: str, d: str) -> None:
+        """Run directory `d` exists and trained an agent the `row` row can execute."""
+        from ebt_jax.train import split_source
+
+        path = os.path.join(split_source(d)[0], "config.json")  # RUN_DIR or RUN_DIR@best
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{row}_run={d!r}: no config.json there (not a run directory)")
+        with open(path) as f:
+            trained = json.load(f).get("agent", {}).get("name")
+        if trained not in ROW_CHECKPOINTS[row]:
+            raise ValueError(
+                f"{row}_run={d!r} trained {trained!r}; the {row} row executes a "
+                f"{' or '.join(ROW_CHECKPOINTS[row])} checkpoint"
+            )
+
+
+# The labels that must agree between runs pooled in one row (the same experiment, other seeds).
+POOLED_MUST_AGREE = (
+    "agent_trained",
+    "preset",
+    "backend",
+    "trained_backend",
+    "walls",
+    "episode_length",
+)
+
+
+def pool_reports(reports: Sequence[Mapping[str, Any]]) -> dict:
+    """Evaluation reports of several runs (arrays ``[G, S_i, E]``) side by side: ``[G, ΣS_i, E]``
+    (same goals and episodes per goal; ``goals`` kept, other non-array entries dropped)."""
+    first = reports[0]
+    goals = np.asarray(first["goals"])
+    for r in reports[1:]:
+        if not np.array_equal(np.asarray(r["goals"]), goals):
+            raise ValueError("pooled reports were evaluated on different goals")
+    names = [n for n in first if n != "goals" and np.ndim(first[n]) == 3]
+    out = {n: np.concatenate([np.asarray(r[n]) for r in reports], axis=1) for n in names}
+    out["goals"] = goals
+    return out
+
+
+def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
+    """One row's labels from the :func:`run_labels` of its runs: a single run's as they are;
+    several runs' with ``seeds`` summed, ``runs`` listing each run's labels, and every other
+    label the common value or a per-run list. Raises ValueError when the runs are not one
+    experiment (``POOLED_MUST_AGREE`` differs) or share a base seed."""
+    if len(labels) == 1:
+        return dict(labels[0])
+    for key in POOLED_MUST_AGREE:
+        values = [lab[key] for lab in labels]
+        if any(v != values[0] for v in values):
+            dirs = [lab["run_dir"] for lab in labels]
+            raise ValueError(f"runs pooled in one row differ in {key}: {values} ({dirs})")
+    bases = [lab["base_seed"] for lab in labels]
+    if len(set(bases)) != len(bases):
+        # seed i of a run is fold_in(PRNGKey(base_seed), i): equal bases repeat the same seeds
+        raise ValueError(
+            f"runs pooled in one row share a base seed (the same seeds twice): {bases}"
+        )
+    out: dict[str, Any] = {}
+    for key in labels[0]:
+        values = [lab[key] for lab in labels]
+        out[key] = values[0] if all(v == values[0] for v in values) else values
+    out["seeds"] = int(sum(lab["seeds"] for lab in labels))
+    out["runs"] = [dict(lab) for lab in labels]
+    return out
 
 
 def run_table1(
@@ -357,44 +431,47 @@ def run_table1(
         # a goal in a wall is refused before anything is trained or compiled
         make_env(preset(cfg.preset, "higl")).check_goals(goals)
 
-    runs: dict[str, LoadedRun] = {}
+    runs: dict[str, list[LoadedRun]] = {}
 
-    def get(agent: str) -> LoadedRun:
+    def get(agent: str) -> list[LoadedRun]:
         if agent in runs:
             return runs[agent]
-        given = {"higl": cfg.higl_run, "higl_safe": cfg.higl_safe_run, "ebt": cfg.ebt_run}[agent]
-        if given is None and cfg.shipped:
+        given = cfg.row_runs(agent)
+        if not given and cfg.shipped:
             from ebt_jax.shipped import load_shipped_run
 
             log(f"== {agent}: the shipped agent")
-            runs[agent] = load_shipped_run(agent, cfg.shipped_dir)
-        elif given is None and agent == "ebt":
+            runs[agent] = [load_shipped_run(agent, cfg.shipped_dir)]
+        elif not given and agent == "ebt":
             runs[agent] = get("higl_safe")
-        elif given is not None:
-            log(f"== {agent}: loading {given}")
-            runs[agent] = load_run(given)
+        elif given:
+            runs[agent] = []
+            for d in given:
+                log(f"== {agent}: loading {d}")
+                runs[agent].append(load_run(d))
         else:
             run_dir = os.path.join(cfg.runs_dir, f"table1_{cfg.preset}_{agent}")
             log(f"== {agent}: training preset {cfg.preset}, {cfg.seeds} seeds -> {run_dir}")
-            runs[agent] = train_run(
-                cfg.preset, agent, cfg.seeds, run_dir, cfg.total_steps, cfg.resume, log
-            )
+            runs[agent] = [
+                train_run(cfg.preset, agent, cfg.seeds, run_dir, cfg.total_steps, cfg.resume, log)
+            ]
         return runs[agent]
 
     records, labels = {}, {}
     for agent in cfg.agents:
-        run = on_backend(get(agent), cfg.backend)
-        run.trainer.env.check_goals(goals)
         exec_name = AGENT_EXECUTOR[agent]
-        t0 = time.perf_counter()
-        report = execs[exec_name](
-            run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed
-        )
-        wall = time.perf_counter() - t0
-        records[agent] = tab1.records_from_report(report)
         fn = execs[exec_name]
+        reports, row_labels, wall = [], [], 0.0
+        for run in get(agent):
+            run = on_backend(run, cfg.backend)
+            run.trainer.env.check_goals(goals)
+            t0 = time.perf_counter()
+            reports.append(fn(run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed))
+            wall += time.perf_counter() - t0
+            row_labels.append(run_labels(run))
+        records[agent] = tab1.records_from_report(pool_reports(reports))
         labels[agent] = {
-            **run_labels(run),
+            **merge_run_labels(row_labels),
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
@@ -453,6 +530,26 @@ class Figure5Config:
     smoothing_window: int = fig5.SMOOTHING_WINDOW
 
 
+def pool_histories(histories: Sequence[list[dict]], names: Sequence[str]) -> list[dict]:
+    """Per-chunk histories of several runs (``read_history``) side by side: per-seed lists
+    concatenated, up to the shortest run's last chunk (a curve point has every seed). Raises
+    ValueError when the runs evaluated at different steps."""
+    n = min(len(h) for h in histories)
+    pooled = []
+    for i in range(n):
+        rows = [h[i] for h in histories]
+        if any(r["steps"] != rows[0]["steps"] for r in rows):
+            got = {name: r["steps"] for name, r in zip(names, rows, strict=True)}
+            raise ValueError(f"runs evaluated at different steps (chunk {i}): {got}")
+        keys = [k for k in rows[0] if all(k in r for r in rows)]
+        rec = {k: rows[0][k] for k in ("chunk", "steps")}
+        for k in keys:
+            if k not in ("chunk", "steps"):
+                rec[k] = [v for r in rows for v in r[k]]
+        pooled.append(rec)
+    return pooled
+
+
 def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
     """Train (or read) each agent's runs, write ``<out>/<name>.json`` (SPEC §H keys) and ``.png``.
 
@@ -483,20 +580,35 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
             episode_length=tcfg.env.episode_length,
         )
 
+    groups: dict[str, list] = {}  # runs of one agent pool their seeds into one curve
     for run_dir in cfg.from_run or ():
         with open(os.path.join(run_dir, "config.json")) as f:
             tcfg = config_from_json(f.read())
         history = read_history(run_dir, tcfg.num_seeds)
         if not history:
             raise ValueError(f"{run_dir}: no metrics JSONL for all {tcfg.num_seeds} seeds")
+        groups.setdefault(tcfg.agent.name, []).append((run_dir, tcfg, history))
+    for agent, runs in groups.items():
+        history = pool_histories([h for _, _, h in runs], [d for d, _, _ in runs])
+        run_labels_ = [labels(t) for _, t, _ in runs]
+        for d, lab in zip(runs[1:], run_labels_[1:], strict=True):
+            diff = {k: (run_labels_[0][k], v) for k, v in lab.items() if k != "seeds" and v != run_labels_[0][k]}  # fmt: skip
+            if diff:
+                raise ValueError(f"{d[0]}: pooled with {runs[0][0]} but differs in {diff}")
+        bases = [t.seed for _, t, _ in runs]
+        if len(set(bases)) != len(bases):
+            raise ValueError(f"runs of {agent} share a base seed (the same seeds twice): {bases}")
         c = fig5.curve_arrays(history)
-        result["agents"][tcfg.agent.name] = fig5.entry(
+        walls_s = [float(h[-1]["wall_s"][0]) if "wall_s" in h[-1] else None for _, _, h in runs]
+        one = len(runs) == 1
+        result["agents"][agent] = fig5.entry(
             c,
-            **labels(tcfg),
-            run_dir=run_dir,
+            **{**run_labels_[0], "seeds": sum(t.num_seeds for _, t, _ in runs)},
+            run_dir=runs[0][0] if one else [d for d, _, _ in runs],
+            base_seeds=bases,
             device=cfg.device or "unknown",
-            wall_clock_s=float(history[-1]["wall_s"][0]) if "wall_s" in history[-1] else None,
-            complete=int(c["steps"][-1]) == tcfg.total_steps,
+            wall_clock_s=walls_s[0] if one else walls_s,
+            complete=all(int(c["steps"][-1]) == t.total_steps for _, t, _ in runs),
         )
     for agent in () if cfg.from_run else cfg.agents:
         host = HostConfig(out_dir=os.path.join(cfg.runs, f"figure5_{cfg.preset}_{agent}"))

@@ -90,3 +90,52 @@ def test_figure5_options_parse_as_before():
 def test_figure5_from_a_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="config.json"):
         ex.run_figure5(ex.Figure5Config(from_run=(str(tmp_path / "nope"),), out=str(tmp_path)))
+
+
+def _copy_run(src, dst, seed, chunks=None):
+    """A run directory's config (base seed changed) and metrics (first `chunks` lines) in dst."""
+    os.makedirs(dst)
+    with open(os.path.join(src, "config.json")) as f:
+        cfg = json.load(f)
+    cfg["seed"] = seed
+    with open(os.path.join(dst, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    for name in os.listdir(src):
+        if name.startswith("metrics_seed"):
+            with open(os.path.join(src, name)) as f:
+                lines = f.readlines()
+            with open(os.path.join(dst, name), "w") as f:
+                f.writelines(lines if chunks is None else lines[:chunks])
+
+
+def test_runs_of_one_agent_pool_their_seeds_up_to_the_shortest(figure, tmp_path):
+    src = figure["dirs"][0]  # higl, 2 seeds, chunks at 200 and 400 steps
+    other = str(tmp_path / "higl_seed7")
+    _copy_run(src, other, seed=7, chunks=1)
+    out = str(tmp_path / "out")
+    r = ex.run_figure5(ex.Figure5Config(from_run=(src, other), out=out), log=lambda s: None)
+    e = r["result"]["agents"]["higl"]
+    a, b = read_history(src, 2), read_history(other, 2)
+    assert e["steps"] == [200] and e["seeds"] == 4 and e["base_seeds"] == [0, 7]
+    assert e["run_dir"] == [src, other] and e["complete"] is False
+    want = np.asarray([a[0]["eval/success"] + b[0]["eval/success"]], float)  # [1, 4]
+    np.testing.assert_array_equal(e["success_seeds"], want)
+    np.testing.assert_allclose(e["success_mean"], want.mean(1), rtol=1e-12)
+
+
+def test_pooling_a_run_twice_or_another_experiment_is_refused(figure, tmp_path):
+    src = figure["dirs"][0]
+    twin = str(tmp_path / "same_seed")
+    _copy_run(src, twin, seed=0)
+    out = str(tmp_path / "out")
+    with pytest.raises(ValueError, match="share a base seed"):
+        ex.run_figure5(ex.Figure5Config(from_run=(src, twin), out=out), log=lambda s: None)
+    longer = str(tmp_path / "longer_episodes")
+    _copy_run(src, longer, seed=3)
+    with open(os.path.join(longer, "config.json")) as f:
+        cfg = json.load(f)
+    cfg["env"]["episode_length"] = 60
+    with open(os.path.join(longer, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    with pytest.raises(ValueError, match="episode_length"):
+        ex.run_figure5(ex.Figure5Config(from_run=(src, longer), out=out), log=lambda s: None)

@@ -2,6 +2,8 @@
 
 import csv
 import json
+import os
+import shutil
 import sys
 
 import numpy as np
@@ -284,3 +286,84 @@ def test_records_from_report_keeps_goal_and_seed():
     i = 1 * S * E + 2 * E + 3  # goal 1, seed column 2, episode 3
     assert rec["violations"][i] == v[1, 2, 3] and rec["steps"][i] == v[1, 2, 3] + 1
     assert rec["goal"][i] == 1 and rec["seed"][i] == 7 and rec["success"][i] == bool(v[1, 2, 3] % 2)
+
+
+def test_runs_of_one_row_pool_their_seeds(tiny_table1, tmp_path, monkeypatch):
+    """Two run directories for a row: their episodes side by side (seed columns 0..3), labels
+    merged; the second "run" is the first one's checkpoint under another base seed."""
+    import dataclasses
+
+    cfg = tiny_table1["cfg"]
+    first_dir = tiny_table1["table"]["runs"]["higl"]["run_dir"]
+    other_dir = str(tmp_path / "other")
+    os.makedirs(other_dir)
+    shutil.copy(os.path.join(first_dir, "config.json"), other_dir)
+    real_load = ex.load_run
+
+    def load(source):
+        if source != other_dir:
+            return real_load(source)
+        run = real_load(first_dir)
+        moved = dataclasses.replace(run.trainer.cfg, seed=9)
+        trainer = type(run.trainer)(moved, run.trainer.host, log=lambda s: None)
+        return dataclasses.replace(run, run_dir=other_dir, trainer=trainer)
+
+    monkeypatch.setattr(ex, "load_run", load)
+    out = ex.run_table1(
+        ex.Table1Config(
+            agents=("higl",), higl_run=(first_dir, other_dir), goals=cfg.goals,
+            episodes_per_goal=cfg.episodes_per_goal, out_dir=str(tmp_path),
+        ),
+        log=lambda s: None,
+    )  # fmt: skip
+    pooled, _ = t1.load_records(out["paths"]["records"])
+    alone, _ = t1.load_records(tiny_table1["paths"]["records"])
+    p, a = pooled["higl"], alone["higl"]
+    assert p["violations"].size == 2 * a["violations"].size
+    assert sorted(set(p["seed"].tolist())) == [0, 1, 2, 3]
+    for f in ("violations", "steps", "success"):
+        for g in range(len(cfg.goals)):
+            # the same checkpoint under both labels: each goal's episodes twice, in seed order
+            mine = p[f][(p["goal"] == g)].reshape(4, -1)
+            theirs = a[f][(a["goal"] == g)].reshape(2, -1)
+            np.testing.assert_array_equal(mine, np.concatenate([theirs, theirs]))
+    runs = out["table"]["runs"]["higl"]
+    assert out["table"]["seeds"] == 4 and runs["base_seed"] == [0, 9]
+    assert runs["run_dir"] == [first_dir, other_dir] and len(runs["runs"]) == 2
+
+
+def test_pooled_runs_must_be_one_experiment():
+    base = {k: "x" for k in ex.POOLED_MUST_AGREE} | {"run_dir": "a", "base_seed": 0, "seeds": 2}
+    merged = ex.merge_run_labels([base, {**base, "run_dir": "b", "base_seed": 1, "seeds": 1}])
+    assert merged["seeds"] == 3 and merged["run_dir"] == ["a", "b"] and merged["preset"] == "x"
+    with pytest.raises(ValueError, match="share a base seed"):
+        ex.merge_run_labels([base, {**base, "run_dir": "b"}])
+    with pytest.raises(ValueError, match="differ in walls"):
+        ex.merge_run_labels([base, {**base, "run_dir": "b", "base_seed": 1, "walls": "contact"}])
+    r = {"goals": np.zeros((2, 2)), "steps": np.ones((2, 1, 3))}
+    with pytest.raises(ValueError, match="different goals"):
+        ex.pool_reports([r, {**r, "goals": np.ones((2, 2))}])
+    assert ex.pool_reports([r, r])["steps"].shape == (2, 2, 3)
+
+
+def test_a_run_directory_given_twice_is_refused(tiny_table1):
+    d = tiny_table1["table"]["runs"]["higl"]["run_dir"]
+    with pytest.raises(ValueError, match="twice"):
+        ex.Table1Config(higl_run=(d, d + "@best")).validate()
+    assert ex.Table1Config(higl_run=d).higl_run == (d,)
+
+
+def test_preset_labels_ignore_fields_an_agent_cannot_use():
+    import dataclasses
+
+    from ebt_jax.train import preset
+
+    def with_penalty(agent, mode):
+        cfg = preset("cpu", agent)
+        return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, subgoal_penalty=mode))
+
+    # HIGL has no C_sg, so where it is placed is no deviation; for a safe agent it is one
+    assert ex.infer_preset(with_penalty("higl", "stored")) == "cpu"
+    assert ex.infer_preset(with_penalty("higl_safe", "stored")) == (
+        "cpu (agent.subgoal_penalty=stored)"
+    )
