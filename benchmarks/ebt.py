@@ -8,7 +8,8 @@
 
     python -m benchmarks.ebt [--sections execution,training] [--batch 2500]
                              [--episode-length 500] [--backends kinematic,mjx]
-                             [--hidden 300,300] [--repeats 3] [--train-preset paper]
+                             [--hidden 300,300] [--repeats 3] [--landmarks 20]
+                             [--train-preset paper]
                              [--train-seeds 1] [--train-chunk-steps N] [--train-repeats 3]
                              [--results-dir DIR]
 
@@ -17,7 +18,8 @@ A section not run this time keeps its rows, ratios and workload from the existin
 rows of the run that measured it.
 
 The workload is Table I's: `batch` episodes of `episode_length` steps to goal (0, 8), HIGL-sized
-networks (300-300) and 20 coverage landmarks. The networks are freshly initialised, not trained
+networks (300-300) and 20 coverage landmarks (`--landmarks 0`: the path is the goal alone, so
+the tree's cost without CompLkGraph's per-episode first pick). The networks are freshly initialised, not trained
 (no checkpoint is needed): their episodes do not reach the goal, so every episode runs its full
 length under both executors, the same work per step as a trained agent's failing episode, and
 the most steps a batch can take. Landmarks are FPS picks among free-space points with delta
@@ -51,8 +53,11 @@ from ebt_jax.train import HostConfig, Trainer, preset
 GOAL = (0.0, 8.0)
 
 
-def components_for(env: PointMaze, hidden: tuple[int, ...], seed: int = 0) -> ebt.Components:
-    """Fresh higl_safe networks of width `hidden` and 20 coverage landmarks in `env`."""
+def components_for(
+    env: PointMaze, hidden: tuple[int, ...], seed: int = 0, landmarks: int | None = None
+) -> ebt.Components:
+    """Fresh higl_safe networks of width `hidden` and `landmarks` coverage landmarks in `env`
+    (None: the paper's 20; 0: every landmark path is the goal alone)."""
     train_cfg = preset("paper", "higl_safe")
     train_cfg = dataclasses.replace(train_cfg, agent=agent_config("higl_safe", hidden=hidden))
     agent = make_higl(train_cfg, env)
@@ -61,15 +66,17 @@ def components_for(env: PointMaze, hidden: tuple[int, ...], seed: int = 0) -> eb
     state = agent.init(k_agent)
     pool_xy = env.maze.sample_free(k_pool, (cfg.initial_sample,), 0.0)
     pool = jnp.zeros((cfg.initial_sample, env.observation_size)).at[:, :2].set(pool_xy)
-    landmarks = ebt.coverage_landmarks(pool, env.keeps_delta, k_fps, cfg.n_landmark_coverage)
-    return ebt.from_higl(agent, state, landmarks)
+    num = cfg.n_landmark_coverage if landmarks is None else landmarks
+    return ebt.from_higl(agent, state, ebt.coverage_landmarks(pool, env.keeps_delta, k_fps, num))
 
 
-def measure(backend: str, batch: int, episode_length: int, hidden, repeats: int) -> dict:
+def measure(
+    backend: str, batch: int, episode_length: int, hidden, repeats: int, landmarks: int = 20
+) -> dict:
     """{executor: env steps/s} for one backend: the two executors timed alternately (a busy
     machine slows both alike), each at its fastest of `repeats` runs."""
     env = PointMaze(backend=backend, sensors=True, episode_length=episode_length)
-    comp = components_for(env, hidden)
+    comp = components_for(env, hidden, landmarks=landmarks)
     goal, key = jnp.asarray(GOAL, jnp.float32), jax.random.PRNGKey(1)
 
     def runner(executor):
@@ -158,6 +165,7 @@ def main(argv=None) -> dict:
     p.add_argument("--backends", default="kinematic,mjx")
     p.add_argument("--hidden", default="300,300")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--landmarks", type=int, default=20)
     p.add_argument("--train-preset", default="paper", choices=PRESETS)
     p.add_argument("--train-seeds", type=int, default=1)
     p.add_argument("--train-chunk-steps", type=int, default=None)
@@ -188,7 +196,9 @@ def main(argv=None) -> dict:
         if section == "execution":
             exec_ratios = {}
             for backend in args.backends.split(","):
-                sps = measure(backend, args.batch, args.episode_length, hidden, args.repeats)
+                sps = measure(
+                    backend, args.batch, args.episode_length, hidden, args.repeats, args.landmarks
+                )
                 for executor, value in sps.items():
                     rows.append(
                         {
@@ -204,7 +214,7 @@ def main(argv=None) -> dict:
             workload["execution"] = {
                 "episode_length": args.episode_length,
                 "hidden": list(hidden),
-                "landmarks": 20,
+                "landmarks": args.landmarks,
                 "goal": list(GOAL),
                 "networks": "freshly initialised (no goal reached: every episode runs its full length)",
                 "repeats": args.repeats,
