@@ -1,6 +1,7 @@
 """Training throughput: env steps/s and learner updates/s vs seeds and parallel envs per seed.
 
-Times one steady-state chunk of the ``paper`` preset (HIGL's schedule, MJX physics by default):
+Times one steady-state chunk of a preset (``--preset``, default ``paper``: HIGL's schedule, MJX
+physics by default; ``--backend`` overrides the preset's backend):
 ``chunk_steps`` env steps per seed with all episode-end updates and one evaluation, at a point of
 the schedule where the planner is on (so each manager update plans over 40 landmarks + 128 goals).
 Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
@@ -8,6 +9,8 @@ Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
 
     python benchmarks/train_sps.py                                   # GPU defaults
     python benchmarks/train_sps.py --seeds 1 2 --envs 1 --chunk-steps 1000 --backend kinematic  # CPU
+    python benchmarks/train_sps.py --preset cpu --agent higl_safe --seeds 1 --envs 1 \
+        --name train_sps_cpu_preset                        # the cpu preset's speed
 """
 
 from __future__ import annotations
@@ -20,16 +23,23 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._common import row, time_steady_chunk, write_results  # noqa: E402
+from ebt_jax.results.experiments import PRESETS  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
 def measure(
-    seeds: int, envs: int, backend: str, chunk_steps: int, agent: str, name: str
+    seeds: int,
+    envs: int,
+    backend: str | None,
+    chunk_steps: int,
+    agent: str,
+    name: str,
+    preset_name: str = "paper",
 ) -> list[dict]:
-    cfg = preset("paper", agent, num_seeds=seeds, num_envs=envs)
+    cfg = preset(preset_name, agent, num_seeds=seeds, num_envs=envs)
     cfg = dataclasses.replace(
         cfg,
-        env=dataclasses.replace(cfg.env, backend=backend),
+        env=dataclasses.replace(cfg.env, backend=backend or cfg.env.backend),
         eval_every_steps=chunk_steps,
         total_steps=chunk_steps * 100,
     )
@@ -59,10 +69,19 @@ def main(argv=None) -> None:
     )
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 4, 16, 64])
     p.add_argument("--envs", type=int, nargs="+", default=[1, 10])
-    p.add_argument("--backend", default="mjx", choices=["mjx", "kinematic"])
+    p.add_argument(
+        "--backend", default=None, choices=["mjx", "kinematic"], help="default: the preset's"
+    )
     p.add_argument("--chunk-steps", type=int, default=5000)
     p.add_argument("--agent", default="higl", choices=["higl", "higl_safe", "ebt"])
+    p.add_argument("--preset", default="paper", choices=PRESETS)
+    p.add_argument("--name", default="train_sps", help="results file benchmarks/results/NAME.json")
+    p.add_argument("--results-dir", default=None)
     args = p.parse_args(argv)
+    backend = args.backend or preset(args.preset, args.agent).env.backend
+    tag = f"train_{args.agent}_{backend}"
+    if args.preset != "paper":
+        tag = f"train_{args.agent}_{args.preset}_{backend}"
     rows = []
     for envs in args.envs:
         for seeds in args.seeds:
@@ -72,9 +91,16 @@ def main(argv=None) -> None:
                 args.backend,
                 args.chunk_steps,
                 args.agent,
-                f"train_{args.agent}_{args.backend}",
+                tag,
+                args.preset,
             )
-    write_results("train_sps", rows, {}, extra_versions=("mujoco", "mujoco-mjx", "optax"))
+    write_results(
+        args.name,
+        rows,
+        {},
+        extra_versions=("mujoco", "mujoco-mjx", "optax"),
+        results_dir=args.results_dir,
+    )
 
 
 if __name__ == "__main__":

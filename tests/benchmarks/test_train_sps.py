@@ -1,0 +1,28 @@
+"""benchmarks/train_sps.py at the tiny preset: a well-formed SPEC §I file named by --name, rows
+named by agent, preset and the preset's backend (no timing asserts)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from benchmarks import train_sps  # noqa: E402
+
+
+def test_train_sps_on_a_preset_writes_its_rows(tmp_path):
+    train_sps.main(
+        ["--preset", "tiny", "--agent", "higl_safe", "--seeds", "1", "--envs", "1",
+         "--chunk-steps", "100", "--name", "sps_tiny", "--results-dir", str(tmp_path)]
+    )  # fmt: skip
+    with open(tmp_path / "sps_tiny.json") as f:
+        out = json.load(f)
+    assert out["device"] and set(out) >= {"device", "versions", "rows"}
+    names = {r["name"] for r in out["rows"]}
+    # the tiny preset trains on the kinematic twin: its backend names the rows
+    tag = "train_higl_safe_tiny_kinematic/envs1"
+    assert names == {f"{tag}/{k}" for k in ("env_steps_per_s", "updates_per_s", "chunk_seconds", "first_call_seconds")}  # fmt: skip
+    for r in out["rows"]:
+        assert r["batch"] == 1 and r["value"] > 0
