@@ -457,21 +457,24 @@ def run_table1(
             ]
         return runs[agent]
 
+    # every row's runs loaded, moved and checked (goals, pooling) before any is executed
+    rows = {a: [on_backend(r, cfg.backend) for r in get(a)] for a in cfg.agents}
+    merged = {a: merge_run_labels([run_labels(r) for r in rs]) for a, rs in rows.items()}
+    for rs in rows.values():
+        for run in rs:
+            run.trainer.env.check_goals(goals)
     records, labels = {}, {}
     for agent in cfg.agents:
         exec_name = AGENT_EXECUTOR[agent]
         fn = execs[exec_name]
-        reports, row_labels, wall = [], [], 0.0
-        for run in get(agent):
-            run = on_backend(run, cfg.backend)
-            run.trainer.env.check_goals(goals)
+        reports, wall = [], 0.0
+        for run in rows[agent]:
             t0 = time.perf_counter()
             reports.append(fn(run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed))
             wall += time.perf_counter() - t0
-            row_labels.append(run_labels(run))
         records[agent] = tab1.records_from_report(pool_reports(reports))
         labels[agent] = {
-            **merge_run_labels(row_labels),
+            **merged[agent],
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
