@@ -71,7 +71,12 @@ def components_for(
 
 
 def measure(
-    backend: str, batch: int, episode_length: int, hidden, repeats: int, landmarks: int = 20
+    backend: str,
+    batch: int,
+    episode_length: int,
+    hidden,
+    repeats: int,
+    landmarks: int | None = None,
 ) -> dict:
     """{executor: env steps/s} for one backend: the two executors timed alternately (a busy
     machine slows both alike), each at its fastest of `repeats` runs."""

@@ -30,7 +30,7 @@ from ebt_jax.train import Trainer, preset  # noqa: E402
 def measure(
     seeds: int,
     envs: int,
-    backend: str | None,
+    backend: str,
     chunk_steps: int,
     agent: str,
     name: str,
@@ -39,7 +39,7 @@ def measure(
     cfg = preset(preset_name, agent, num_seeds=seeds, num_envs=envs)
     cfg = dataclasses.replace(
         cfg,
-        env=dataclasses.replace(cfg.env, backend=backend or cfg.env.backend),
+        env=dataclasses.replace(cfg.env, backend=backend),
         eval_every_steps=chunk_steps,
         total_steps=chunk_steps * 100,
     )
@@ -88,7 +88,7 @@ def main(argv=None) -> None:
             rows += measure(
                 seeds,
                 envs,
-                args.backend,
+                backend,
                 args.chunk_steps,
                 args.agent,
                 tag,

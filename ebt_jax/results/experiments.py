@@ -378,6 +378,24 @@ def pool_reports(reports: Sequence[Mapping[str, Any]]) -> dict:
     return out
 
 
+def check_poolable(
+    labels: Sequence[Mapping[str, Any]], keys: Sequence[str], base_seeds: Sequence[int]
+) -> None:
+    """Runs pooled as the seeds of one experiment: their ``labels`` agree on ``keys`` and their
+    base seeds differ (seed i of a run is fold_in(PRNGKey(base_seed), i): equal bases repeat
+    the same seeds). Raises ValueError naming what differs or repeats."""
+    for key in keys:
+        values = [lab[key] for lab in labels]
+        if any(v != values[0] for v in values):
+            dirs = [lab.get("run_dir") for lab in labels]
+            raise ValueError(f"runs pooled as one experiment differ in {key}: {values} ({dirs})")
+    if len(set(base_seeds)) != len(base_seeds):
+        raise ValueError(
+            f"runs pooled as one experiment share a base seed (the same seeds twice): "
+            f"{list(base_seeds)}"
+        )
+
+
 def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
     """One row's labels from the :func:`run_labels` of its runs: a single run's as they are;
     several runs' with ``seeds`` summed, ``runs`` listing each run's labels, and every other
@@ -385,17 +403,7 @@ def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
     experiment (``POOLED_MUST_AGREE`` differs) or share a base seed."""
     if len(labels) == 1:
         return dict(labels[0])
-    for key in POOLED_MUST_AGREE:
-        values = [lab[key] for lab in labels]
-        if any(v != values[0] for v in values):
-            dirs = [lab["run_dir"] for lab in labels]
-            raise ValueError(f"runs pooled in one row differ in {key}: {values} ({dirs})")
-    bases = [lab["base_seed"] for lab in labels]
-    if len(set(bases)) != len(bases):
-        # seed i of a run is fold_in(PRNGKey(base_seed), i): equal bases repeat the same seeds
-        raise ValueError(
-            f"runs pooled in one row share a base seed (the same seeds twice): {bases}"
-        )
+    check_poolable(labels, POOLED_MUST_AGREE, [lab["base_seed"] for lab in labels])
     out: dict[str, Any] = {}
     for key in labels[0]:
         values = [lab[key] for lab in labels]
@@ -593,20 +601,15 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
         groups.setdefault(tcfg.agent.name, []).append((run_dir, tcfg, history))
     for agent, runs in groups.items():
         history = pool_histories([h for _, _, h in runs], [d for d, _, _ in runs])
-        run_labels_ = [labels(t) for _, t, _ in runs]
-        for d, lab in zip(runs[1:], run_labels_[1:], strict=True):
-            diff = {k: (run_labels_[0][k], v) for k, v in lab.items() if k != "seeds" and v != run_labels_[0][k]}  # fmt: skip
-            if diff:
-                raise ValueError(f"{d[0]}: pooled with {runs[0][0]} but differs in {diff}")
         bases = [t.seed for _, t, _ in runs]
-        if len(set(bases)) != len(bases):
-            raise ValueError(f"runs of {agent} share a base seed (the same seeds twice): {bases}")
+        agree = [k for k in labels(runs[0][1]) if k != "seeds"]
+        check_poolable([{**labels(t), "run_dir": d} for d, t, _ in runs], agree, bases)
         c = fig5.curve_arrays(history)
         walls_s = [float(h[-1]["wall_s"][0]) if "wall_s" in h[-1] else None for _, _, h in runs]
         one = len(runs) == 1
         result["agents"][agent] = fig5.entry(
             c,
-            **{**run_labels_[0], "seeds": sum(t.num_seeds for _, t, _ in runs)},
+            **{**labels(runs[0][1]), "seeds": sum(t.num_seeds for _, t, _ in runs)},
             run_dir=runs[0][0] if one else [d for d, _, _ in runs],
             base_seeds=bases,
             device=cfg.device or "unknown",
