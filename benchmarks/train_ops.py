@@ -206,11 +206,19 @@ def part_of(op_name: str, default: str) -> str:
 class Counter:
     """Weighted top-level op counts of an optimised HLO module, by part (see module docstring)."""
 
-    def __init__(self, text: str, schedule: dict[str, float] | None = None):
+    def __init__(
+        self,
+        text: str,
+        schedule: dict[str, float] | None = None,
+        loop_bounds: dict[str, int] | None = None,
+    ):
         self.comps, self.entry = parse_hlo(text)
         self.schedule = schedule or {}
+        # op_name suffix -> trip count for data-dependent loops (no known_trip_count)
+        self.loop_bounds = loop_bounds or {}
         self.conditionals: list[dict] = []
         self.loops: list[tuple[str, int]] = []
+        self.bounded_loops: list[tuple[str, int]] = []
 
     def count(self) -> dict[str, float]:
         """Weighted ops of one execution of ENTRY, by part."""
@@ -249,6 +257,18 @@ class Counter:
                 return local[operand]
         return default
 
+    def _bound(self, ins: Instr) -> int:
+        """The trip count of a data-dependent ``while`` from ``loop_bounds`` (its cap), else an
+        error: an unbounded loop is never guessed."""
+        hits = [n for suffix, n in self.loop_bounds.items() if ins.op_name.endswith(suffix)]
+        if len(hits) != 1:
+            raise ValueError(
+                f"while {ins.name} ({ins.op_name}) has no known_trip_count and "
+                f"{'several' if hits else 'no'} matching loop_bounds entry: cannot weight it"
+            )
+        self.bounded_loops.append((ins.op_name, hits[0]))
+        return hits[0]
+
     def _comp(self, name: str, default: str) -> dict[tuple[str, str, str], float]:
         # Not memoised: the same computation may sit under different parts (rare; cheap enough).
         out: dict[tuple[str, str, str], float] = defaultdict(float)
@@ -260,11 +280,10 @@ class Counter:
             local[ins.name] = part
             if ins.opcode == "while":
                 m = _TRIP.search(ins.line)
-                if m is None:
-                    raise ValueError(
-                        f"while {ins.name} ({ins.op_name}) has no known_trip_count: cannot weight it"
-                    )
-                n = int(m.group(1))
+                if m is not None:
+                    n = int(m.group(1))
+                else:
+                    n = self._bound(ins)
                 self.loops.append((ins.op_name, n))
                 for sub in (ins.attr("body"), ins.attr("condition")):
                     for p, v in self._comp(sub, part).items():
@@ -347,7 +366,17 @@ def install_fallback_scopes() -> list[str]:
     return done
 
 
-def paper_config(preset_name: str, backend: str, seeds: int, chunk_steps: int | None = None):
+def paper_config(
+    preset_name: str,
+    backend: str,
+    seeds: int,
+    chunk_steps: int | None = None,
+    walls: str = "contact",
+):
+    """The preset's run config on ``backend`` with ``walls`` (a tree without wall models, such
+    as the baseline commit's, has only ``"contact"``), ``seeds`` vmapped seeds and optionally
+    ``chunk_steps`` env steps per chunk."""
+    import ebt_jax.envs as envs_mod
     import ebt_jax.train as train_mod
 
     if hasattr(train_mod, "HostConfig"):
@@ -358,7 +387,12 @@ def paper_config(preset_name: str, backend: str, seeds: int, chunk_steps: int | 
         cfg = train_mod.preset(
             preset_name, checkpoint=False, out_dir="/tmp/train_ops", num_seeds=seeds
         )
-    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
+    env_fields = {"backend": backend}
+    if "walls" in {f.name for f in dataclasses.fields(envs_mod.PointMazeConfig)}:
+        env_fields["walls"] = walls
+    elif walls != "contact":
+        raise SystemExit(f"this tree's env has only the contact wall model, not walls={walls!r}")
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env_fields))
     if chunk_steps is not None:
         total = max(
             cfg.total_steps, chunk_steps * (cfg.agent.planner_start_step // chunk_steps + 3)
@@ -401,6 +435,18 @@ def gpu_threefry_lowering(enabled: bool = True):
         jax.clear_caches()
 
 
+def loop_bounds(cfg) -> dict[str, int]:
+    """Caps of the data-dependent loops of ``cfg``'s program: MJX's constraint solver iterates
+    until it converges, at most ``opt.iterations`` times (a batched step waits for its slowest
+    world), so that loop counts at its cap: an upper bound. Empty for the kinematic twin."""
+    if cfg.env.backend != "mjx":
+        return {}
+    import ebt_jax.envs as envs_mod
+
+    env = envs_mod.PointMaze.from_config(cfg.env)
+    return {"/solve/while": int(env.mj_model.opt.iterations)}
+
+
 def count_config(cfg, gpu_rng: bool = True) -> dict:
     """Compile one chunk of ``cfg`` and count its ops: ``{"chunk_ops": {part: n}, ...}``."""
     import time
@@ -418,7 +464,7 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
         lowered = trainer._run_chunk.lower(state, jnp.int32(steady_chunk(cfg)))
     text = lowered.compile().as_text()
     compile_s = time.perf_counter() - t0
-    counter = Counter(text, schedule_weights(cfg))
+    counter = Counter(text, schedule_weights(cfg), loop_bounds(cfg))
     counts = counter.count()
     return {
         "chunk_ops": {p: counts.get(p, 0.0) for p in PARTS},
@@ -426,6 +472,7 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
         "compile_s": compile_s,
         "conditionals": counter.conditionals,
         "n_loops": len(counter.loops),
+        "bounded_loops": sorted(set(counter.bounded_loops)),
     }
 
 
@@ -503,13 +550,15 @@ def measure_tree(args) -> dict:
     wrapped = install_fallback_scopes()
     out = {"ebt_jax": str(Path(ebt_jax.__file__).parent), "wrapped": wrapped, "backends": {}}
     for backend in args.backends:
-        cfg = paper_config(args.preset, backend, args.seeds)
+        cfg = paper_config(args.preset, backend, args.seeds, walls=args.walls)
         out["backends"][backend] = count_config(cfg, gpu_rng=not args.cpu_rng_loops)
         res = out["backends"][backend]
         per = sum(res["chunk_ops"].values()) / cfg.eval_every_steps
         print(f"[{out['ebt_jax']}] {backend}: {per:.1f} ops/env step", flush=True)
     if not args.no_timing:
-        cfg = paper_config(args.preset, "kinematic", args.timing_seeds, args.timing_chunk_steps)
+        cfg = paper_config(
+            args.preset, "kinematic", args.timing_seeds, args.timing_chunk_steps, args.walls
+        )
         out["timing"] = time_config(cfg)
     return out
 
@@ -526,6 +575,7 @@ def run_baseline(args, commit: str) -> dict:
             out_json = os.path.join(tmp, "baseline.json")
             cmd = [sys.executable, str(HERE), "--_tree-json", out_json, "--preset", args.preset]
             cmd += ["--backends", *args.backends, "--seeds", str(args.seeds)]
+            cmd += ["--walls", args.walls]
             cmd += ["--timing-seeds", str(args.timing_seeds)]
             cmd += ["--timing-chunk-steps", str(args.timing_chunk_steps)]
             if args.no_timing:
@@ -606,6 +656,13 @@ def main(argv=None) -> dict:
         "--backends", nargs="+", default=["kinematic", "mjx"], choices=["kinematic", "mjx"]
     )
     p.add_argument("--seeds", type=int, default=4, help="vmapped seeds of the counted program")
+    p.add_argument(
+        "--walls",
+        default="contact",
+        choices=["contact", "higl"],
+        help="wall model counted (default contact: the only one the baseline commit has)",
+    )
+    p.add_argument("--name", default="train_ops", help="results file name (default train_ops)")
     p.add_argument("--baseline-commit", default=None, help="git commit counted as the baseline")
     p.add_argument("--no-timing", action="store_true", help="skip the CPU env-steps/s chunks")
     p.add_argument("--timing-chunk-steps", type=int, default=1000)
@@ -634,7 +691,7 @@ def main(argv=None) -> dict:
     trees["ours"] = measure_tree(args)
     trees["ours"]["timing_seeds"] = args.timing_seeds
     rows, ratios = build_rows(trees, args.seeds)
-    rf = roofline(paper_config(args.preset, "kinematic", 1))
+    rf = roofline(paper_config(args.preset, "kinematic", 1, walls=args.walls))
     gf = matmul_gflops()
     rows += [
         row("roofline/matmul_flops_per_env_step", 1, rf["flops_per_env_step"], "FLOP per env step"),
@@ -650,7 +707,7 @@ def main(argv=None) -> dict:
     common = _load_common()
     extra = {"mujoco", "mujoco-mjx", "optax"}
     path = common.write_results(
-        "train_ops", rows, ratios, extra_versions=sorted(extra), results_dir=args.results_dir
+        args.name, rows, ratios, extra_versions=sorted(extra), results_dir=args.results_dir
     )
     # Method details next to the SPEC file: which functions were scoped, how conditionals counted.
     detail = {
@@ -659,6 +716,7 @@ def main(argv=None) -> dict:
             "commit": r.get("commit", "working tree"),
             "wrapped": r["wrapped"],
             "conditionals": {b: c["conditionals"] for b, c in r["backends"].items()},
+            "bounded_loops": {b: c.get("bounded_loops", []) for b, c in r["backends"].items()},
             "compile_s": {b: c["compile_s"] for b, c in r["backends"].items()},
             "timing": r.get("timing"),
         }
@@ -666,6 +724,7 @@ def main(argv=None) -> dict:
     }
     payload = json.loads(path.read_text())
     payload["versions"]["preset"] = args.preset
+    payload["versions"]["walls"] = args.walls
     payload["versions"]["counting"] = "optimised HLO, top-level ops, loops x known_trip_count"
     payload["method"] = detail
     path.write_text(json.dumps(payload, indent=2) + "\n")

@@ -26,14 +26,18 @@ from ebt_jax.hrl.losses import (
     subgoal_transition,
 )
 from ebt_jax.hrl.novelty import (
+    FlatRNDState,
     NovelStore,
     RNDConfig,
     RNDState,
     novel_store_init,
     novel_store_update,
+    rnd_flatten,
     rnd_init,
     rnd_novelty,
+    rnd_unflatten,
     rnd_update,
+    rnd_update_flat,
 )
 from ebt_jax.hrl.planner import (
     PlannerConfig,
@@ -52,6 +56,7 @@ from ebt_jax.hrl.relabel import off_policy_correction, relabel_candidates
 __all__ = [
     "AdjacencyConfig",
     "AdjacencyState",
+    "FlatRNDState",
     "NovelStore",
     "RNDConfig",
     "RNDState",
@@ -68,7 +73,10 @@ __all__ = [
     "novel_store_update",
     "rnd_init",
     "rnd_novelty",
+    "rnd_flatten",
+    "rnd_unflatten",
     "rnd_update",
+    "rnd_update_flat",
     "PlannerConfig",
     "build_graph",
     "edge_values",

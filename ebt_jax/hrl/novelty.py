@@ -19,7 +19,7 @@ before new ones, then by index.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import flax.struct
 import jax
@@ -78,8 +78,8 @@ def rnd_init(key: jax.Array, config: RNDConfig, in_dim: int) -> RNDState:
     return RNDState(predictor, target, _optimizer(config).init(ravel_pytree(predictor)[0]))
 
 
-def _check_x(state: RNDState, x: jax.Array) -> None:
-    in_dim = state.predictor["params"]["Dense_0"]["kernel"].shape[0]
+def _check_x(state: RNDState | FlatRNDState, x: jax.Array) -> None:
+    in_dim = state.target["params"]["Dense_0"]["kernel"].shape[0]
     if x.ndim < 1 or x.shape[-1] != in_dim:
         raise ValueError(f"RND input must be [..., {in_dim}], got {x.shape}")
 
@@ -92,20 +92,51 @@ def rnd_novelty(config: RNDConfig, state: RNDState, x: jax.Array) -> jax.Array:
     return 0.5 * jnp.sum(diff**2, axis=-1)
 
 
+@flax.struct.dataclass
+class FlatRNDState:
+    """An :class:`RNDState` with the predictor as one flat vector: the form a scan of
+    :func:`rnd_update_flat` steps carries (Adam is one elementwise pass; the network reads its
+    layers as slices). :func:`rnd_flatten` / :func:`rnd_unflatten` convert."""
+
+    predictor: jax.Array  # [P] predictor parameters (ravel_pytree)
+    target: dict  # frozen target parameters
+    opt_state: optax.OptState
+    # flat vector -> predictor parameter pytree (static)
+    unravel: Callable = flax.struct.field(pytree_node=False)
+
+
+def rnd_flatten(state: RNDState) -> FlatRNDState:
+    """``state`` with a flat predictor (see :class:`FlatRNDState`)."""
+    flat, unravel = ravel_pytree(state.predictor)
+    return FlatRNDState(flat, state.target, state.opt_state, unravel)
+
+
+def rnd_unflatten(flat: FlatRNDState) -> RNDState:
+    """Inverse of :func:`rnd_flatten`."""
+    return RNDState(flat.unravel(flat.predictor), flat.target, flat.opt_state)
+
+
 def rnd_update(config: RNDConfig, state: RNDState, x: jax.Array) -> tuple[RNDState, dict]:
-    """One Adam step on ``mean((f(x) - f_target(x))^2)`` over a batch ``x [B, in]``."""
+    """One Adam step on ``mean((f(x) - f_target(x))^2)`` over a batch ``x [B, in]``
+    (:func:`rnd_update_flat` on the flattened state)."""
+    flat, metrics = rnd_update_flat(config, rnd_flatten(state), x)
+    return rnd_unflatten(flat), metrics
+
+
+def rnd_update_flat(
+    config: RNDConfig, state: FlatRNDState, x: jax.Array
+) -> tuple[FlatRNDState, dict]:
+    """:func:`rnd_update` on a :class:`FlatRNDState`."""
     _check_x(state, x)
     net = _net(config)
     target_feat = jax.lax.stop_gradient(net.apply(state.target, x))
 
-    def loss_fn(params):
-        return jnp.mean((net.apply(params, x) - target_feat) ** 2)
+    def loss_fn(flat):
+        return jnp.mean((net.apply(state.unravel(flat), x) - target_feat) ** 2)
 
     loss, grads = jax.value_and_grad(loss_fn)(state.predictor)
-    # Adam on the flat parameter vector: one elementwise pass instead of one per leaf.
-    flat, unravel = ravel_pytree(state.predictor)
-    updates, opt_state = _optimizer(config).update(ravel_pytree(grads)[0], state.opt_state, flat)
-    predictor = unravel(optax.apply_updates(flat, updates))
+    updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.predictor)
+    predictor = optax.apply_updates(state.predictor, updates)
     return state.replace(predictor=predictor, opt_state=opt_state), {"rnd/loss": loss}
 
 

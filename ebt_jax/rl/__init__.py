@@ -6,9 +6,10 @@ Modules: ``networks`` (MLP, tanh-scaled Actor, TwinCritic), ``td3`` (functional 
 
 from ebt_jax.rl import networks, replay, td3
 from ebt_jax.rl.replay import ReplayBuffer, Segment
-from ebt_jax.rl.td3 import TD3Config, TD3State, Transition
+from ebt_jax.rl.td3 import FlatTD3State, TD3Config, TD3State, Transition
 
 __all__ = [
+    "FlatTD3State",
     "ReplayBuffer",
     "Segment",
     "TD3Config",

@@ -247,25 +247,56 @@ def _critic_loss_fn(config: TD3Config, pred: Array, target: Array) -> Array:
     return jnp.mean(jnp.square(pred - target))
 
 
-def _flat_step(
-    opt: optax.GradientTransformation, params: Params, grads: Params, opt_state: optax.OptState
-) -> tuple[Params, Array, optax.OptState]:
-    """One optimizer step on the flat parameter vector: ``(new params, new flat [P], opt state)``.
+@flax.struct.dataclass
+class FlatTD3State:
+    """A :class:`TD3State` with every parameter set as one flat vector (``ravel_pytree``).
 
-    ``ravel_pytree`` turns the per-leaf Adam (and weight decay) into one elementwise pass over a
-    single vector; same maths leaf by leaf.
+    The form a learner carries through a scan of updates (:func:`update_flat`): Adam, weight
+    decay and Polyak are single elementwise passes over the vectors, and the networks read their
+    layers as slices of them, so nothing is re-flattened or re-assembled between updates.
+    :func:`flatten` / :func:`unflatten` convert; the values are the same numbers.
     """
-    flat, unravel = ravel_pytree(params)
-    g_flat, _ = ravel_pytree(grads)
-    updates, opt_state = opt.update(g_flat, opt_state, flat)
-    new_flat = optax.apply_updates(flat, updates)
-    return unravel(new_flat), new_flat, opt_state
+
+    actor: Array  # [Pa] actor parameters
+    critic: Array  # [Pc] both critic heads (stacked) parameters
+    target_actor: Array  # [Pa]
+    target_critic: Array  # [Pc]
+    actor_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    step: Array  # int32 []
+    # flat vector -> parameter pytree of the actor / the critics (static)
+    unravel_actor: Callable = flax.struct.field(pytree_node=False)
+    unravel_critic: Callable = flax.struct.field(pytree_node=False)
 
 
-def _polyak(tau: float, online_flat: Array, target: Params) -> Params:
-    """Targets ``tau * online + (1 - tau) * target`` (``optax.incremental_update``), flat."""
-    t_flat, unravel = ravel_pytree(target)
-    return unravel(optax.incremental_update(online_flat, t_flat, step_size=tau))
+def flatten(state: TD3State) -> FlatTD3State:
+    """``state`` with its parameters as flat vectors (see :class:`FlatTD3State`)."""
+    actor, unravel_actor = ravel_pytree(state.actor_params)
+    critic, unravel_critic = ravel_pytree(state.critic_params)
+    return FlatTD3State(
+        actor=actor,
+        critic=critic,
+        target_actor=ravel_pytree(state.target_actor_params)[0],
+        target_critic=ravel_pytree(state.target_critic_params)[0],
+        actor_opt_state=state.actor_opt_state,
+        critic_opt_state=state.critic_opt_state,
+        step=state.step,
+        unravel_actor=unravel_actor,
+        unravel_critic=unravel_critic,
+    )
+
+
+def unflatten(flat: FlatTD3State) -> TD3State:
+    """Inverse of :func:`flatten`."""
+    return TD3State(
+        actor_params=flat.unravel_actor(flat.actor),
+        critic_params=flat.unravel_critic(flat.critic),
+        target_actor_params=flat.unravel_actor(flat.target_actor),
+        target_critic_params=flat.unravel_critic(flat.target_critic),
+        actor_opt_state=flat.actor_opt_state,
+        critic_opt_state=flat.critic_opt_state,
+        step=flat.step,
+    )
 
 
 def update(
@@ -275,7 +306,20 @@ def update(
     key: Array,
     actor_extra_loss: Callable[[Array], Array] | None = None,
 ) -> tuple[TD3State, dict[str, Array]]:
-    """One TD3 step on ``batch`` (every field with leading [B]).
+    """One TD3 step on ``batch`` (every field with leading [B]): :func:`update_flat` on the
+    flattened state. A scan of many updates should carry the :class:`FlatTD3State` instead."""
+    flat, metrics = update_flat(config, flatten(state), batch, key, actor_extra_loss)
+    return unflatten(flat), metrics
+
+
+def update_flat(
+    config: TD3Config,
+    state: FlatTD3State,
+    batch: Transition,
+    key: Array,
+    actor_extra_loss: Callable[[Array], Array] | None = None,
+) -> tuple[FlatTD3State, dict[str, Array]]:
+    """One TD3 step on ``batch`` (every field with leading [B]), on flat parameter vectors.
 
     The critic is updated on every call; the actor (loss ``-mean Q1 + actor_extra_loss``) and
     the Polyak targets on every ``policy_freq``-th call (``lax.cond``; with the HIGL default
@@ -300,58 +344,64 @@ def update(
     scale = config.action_scale
     noise_unit = scale if config.noise_scaled else 1.0
 
+    def pi(actor_flat: Array, obs: Array, goal: Array) -> Array:
+        return actor_net.apply(state.unravel_actor(actor_flat), _mask_obs(config, obs), goal)
+
+    def q(critic_flat: Array, obs: Array, goal: Array, action: Array) -> tuple[Array, Array]:
+        return q_values(config, state.unravel_critic(critic_flat), obs, goal, action)
+
     # --- critic: clipped double-Q target with target policy smoothing
     noise = config.policy_noise * noise_unit * jax.random.normal(key, batch.action.shape)
     noise = jnp.clip(noise, -config.noise_clip * noise_unit, config.noise_clip * noise_unit)
-    next_obs = _mask_obs(config, batch.next_obs)
-    next_action = actor_net.apply(state.target_actor_params, next_obs, batch.next_goal)
+    next_action = pi(state.target_actor, batch.next_obs, batch.next_goal)
     next_action = jnp.clip(next_action + noise, -scale, scale)
-    tq1, tq2 = q_values(
-        config, state.target_critic_params, batch.next_obs, batch.next_goal, next_action
-    )
+    tq1, tq2 = q(state.target_critic, batch.next_obs, batch.next_goal, next_action)
     target = config.reward_scale * batch.reward + (
         1.0 - batch.done
     ) * config.discount * jnp.minimum(tq1, tq2)
     target = jax.lax.stop_gradient(target)
 
-    def critic_loss(params: Params) -> tuple[Array, Array]:
-        q1, q2 = q_values(config, params, batch.obs, batch.goal, batch.action)
+    def critic_loss(critic_flat: Array) -> tuple[Array, Array]:
+        q1, q2 = q(critic_flat, batch.obs, batch.goal, batch.action)
         loss = _critic_loss_fn(config, q1, target) + _critic_loss_fn(config, q2, target)
         return loss, q1
 
-    (c_loss, q1), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params)
-    critic_params, critic_flat, critic_opt_state = _flat_step(
-        critic_optimizer(config), state.critic_params, c_grads, state.critic_opt_state
+    (c_loss, q1), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+    c_updates, critic_opt_state = critic_optimizer(config).update(
+        c_grads, state.critic_opt_state, state.critic
     )
+    critic = optax.apply_updates(state.critic, c_updates)
 
     # --- actor and targets (delayed)
-    def actor_loss(params: Params) -> tuple[Array, Array]:
-        actions = actor_net.apply(params, _mask_obs(config, batch.obs), batch.goal)
-        q, _ = q_values(config, critic_params, batch.obs, batch.goal, actions)
-        extra = jnp.zeros((), q.dtype) if actor_extra_loss is None else actor_extra_loss(actions)
-        return -jnp.mean(q) + extra, extra
+    def actor_loss(actor_flat: Array) -> tuple[Array, Array]:
+        actions = pi(actor_flat, batch.obs, batch.goal)
+        q_pi, _ = q(critic, batch.obs, batch.goal, actions)
+        extra = jnp.zeros((), q_pi.dtype) if actor_extra_loss is None else actor_extra_loss(actions)
+        return -jnp.mean(q_pi) + extra, extra
 
-    def actor_step(_: None) -> tuple[Params, optax.OptState, Params, Params, Array, Array]:
-        (a_loss, extra), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor_params)
-        actor_params, actor_flat, a_opt = _flat_step(
-            actor_optimizer(config), state.actor_params, a_grads, state.actor_opt_state
+    def actor_step(_: None) -> tuple[Array, optax.OptState, Array, Array, Array, Array]:
+        (a_loss, extra), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        a_updates, a_opt = actor_optimizer(config).update(
+            a_grads, state.actor_opt_state, state.actor
         )
+        actor = optax.apply_updates(state.actor, a_updates)
+        # targets tau * online + (1 - tau) * target
         return (
-            actor_params,
+            actor,
             a_opt,
-            _polyak(config.tau, actor_flat, state.target_actor_params),
-            _polyak(config.tau, critic_flat, state.target_critic_params),
+            optax.incremental_update(actor, state.target_actor, step_size=config.tau),
+            optax.incremental_update(critic, state.target_critic, step_size=config.tau),
             a_loss,
             extra,
         )
 
-    def no_actor_step(_: None) -> tuple[Params, optax.OptState, Params, Params, Array, Array]:
+    def no_actor_step(_: None) -> tuple[Array, optax.OptState, Array, Array, Array, Array]:
         zero = jnp.zeros((), c_loss.dtype)
         return (
-            state.actor_params,
+            state.actor,
             state.actor_opt_state,
-            state.target_actor_params,
-            state.target_critic_params,
+            state.target_actor,
+            state.target_critic,
             zero,
             zero,
         )
@@ -362,13 +412,13 @@ def update(
     else:
         updated = (state.step + 1) % config.policy_freq == 0
         outs = jax.lax.cond(updated, actor_step, no_actor_step, None)
-    actor_params, actor_opt_state, target_actor, target_critic, a_loss, extra = outs
+    actor, actor_opt_state, target_actor, target_critic, a_loss, extra = outs
 
-    new_state = TD3State(
-        actor_params=actor_params,
-        critic_params=critic_params,
-        target_actor_params=target_actor,
-        target_critic_params=target_critic,
+    new_state = state.replace(
+        actor=actor,
+        critic=critic,
+        target_actor=target_actor,
+        target_critic=target_critic,
         actor_opt_state=actor_opt_state,
         critic_opt_state=critic_opt_state,
         step=state.step + 1,

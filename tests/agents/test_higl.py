@@ -167,3 +167,23 @@ def test_pair_values_use_relative_goal(small_agent):
     src2 = src.at[:, :2].add(3.0)
     v2 = acting.pair_value(agent, state, src2, src2[:, :2], jnp.array([[7.0, 7.0]]))
     np.testing.assert_allclose(v1, v2, rtol=1e-6)
+
+
+def test_learner_scans_draw_the_keys_of_per_step_splits_and_average_their_metrics():
+    key = jax.random.PRNGKey(3)
+    got = learner._step_keys(key, 5, 4)
+    want = jnp.stack([jax.random.split(k, 4) for k in jax.random.split(key, 5)])
+    np.testing.assert_array_equal(got, want)
+
+    xs = jnp.arange(6, dtype=jnp.float32)
+
+    def step(c, x):
+        return c + x, {"a": x * 0.5, "b": {"c": c}}
+
+    carry, means = learner._mean_scan(step, jnp.float32(1.0), xs)
+    _, stacked = jax.lax.scan(step, jnp.float32(1.0), xs)
+    assert float(carry) == 16.0
+    np.testing.assert_allclose(means["a"], stacked["a"].mean(), rtol=1e-6)
+    np.testing.assert_allclose(means["b"]["c"], stacked["b"]["c"].mean(), rtol=1e-6)
+    with pytest.raises(TypeError, match="float32 scalars"):
+        learner._mean_scan(lambda c, x: (c, {"v": jnp.ones(2) * x}), 0.0, xs)

@@ -73,6 +73,39 @@ def test_loop_without_known_trip_count_is_an_error():
         train_ops.Counter(stripped).count()
 
 
+def test_data_dependent_loop_counts_at_its_bound_and_only_with_one():
+    def f(x):
+        def cond(c):
+            return (c[1] < 7) & (jnp.max(c[0]) > 1e-3)  # converged or capped, as a solver
+
+        def body(c):
+            with jax.named_scope("solve"):
+                return jnp.tanh(c[0] @ c[0]) * 0.5, c[1] + 1
+
+        return jax.lax.while_loop(cond, body, (x, 0))[0]
+
+    text = jax.jit(f).lower(jnp.ones((8, 8))).compile().as_text()
+    assert "known_trip_count" not in text
+    with pytest.raises(ValueError, match="no matching loop_bounds"):
+        train_ops.Counter(text).count()
+    c3 = train_ops.Counter(text, loop_bounds={"/while": 3})
+    c7 = train_ops.Counter(text, loop_bounds={"/while": 7})
+    n3, n7 = sum(c3.count().values()), sum(c7.count().values())
+    per_trip = (n7 - n3) / 4
+    assert per_trip >= 2 and n3 == pytest.approx(n7 - 4 * per_trip)
+    assert {b for _, b in c7.bounded_loops} == {7}
+    with pytest.raises(ValueError, match="several"):
+        train_ops.Counter(text, loop_bounds={"/while": 3, "while": 4}).count()
+
+
+def test_paper_config_pins_the_walls_and_the_mjx_solver_loop_is_bounded_by_its_cap():
+    cfg = train_ops.paper_config("tiny", "kinematic", 1, walls="higl")
+    assert cfg.env.walls == "higl" and cfg.env.backend == "kinematic"
+    assert train_ops.loop_bounds(cfg) == {}
+    mjx = train_ops.paper_config("tiny", "mjx", 1, walls="higl")
+    assert train_ops.loop_bounds(mjx) == {"/solve/while": mjx.env.solver_iterations}
+
+
 def test_tiny_run_writes_well_formed_json(tmp_path):
     payload = train_ops.main(
         ["--preset", "tiny", "--backends", "kinematic", "--no-timing", "--seeds", "2",

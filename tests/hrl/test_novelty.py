@@ -189,3 +189,29 @@ def test_flat_adam_update_equals_per_leaf_adam():
     np.testing.assert_allclose(
         st.opt_state[0].nu, ravel_pytree(opt[0].nu)[0], rtol=1e-5, atol=1e-12
     )
+
+
+def test_a_scan_carrying_the_flat_rnd_state_equals_repeated_updates_bit_for_bit():
+    from ebt_jax.hrl.novelty import rnd_flatten, rnd_unflatten, rnd_update_flat
+
+    cfg = RNDConfig(hidden=(16, 16), out_dim=8)
+    state = rnd_init(jax.random.key(0), cfg, 3)
+    xs = jax.random.normal(jax.random.key(1), (5, 32, 3))
+
+    def per_update(s, x):
+        s, m = rnd_update(cfg, s, x)
+        return s, m["rnd/loss"]
+
+    def flat_step(s, x):
+        s, m = rnd_update_flat(cfg, s, x)
+        return s, m["rnd/loss"]
+
+    want, want_loss = jax.jit(lambda s: jax.lax.scan(per_update, s, xs))(state)
+    flat, got_loss = jax.jit(lambda s: jax.lax.scan(flat_step, rnd_flatten(s), xs))(state)
+    got = rnd_unflatten(flat)
+    for a, b in zip(
+        jax.tree.leaves((got, got_loss)), jax.tree.leaves((want, want_loss)), strict=True
+    ):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="RND input"):
+        rnd_update_flat(cfg, rnd_flatten(state), jnp.zeros((4, 5)))

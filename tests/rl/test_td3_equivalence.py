@@ -97,3 +97,32 @@ def test_updates_match_the_separate_head_per_leaf_reference(policy_freq):
     # the updates really moved the parameters (otherwise the comparison proves little)
     first = td3.init(key, config, OBS, GOAL, ACT)
     assert not np.allclose(ravel_pytree(first.critic_params)[0], ravel_pytree(new.critic_params)[0])
+
+
+@pytest.mark.parametrize("policy_freq", [1, 2])
+def test_a_scan_carrying_the_flat_state_equals_repeated_updates_bit_for_bit(policy_freq):
+    config = td3.TD3Config(hidden=(16, 8), policy_freq=policy_freq, masked_obs_dims=1)
+    state = td3.init(jax.random.key(0), config, OBS, GOAL, ACT)
+    keys = jax.random.split(jax.random.key(1), 4)
+
+    def extra(actions):
+        return 0.1 * jnp.mean(actions**2)
+
+    def per_update(s, k):
+        s, m = td3.update(config, s, _batch(k), jax.random.fold_in(k, 1), extra)
+        return s, m
+
+    def flat_scan(s, k):
+        return td3.update_flat(config, s, _batch(k), jax.random.fold_in(k, 1), extra)
+
+    want, want_m = jax.jit(lambda s: jax.lax.scan(per_update, s, keys))(state)
+    flat, got_m = jax.jit(lambda s: jax.lax.scan(flat_scan, td3.flatten(s), keys))(state)
+    got = td3.unflatten(flat)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves((got, got_m)), jax.tree.leaves((want, want_m)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the round trip is exact and the flat vectors are ravel_pytree's
+    back = td3.unflatten(td3.flatten(state))
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(td3.flatten(state).critic, ravel_pytree(state.critic_params)[0])

@@ -59,13 +59,13 @@ class TrainingBlackboard:
     keys: tuple[jax.Array, jax.Array, jax.Array, jax.Array]
     # StoreEpisode's statistics (scalars)
     stats: dict
-    # the controller's per-step metrics [schedule.low]
+    # the controller's metrics, means over its schedule.low steps
     low: dict
-    # the manager's per-step metrics [schedule.high]
+    # the manager's metrics, means over its schedule.high steps
     high: dict
     # RetrainAdjacency's last-epoch loss, float32 [] (NaN when it did not run)
     adj_loss: jax.Array
-    # RND losses [schedule.rnd] (zeros [1] without novelty)
+    # RND loss, mean over its schedule.rnd steps (0 without novelty)
     rnd_loss: jax.Array
 
 
@@ -216,7 +216,6 @@ class EBTTrainingAgent(HIGLAgent):
             state,
             keys[1],
         )
-        n_rnd = self.schedule.rnd if learner.uses_novelty(self) else 1
         return TrainingBlackboard(
             state=state,
             episode=episode,
@@ -226,7 +225,7 @@ class EBTTrainingAgent(HIGLAgent):
             low=zeros(low),
             high=zeros(high),
             adj_loss=jnp.float32(jnp.nan),
-            rnd_loss=jnp.zeros((n_rnd,), jnp.float32),
+            rnd_loss=jnp.zeros((), jnp.float32),
         )
 
 

@@ -96,18 +96,48 @@ def store_episode(agent: HIGLAgent, state: HIGLState, ep: Episode):
     return state, stats
 
 
-def update_low(agent: HIGLAgent, state: HIGLState, key):
-    """One controller TD3 step on a uniform replay batch (the config masks xy)."""
-    k_s, k_u = jax.random.split(key)
+def _mean_scan(step, carry, xs):
+    """``lax.scan`` of ``step(carry, x) -> (carry, metrics)`` that returns the metrics' means
+    over the steps. The metrics (float32 scalars) are summed in the carry as one vector: one add
+    per step, not a stacked record (or an add) per metric."""
+    n = jax.tree.leaves(xs)[0].shape[0]
+    _, shapes = jax.eval_shape(step, carry, jax.tree.map(lambda x: x[0], xs))
+    if any(sd.shape != () or sd.dtype != jnp.float32 for sd in jax.tree.leaves(shapes)):
+        raise TypeError(f"step metrics must be float32 scalars, got {shapes}")
+    leaves, treedef = jax.tree.flatten(shapes)
+
+    def body(c, x):
+        carry, total = c
+        carry, metrics = step(carry, x)
+        return (carry, total + jnp.stack(jax.tree.leaves(metrics))), None
+
+    zeros = jnp.zeros((len(leaves),), jnp.float32)
+    (carry, total), _ = jax.lax.scan(body, (carry, zeros), xs)
+    return carry, jax.tree.unflatten(treedef, list(total / n))
+
+
+def _step_keys(key, n: int, per_step: int):
+    """Keys of ``n`` scan steps, ``[n, per_step, 2]``: ``split(key, n)``, each split in
+    ``per_step``, drawn in one vectorised pass before the scan (the keys a split inside every
+    step would draw)."""
+    return jax.vmap(lambda k: jax.random.split(k, per_step))(jax.random.split(key, n))
+
+
+def update_low(agent: HIGLAgent, state: HIGLState, low: td3.FlatTD3State, keys):
+    """One controller TD3 step (flat form) on a uniform batch of ``state.low_buf`` (the config
+    masks xy); ``keys [2, 2]``: sampling, update. Returns ``(low, metrics)``."""
+    k_s, k_u = keys
     batch = replay.sample(state.low_buf, k_s, agent.config.batch_size)
-    low, metrics = td3.update(agent.configs.low, state.low, batch, k_u)
-    return state.replace(low=low), metrics
+    return td3.update_flat(agent.configs.low, low, batch, k_u)
 
 
-def update_high(agent: HIGLAgent, state: HIGLState, key, planner_on):
-    """One manager TD3 step: HIRO relabelling, planner landmark (once ``planner_on``), landmark loss."""
+def update_high(agent: HIGLAgent, state: HIGLState, high: td3.FlatTD3State, keys, planner_on):
+    """One manager TD3 step (flat form ``high``; ``state`` gives the buffers, the controller, the
+    landmarks and the adjacency net): HIRO relabelling, planner landmark (once ``planner_on``),
+    landmark loss; ``keys [4, 2]``: sampling, relabelling, landmarks, update. Returns
+    ``(high, metrics)``."""
     cfg = agent.config
-    k_s, k_rel, k_lm, k_u = jax.random.split(key, 4)
+    k_s, k_rel, k_lm, k_u = keys
     b = replay.sample(state.high_buf, k_s, cfg.batch_size)
     subgoal = relabel.off_policy_correction(
         k_rel,
@@ -145,15 +175,15 @@ def update_high(agent: HIGLAgent, state: HIGLState, key, planner_on):
         # so unlike the env part it is known exactly for the relabelled subgoal
         unsafe = agent.env.subgoal_unsafe(ag + subgoal).astype(batch.reward.dtype)
         batch = batch._replace(reward=batch.reward - cfg.C_sg * unsafe)
-    high, metrics = td3.update(agent.configs.high, state.high, batch, k_u, actor_extra_loss=extra)
-    return state.replace(high=high), metrics
+    return td3.update_flat(agent.configs.high, high, batch, k_u, actor_extra_loss=extra)
 
 
-def update_rnd(agent: HIGLAgent, state: HIGLState, key):
-    """One RND predictor step on replay observations (HIGL trains RND on the controller buffer)."""
+def update_rnd(agent: HIGLAgent, state: HIGLState, rnd: novelty.FlatRNDState, key):
+    """One RND predictor step (flat form) on replay observations (HIGL trains RND on the
+    controller buffer). Returns ``(rnd, loss)``."""
     b = replay.sample(state.low_buf, key, agent.config.batch_size)
-    rnd, metrics = novelty.rnd_update(agent.configs.rnd, state.rnd, b.obs)
-    return state.replace(rnd=rnd), metrics["rnd/loss"]
+    rnd, metrics = novelty.rnd_update_flat(agent.configs.rnd, rnd, b.obs)
+    return rnd, metrics["rnd/loss"]
 
 
 def update_novel_store(agent: HIGLAgent, state: HIGLState, ep_obs):
@@ -187,19 +217,27 @@ def fuses_rnd(agent: HIGLAgent) -> bool:
 
 def update_low_and_rnd(agent: HIGLAgent, state: HIGLState, k_low, k_rnd):
     """The controller's ``schedule.low`` TD3 steps (and the RND steps when fused, see
-    :func:`fuses_rnd`). Returns ``(state, low metrics [low], rnd losses [rnd] or None)``."""
+    :func:`fuses_rnd`), carried in flat form. Returns ``(state, low metrics, rnd loss or None)``,
+    each metric the mean over the steps."""
     n, fuse_rnd = agent.schedule, fuses_rnd(agent)
-    low_keys, rnd_keys = jax.random.split(k_low, n.low), jax.random.split(k_rnd, n.rnd)
+    low_keys, rnd_keys = _step_keys(k_low, n.low, 2), jax.random.split(k_rnd, n.rnd)
 
-    def low_body(state, keys):
-        state, m = update_low(agent, state, keys[0])
+    def low_body(carry, keys):
+        low, rnd = carry
+        low, m = update_low(agent, state, low, keys[0])
         if fuse_rnd:
             with jax.named_scope("rnd"):
-                state, m["rnd_loss"] = update_rnd(agent, state, keys[1])
-        return state, m
+                rnd, m["rnd_loss"] = update_rnd(agent, state, rnd, keys[1])
+        return (low, rnd), m
 
+    rnd0 = novelty.rnd_flatten(state.rnd) if fuse_rnd else None
     with jax.named_scope("low_update"):
-        state, low_m = jax.lax.scan(low_body, state, (low_keys, rnd_keys if fuse_rnd else low_keys))
+        (low, rnd), low_m = _mean_scan(
+            low_body, (td3.flatten(state.low), rnd0), (low_keys, rnd_keys if fuse_rnd else low_keys)
+        )
+    state = state.replace(low=td3.unflatten(low))
+    if fuse_rnd:
+        state = state.replace(rnd=novelty.rnd_unflatten(rnd))
     return state, low_m, low_m.pop("rnd_loss", None)
 
 
@@ -209,13 +247,15 @@ def planner_on(agent: HIGLAgent, global_step):
 
 
 def update_high_steps(agent: HIGLAgent, state: HIGLState, k_high, planner_on):
-    """The manager's ``schedule.high`` TD3 steps. Returns ``(state, metrics [high])``."""
+    """The manager's ``schedule.high`` TD3 steps, carried in flat form. Returns
+    ``(state, metrics)``, each metric the mean over the steps."""
     with jax.named_scope("high_update"):
-        return jax.lax.scan(
-            lambda s, kk: update_high(agent, s, kk, planner_on),
-            state,
-            jax.random.split(k_high, agent.schedule.high),
+        high, metrics = _mean_scan(
+            lambda h, kk: update_high(agent, state, h, kk, planner_on),
+            td3.flatten(state.high),
+            _step_keys(k_high, agent.schedule.high, 4),
         )
+    return state.replace(high=td3.unflatten(high)), metrics
 
 
 def add_trajectories(agent: HIGLAgent, state: HIGLState, ep: Episode):
@@ -242,24 +282,26 @@ def retrain_adjacency(agent: HIGLAgent, state: HIGLState, k_adj):
 
 
 def update_rnd_steps(agent: HIGLAgent, state: HIGLState, k_rnd):
-    """The RND predictor's ``schedule.rnd`` steps (when not fused). Returns ``(state, losses)``."""
+    """The RND predictor's ``schedule.rnd`` steps (when not fused), carried in flat form.
+    Returns ``(state, mean loss)``."""
     with jax.named_scope("rnd"):
-        return jax.lax.scan(
-            lambda s, kk: update_rnd(agent, s, kk),
-            state,
+        rnd, loss = _mean_scan(
+            lambda r, kk: update_rnd(agent, state, r, kk),
+            novelty.rnd_flatten(state.rnd),
             jax.random.split(k_rnd, agent.schedule.rnd),
         )
+    return state.replace(rnd=novelty.rnd_unflatten(rnd)), loss
 
 
 def learn_metrics(stats, low_m, high_m, adj_loss, rnd_loss) -> dict:
-    """An episode-end's scalar metrics from its steps' outputs (``rnd_loss`` [R] or None)."""
+    """An episode-end's scalar metrics from its updates' mean metrics (``rnd_loss`` or None)."""
     return {
         **stats,
-        **{f"low/{name}": v.mean() for name, v in low_m.items()},
-        **{f"high/{name}": v.mean() for name, v in high_m.items()},
+        **{f"low/{name}": v for name, v in low_m.items()},
+        **{f"high/{name}": v for name, v in high_m.items()},
         # NaN on episodes without a retraining (the chunk metric is the nanmean)
         "adjacency/loss": adj_loss,
-        "rnd/loss": (rnd_loss if rnd_loss is not None else jnp.zeros((1,))).mean(),
+        "rnd/loss": rnd_loss if rnd_loss is not None else jnp.zeros((), jnp.float32),
     }
 
 
