@@ -125,8 +125,9 @@ def test_manager_update_penalises_the_subgoal_it_trains_on(subgoal_penalty, monk
         seen["batch"] = batch
         return ts, {}
 
-    monkeypatch.setattr(learner.td3, "update", update)
-    learner.update_high(agent, state, jax.random.PRNGKey(2), False)
+    monkeypatch.setattr(learner.td3, "update_flat", update)
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    learner.update_high(agent, state, td3.flatten(state.high), keys, False)
     batch = seen["batch"]
     np.testing.assert_array_equal(batch.action, jnp.broadcast_to(relabelled, batch.action.shape))
     ag = np.asarray(batch.obs[:, :2])
