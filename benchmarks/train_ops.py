@@ -19,7 +19,9 @@ Method
    Control flow is not counted itself; its computations are:
    - ``while``: ``trip_count * (ops(body) + ops(condition))``, the trip count read from the
      loop's ``backend_config`` ``known_trip_count`` (XLA's trip-count annotator; every scan and
-     fori_loop of the trainer has one). A loop without one is an error, never a guess;
+     fori_loop of the trainer has one). A data-dependent loop counts at the cap
+     :func:`loop_bounds` gives it (MJX's converging constraint solver: ``opt.iterations``, an
+     upper bound); any other loop without a trip count is an error, never a guess;
    - ``conditional``: its branches weighted by how often each runs. The trainer's two schedule
      conditionals are recognised by the part that dominates their heavier branch (``SCHEDULE``):
      the planner branch runs on every manager update of a steady chunk (weight 1, the other 0;
@@ -435,15 +437,12 @@ def gpu_threefry_lowering(enabled: bool = True):
         jax.clear_caches()
 
 
-def loop_bounds(cfg) -> dict[str, int]:
-    """Caps of the data-dependent loops of ``cfg``'s program: MJX's constraint solver iterates
-    until it converges, at most ``opt.iterations`` times (a batched step waits for its slowest
-    world), so that loop counts at its cap: an upper bound. Empty for the kinematic twin."""
-    if cfg.env.backend != "mjx":
+def loop_bounds(env) -> dict[str, int]:
+    """Caps of the data-dependent loops of a program stepping ``env``: MJX's constraint solver
+    iterates until it converges, at most ``opt.iterations`` times (a batched step waits for its
+    slowest world), so that loop counts at its cap: an upper bound. Empty for the kinematic twin."""
+    if env.backend != "mjx":
         return {}
-    import ebt_jax.envs as envs_mod
-
-    env = envs_mod.PointMaze.from_config(cfg.env)
     return {"/solve/while": int(env.mj_model.opt.iterations)}
 
 
@@ -464,7 +463,7 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
         lowered = trainer._run_chunk.lower(state, jnp.int32(steady_chunk(cfg)))
     text = lowered.compile().as_text()
     compile_s = time.perf_counter() - t0
-    counter = Counter(text, schedule_weights(cfg), loop_bounds(cfg))
+    counter = Counter(text, schedule_weights(cfg), loop_bounds(trainer.env))
     counts = counter.count()
     return {
         "chunk_ops": {p: counts.get(p, 0.0) for p in PARTS},

@@ -99,11 +99,14 @@ def test_data_dependent_loop_counts_at_its_bound_and_only_with_one():
 
 
 def test_paper_config_pins_the_walls_and_the_mjx_solver_loop_is_bounded_by_its_cap():
+    from ebt_jax.envs import PointMaze
+
     cfg = train_ops.paper_config("tiny", "kinematic", 1, walls="higl")
     assert cfg.env.walls == "higl" and cfg.env.backend == "kinematic"
-    assert train_ops.loop_bounds(cfg) == {}
+    assert train_ops.loop_bounds(PointMaze.from_config(cfg.env)) == {}
     mjx = train_ops.paper_config("tiny", "mjx", 1, walls="higl")
-    assert train_ops.loop_bounds(mjx) == {"/solve/while": mjx.env.solver_iterations}
+    bounds = train_ops.loop_bounds(PointMaze.from_config(mjx.env))
+    assert bounds == {"/solve/while": mjx.env.solver_iterations}
 
 
 def test_tiny_run_writes_well_formed_json(tmp_path):
