@@ -338,26 +338,30 @@ class Maze:
         The kinematic twin of MuJoCo's contact resolution: for each box in turn, a body that
         overlaps it is moved along the box-to-centre direction until its surface touches the box
         (a convex corner pushes radially, a face along its normal, so the body slides).
+
+        Written without reductions, so that each box compiles to one or two element-wise loops
+        rather than a chain of reductions: the norm of the 2-vector as ``sqrt(v² + reversed(v²))``
+        (both coordinates hold it) and the nearest face (``argmin`` of x−lo, y−lo, hi−x, hi−y,
+        the first on ties) by comparisons against the other coordinate's gaps.
         """
         p = jnp.asarray(xy, jnp.float32)
         r = self.radius
+        is_x = jnp.asarray([True, False])
         for lo, hi in zip(self.boxes_lo, self.boxes_hi, strict=True):
             lo, hi = jnp.asarray(lo), jnp.asarray(hi)
             near = jnp.clip(p, lo, hi)
             v = p - near
-            dist = jnp.linalg.norm(v, axis=-1, keepdims=True)
+            sq = v * v
+            dist = jnp.sqrt(sq + sq[..., ::-1])
             out = near + v / jnp.maximum(dist, 1e-12) * r
             # Centre inside the box (cannot happen for steps < r; kept for safety): exit via
-            # the nearest face.
-            gaps = jnp.concatenate([p - lo, hi - p], axis=-1)
-            face = jnp.argmin(gaps, axis=-1)
-            exit_pt = jnp.stack(
-                [
-                    jnp.where(face == 0, lo[0] - r, jnp.where(face == 2, hi[0] + r, p[..., 0])),
-                    jnp.where(face == 1, lo[1] - r, jnp.where(face == 3, hi[1] + r, p[..., 1])),
-                ],
-                axis=-1,
-            )
+            # the nearest face. Own gaps (lo side, hi side) against the other coordinate's; on
+            # ties the earlier of x-lo, y-lo, x-hi, y-hi wins.
+            g_lo, g_hi = p - lo, hi - p
+            o_lo, o_hi = g_lo[..., ::-1], g_hi[..., ::-1]
+            lo_face = (g_lo <= g_hi) & jnp.where(is_x, g_lo <= o_lo, g_lo < o_lo) & (g_lo <= o_hi)
+            hi_face = (g_hi < g_lo) & (g_hi < o_lo) & jnp.where(is_x, g_hi <= o_hi, g_hi < o_hi)
+            exit_pt = jnp.where(lo_face, lo - r, jnp.where(hi_face, hi + r, p))
             p = jnp.where(dist < r, jnp.where(dist > 0, out, exit_pt), p)
         return p
 

@@ -119,6 +119,50 @@ def test_push_out_stops_the_body_at_the_wall_surface(u):
     assert (np.asarray(u.sdf(out)) >= 0.5 - 1e-5).all()
 
 
+def _push_out_vector_form(maze, xy):
+    """push_out as first written (vector norm and argmin per box): the numbers to match (up to
+    float32 rounding: XLA may contract a multiply-add differently in the two forms)."""
+    p = jnp.asarray(xy, jnp.float32)
+    r = maze.radius
+    for lo, hi in zip(maze.boxes_lo, maze.boxes_hi, strict=True):
+        lo, hi = jnp.asarray(lo), jnp.asarray(hi)
+        near = jnp.clip(p, lo, hi)
+        v = p - near
+        dist = jnp.linalg.norm(v, axis=-1, keepdims=True)
+        out = near + v / jnp.maximum(dist, 1e-12) * r
+        face = jnp.argmin(jnp.concatenate([p - lo, hi - p], axis=-1), axis=-1)
+        exit_pt = jnp.stack(
+            [
+                jnp.where(face == 0, lo[0] - r, jnp.where(face == 2, hi[0] + r, p[..., 0])),
+                jnp.where(face == 1, lo[1] - r, jnp.where(face == 3, hi[1] + r, p[..., 1])),
+            ],
+            axis=-1,
+        )
+        p = jnp.where(dist < r, jnp.where(dist > 0, out, exit_pt), p)
+    return p
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_push_out_equals_its_vector_form(name):
+    # Points near and inside walls (centres inside boxes, and corners: ties between faces).
+    maze = Maze.from_layout(name)
+    (x0, y0), (x1, y1) = maze.bounds
+    key = jax.random.PRNGKey(7)
+    p = jax.random.uniform(
+        key, (20000, 2), minval=jnp.array([x0 - 1, y0 - 1]), maxval=jnp.array([x1 + 1, y1 + 1])
+    )
+    centres = jnp.asarray((maze.boxes_lo + maze.boxes_hi) / 2)
+    p = jnp.concatenate([p, centres, jnp.asarray(maze.boxes_lo), jnp.asarray(maze.boxes_hi)])
+    got = np.asarray(jax.jit(maze.push_out)(p))
+    want = np.asarray(jax.jit(lambda q: _push_out_vector_form(maze, q))(p))
+    moved = (got != np.asarray(p)).any(axis=-1)
+    assert moved.sum() > 1000  # the comparison covers real pushes
+    inside = np.asarray(maze.sdf(p)) < 0
+    assert inside.sum() > 1000  # and the exit-by-nearest-face branch
+    np.testing.assert_allclose(got, want, rtol=2.5e-7, atol=0)  # within 2 ulp
+    assert (got == want).all(axis=-1).mean() > 0.999
+
+
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 def test_every_layout_builds_a_valid_mujoco_model(name):
     maze = Maze.from_layout(name)
