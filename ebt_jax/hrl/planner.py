@@ -209,12 +209,15 @@ def _shortest_paths_with_goal_columns(
         # Middle node k ranges over the landmarks and, for a goal column, the goal itself
         # (k = goal: m[i, b] + 0); other goals carry ~-1e6 outgoing values and get zero weight,
         # as in HIGL's joint graph. For landmark columns the extra candidate is -inf (weight 0).
-        through = m[:, None, :n].swapaxes(1, 2) + m[None, :, :]  # [L(i), L(k), L+B(j)]
-        direct = jnp.where(goal_col, m, never)[:, None, :]  # [L(i), 1, L+B]
-        a = jnp.concatenate([through, direct], axis=1)
+        # The candidates k run along the last (contiguous) axis: reduced there, the product
+        # stays as fast under the trainer's vmap over seeds as unbatched (reduced along the
+        # middle axis it ran ~5x slower vmapped on CPU).
+        through = m[:, None, :n] + m[:n, :].T[None, :, :]  # [L(i), L+B(j), L(k)]
+        direct = jnp.where(goal_col, m, never)[:, :, None]  # [L(i), L+B, 1]
+        a = jnp.concatenate([through, direct], axis=-1)
         if config.method == "hard":
-            return jnp.max(a, axis=1), None
-        return soft(a, config.heat, axis=1), None
+            return jnp.max(a, axis=-1), None
+        return soft(a, config.heat, axis=-1), None
 
     m, _ = jax.lax.scan(body, jnp.concatenate([d0, w_lg], axis=1), None, length=config.iterations)
     return m[:, :n], m[:, n:]
