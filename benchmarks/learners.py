@@ -135,6 +135,25 @@ def planner_rows(repeats: int) -> tuple[list[dict], dict]:
         fn = jax.jit(lambda lm, cur, g, pcfg=pcfg: planner.plan(pair_value, lm, cur, g, pcfg))
         seconds = time_fn(fn, landmarks, current, goals, repeats=repeats, warmup=1)
         rows.append(row(f"planner_{method}_ms", NUM_GOALS, 1e3 * seconds, "ms/plan"))
+    # As the trainer runs it: vmapped over a seed axis (here 1 seed, the parameters batched), the
+    # pair values in one pass or in passes of at most PlannerConfig.value_pass_rows rows.
+    seeded = jax.tree.map(lambda a: a[None], state)
+
+    def seeded_plan(st, lm, cur, g, pcfg):
+        def value(x, y):
+            obs = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (OBS_DIM - 2,))], axis=-1)
+            action = td3.act(config, st.actor_params, obs, y - x)
+            q1, q2 = td3.q_values(config, st.critic_params, obs, y - x, action)
+            return jnp.minimum(q1, q2)
+
+        return planner.plan(value, lm, cur, g, pcfg)
+
+    args = (seeded, landmarks[None], current[None], goals[None])
+    for label, pass_rows in (("one_pass", None), ("passes_4096", 4096), ("passes_2048", 2048)):
+        pcfg = planner.PlannerConfig(value_pass_rows=pass_rows)
+        fn = jax.jit(jax.vmap(functools.partial(seeded_plan, pcfg=pcfg)))
+        seconds = time_fn(fn, *args, repeats=repeats, warmup=1)
+        rows.append(row(f"planner_soft_vmap_{label}_ms", NUM_GOALS, 1e3 * seconds, "ms/plan"))
     return rows, {}
 
 

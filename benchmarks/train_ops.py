@@ -455,6 +455,9 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
 
     import ebt_jax.train as train_mod
 
+    if hasattr(cfg.agent, "network_pass_rows"):
+        # the GPU's form (one network pass per row batch; "auto" would split them on this CPU)
+        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, network_pass_rows=None))
     trainer = train_mod.Trainer(cfg, log=lambda s: None)
     keys = jax.ShapeDtypeStruct((cfg.num_seeds, 2), jnp.uint32)
     state = jax.eval_shape(trainer._init, keys)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
+
+from ebt_jax.rl.networks import check_pass_rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +72,10 @@ class AgentConfig:
     planner_heat: float = 0.9
     # max-plus iterations of HIGL's value iteration
     planner_iterations: int = 20
+    # rows per network pass over the manager update's large row batches (the planner's pair
+    # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
+    # passes on CPU); performance only (ebt_jax.rl.networks.resolve_pass_rows)
+    network_pass_rows: int | None | Literal["auto"] = "auto"
     # env steps before the planner (and landmark loss) starts
     planner_start_step: int = 60_000
     # novelty store: drop stored states within this distance of new ones
@@ -120,6 +127,7 @@ class AgentConfig:
                 f"initial_sample ({self.initial_sample}) must be >= n_landmark_coverage "
                 f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
             )
+        check_pass_rows(self.network_pass_rows, "network_pass_rows")
         if int(self.k * self.adj_factor) < 2:
             raise ValueError(
                 f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"

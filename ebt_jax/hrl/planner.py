@@ -36,6 +36,8 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
+from ebt_jax.rl import networks
+
 PairValueFn = Callable[..., jax.Array]
 
 
@@ -57,6 +59,10 @@ class PlannerConfig:
     iterations: int = 20
     # Amount subtracted from cut edges; HIGL: 1e6. float("inf") makes cut edges -inf.
     cut_penalty: float = 1e6
+    # Rows per value-function pass over a plan's pairs (11,968 for 40 landmarks and 128 goals):
+    # None (one pass), an int, or "auto" (one pass on GPU / TPU, passes on CPU); performance
+    # only, see ebt_jax.rl.networks.resolve_pass_rows.
+    value_pass_rows: int | None | Literal["auto"] = "auto"
 
     def __post_init__(self):
         if self.method not in ("soft", "hard"):
@@ -67,6 +73,11 @@ class PlannerConfig:
             raise ValueError(f"heat must be > 0, got {self.heat}")
         if not self.cut_penalty > 0:
             raise ValueError(f"cut_penalty must be > 0, got {self.cut_penalty}")
+        networks.check_pass_rows(self.value_pass_rows, "value_pass_rows")
+
+    def pass_rows(self) -> int | None:
+        """:attr:`value_pass_rows` with "auto" resolved for the backend being traced for."""
+        return networks.resolve_pass_rows(self.value_pass_rows)
 
 
 def _call_pair_value(pair_value_fn: PairValueFn, x, y, x_obs):
@@ -268,9 +279,10 @@ def _pair_grid(src, dst, src_obs):
     return jnp.repeat(src, t, axis=0), jnp.tile(dst, (s, 1)), x_obs
 
 
-def _pair_values_once(pair_value_fn, groups):
+def _pair_values_once(pair_value_fn, groups, pass_rows: int | None = None):
     """Values of several pair lists ``[(x [P_i, 2], y [P_i, 2], x_obs [P_i, O] | None)]`` from
-    one ``pair_value_fn`` call on their concatenation; returns ``[v_i [P_i]]``.
+    one ``pair_value_fn`` call on their concatenation (or equal passes of at most ``pass_rows``
+    rows, see ``PlannerConfig.value_pass_rows``); returns ``[v_i [P_i]]``.
 
     The value function is row-wise (a network applied to each pair), so this equals one call per
     list, at the operation count of one.
@@ -282,7 +294,7 @@ def _pair_values_once(pair_value_fn, groups):
     if any(with_obs) and not all(with_obs):
         raise ValueError("pass source observations for every pair list or for none")
     x_obs = jnp.concatenate([g[2] for g in groups]) if all(with_obs) else None
-    v = _call_pair_value(pair_value_fn, x, y, x_obs)
+    v = networks.row_passes(lambda a: _call_pair_value(pair_value_fn, *a), (x, y, x_obs), pass_rows)
     bounds = [sum(sizes[:i]) for i in range(1, len(sizes))]
     return jnp.split(v, bounds)
 
@@ -346,7 +358,7 @@ def plan(
         _pair_grid(current, landmarks, current_obs),
         (current, goals, current_obs),
     ]
-    v_ll, v_lg, v_cl, v_cg = _pair_values_once(pair_value_fn, groups)
+    v_ll, v_lg, v_cl, v_cg = _pair_values_once(pair_value_fn, groups, config.pass_rows())
     w_ll = build_graph(v_ll.reshape(n, n), config)
     v_lg = jnp.minimum(v_lg.reshape(n, b), config.cap)
     w_lg = _cut_reserve(v_lg, jnp.max(v_lg, axis=0), config)

@@ -17,6 +17,8 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from ebt_jax.rl import networks
+
 
 def relabel_candidates(
     key: jax.Array,
@@ -47,6 +49,7 @@ def off_policy_correction(
     subgoal_scale: float | jax.Array = 10.0,
     *,
     step_mask: jax.Array | None = None,
+    pass_rows: int | None = None,
 ) -> jax.Array:
     """Relabelled subgoals ``[B, G]`` (HIRO correction as in HIGL).
 
@@ -54,6 +57,8 @@ def off_policy_correction(
     [B, k + 1, G]`` (ag_0..ag_k), ``subgoal [B, G]``. ``low_actor_fn(obs [N, O], sg [N, G]) -> [N, A]``
     is the current deterministic low-level policy (the caller hides xy etc. as its actor does).
     ``step_mask [B, k] bool`` drops padded steps from the score (HIGL zeroes them).
+    ``pass_rows``: the ``B * (n_candidates + 2) * k`` actor rows in passes of at most that many
+    (``networks.row_passes``; None: one pass).
     """
     if obs_seq.ndim != 3 or action_seq.ndim != 3 or ag_seq.ndim != 3 or subgoal.ndim != 2:
         raise ValueError(
@@ -74,7 +79,9 @@ def off_policy_correction(
     # sg_t = cand + ag_0 - ag_t for t = 0..k-1: [B, C, k, G]
     sg = cands[:, :, None, :] + ag_seq[:, None, :1, :] - ag_seq[:, None, :k, :]
     obs = jnp.broadcast_to(obs_seq[:, None], (b, c, k, o))
-    pred = low_actor_fn(obs.reshape(-1, o), sg.reshape(-1, g))
+    pred = networks.row_passes(
+        lambda a: low_actor_fn(*a), (obs.reshape(-1, o), sg.reshape(-1, g)), pass_rows
+    )
     pred = pred.reshape(b, c, k, -1)
     sq = jnp.sum((pred - action_seq[:, None]) ** 2, axis=-1)  # [B, C, k]
     if step_mask is not None:

@@ -159,3 +159,48 @@ def twin_q(stacked: dict, x: jnp.ndarray) -> jnp.ndarray:
         return h[..., 0]
 
     return jax.vmap(head)(layers)
+
+
+# --- network passes over many rows ------------------------------------------------------------
+# Rows per pass under pass_rows="auto" on CPU. Timed on the 2-core CPU (2026-12-17), vmapped over
+# one seed as the trainer runs them, 300-300 nets: a whole plan (11,968 pair values) 180 ms in
+# one pass, 131-134 ms in passes of 2048-4096 rows (benchmarks/learners.py, planner_soft_vmap_*);
+# HIRO relabelling (15,360 candidate actions) 70 ms in one pass, 45 ms in passes of 4096 rows.
+CPU_PASS_ROWS = 4096
+
+
+def check_pass_rows(rows, name: str = "pass_rows") -> None:
+    """Raise unless ``rows`` is None, "auto" or an int >= 1 (``name`` in the message)."""
+    if not (rows is None or rows == "auto" or (type(rows) is int and rows >= 1)):
+        raise ValueError(f"{name} must be None, 'auto' or an int >= 1, got {rows!r}")
+
+
+def resolve_pass_rows(rows: int | None | str) -> int | None:
+    """Rows per network pass: None = one pass over every row (fewest operations, the GPU's
+    choice), an int = passes of at most that many rows (on a CPU a pass whose activations fit
+    the caches is faster: 12k rows of a 300-wide layer are 14 MB), "auto" = None on GPU / TPU and
+    :data:`CPU_PASS_ROWS` on CPU (the backend being traced for). Performance only: the rows,
+    and so the values, are the same."""
+    check_pass_rows(rows)
+    if rows != "auto":
+        return rows
+    return CPU_PASS_ROWS if jax.default_backend() == "cpu" else None
+
+
+def row_passes(fn, rows_in, pass_rows: int | None):
+    """``fn(rows_in)`` for a row-wise ``fn`` (a pytree of ``[N, ...]`` arrays, None leaves
+    allowed, to an ``[N, ...]`` array) in ``ceil(N / pass_rows)`` equal passes of a
+    ``lax.map`` (the last rows padded, their outputs dropped); one call when ``pass_rows`` is
+    None or ``>= N``."""
+    n = jax.tree.leaves(rows_in)[0].shape[0]
+    if pass_rows is None or pass_rows >= n:
+        return fn(rows_in)
+    passes = -(-n // pass_rows)
+    size = -(-n // passes)
+
+    def split(a):
+        a = jnp.pad(a, [(0, passes * size - n)] + [(0, 0)] * (a.ndim - 1))
+        return a.reshape(passes, size, *a.shape[1:])
+
+    out = jax.lax.map(fn, jax.tree.map(split, rows_in))
+    return out.reshape(passes * size, *out.shape[2:])[:n]

@@ -300,3 +300,64 @@ def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
     np.testing.assert_array_equal(np.asarray(idx), np.asarray(want_idx))
     np.testing.assert_array_equal(np.asarray(sel), np.asarray(want_sel))
     assert (np.asarray(idx) >= 0).any()  # some landmark (not only goals) is chosen
+
+
+@pytest.mark.parametrize("rows", [None, 1, 50, 319, 4096, "auto"])
+def test_plan_value_passes_equal_one_pass(rows):
+    """``value_pass_rows`` splits the pair values into equal ``lax.map`` passes (a CPU speed
+    choice): the same plan as one pass, each pass at most ``rows`` rows."""
+    landmarks, pv = geometric_world(6, n_landmarks=12, radius=4.0)
+    lms = jnp.asarray(landmarks)
+    rng = np.random.default_rng(3)
+    cur = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
+    goals = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
+    obs_l = jnp.asarray(rng.normal(size=(12, 3)), jnp.float32)
+    obs_c = jnp.asarray(rng.normal(size=(7, 3)), jnp.float32)
+    calls = []
+
+    def pv_obs(x, y, x_obs):
+        calls.append(x.shape[0])
+        return pv(x, y) - 0.1 * jnp.abs(x_obs[:, 0])
+
+    def run(cfg):
+        calls.clear()
+        out = plan(pv_obs, lms, cur, goals, cfg, landmark_obs=obs_l, current_obs=obs_c)
+        return out, list(calls)
+
+    (want_sel, want_idx), _ = run(PlannerConfig(value_pass_rows=None))
+    (sel, idx), traced = run(PlannerConfig(value_pass_rows=rows))
+    n = 12 * 12 + 12 * 7 + 7 * 12 + 7  # 319 pairs
+    limit = PlannerConfig(value_pass_rows=rows).pass_rows() or n
+    passes = -(-n // limit)
+    assert traced == [-(-n // passes)]  # one traced pass of equal size <= limit
+    assert traced[0] <= limit
+    np.testing.assert_array_equal(np.asarray(idx), np.asarray(want_idx))
+    np.testing.assert_array_equal(np.asarray(sel), np.asarray(want_sel))
+
+
+def test_row_passes_pad_and_drop():
+    from ebt_jax.rl.networks import row_passes as _row_passes
+
+    x = jnp.arange(23 * 2, dtype=jnp.float32).reshape(23, 2)
+
+    def fn(a):
+        x, none = a
+        assert none is None
+        return jnp.stack([x.sum(-1), x.prod(-1)], axis=-1)
+
+    want = fn((x, None))
+    for rows in (None, 1, 4, 7, 22, 23, 100):
+        got = _row_passes(fn, (x, None), rows)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_value_pass_rows_validated():
+    from ebt_jax.agents import agent_config
+
+    for bad in (0, -3, 2.5, "fast", True):
+        with pytest.raises(ValueError, match="value_pass_rows"):
+            PlannerConfig(value_pass_rows=bad)
+        with pytest.raises(ValueError, match="network_pass_rows"):
+            agent_config("higl", network_pass_rows=bad)
+    assert PlannerConfig(value_pass_rows=None).pass_rows() is None
+    assert PlannerConfig(value_pass_rows=64).pass_rows() == 64

@@ -129,3 +129,22 @@ def test_vmap_over_seeds_is_bit_identical(data):
     batched = np.asarray(jax.jit(jax.vmap(run))(keys))
     for i, k in enumerate(keys):
         np.testing.assert_array_equal(batched[i], np.asarray(jax.jit(run)(k)))
+
+
+@pytest.mark.parametrize("pass_rows", [1, 500, 7679, 7680])
+def test_actor_passes_give_the_same_correction(data, pass_rows):
+    """``pass_rows`` splits the 64 x 12 x 10 = 7,680 candidate actions into ``lax.map`` passes
+    (a CPU speed choice): the same subgoals as one pass, each pass at most ``pass_rows`` rows."""
+    true_sg, (obs, act, ag) = data
+    stale = true_sg[::-1]
+    key = jax.random.key(4)
+    want = off_policy_correction(key, linear_policy, obs, act, ag, stale)
+    rows = []
+
+    def policy(o, sg):
+        rows.append(o.shape[0])
+        return linear_policy(o, sg)
+
+    got = off_policy_correction(key, policy, obs, act, ag, stale, pass_rows=pass_rows)
+    assert len(rows) == 1 and rows[0] <= pass_rows
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))

@@ -6,7 +6,9 @@ machine reproduced the file recorded elsewhere to a worst relative difference of
 more. Bit identity on one device is what the resume tests check (``test_train.py``).
 
 ``fixture_metrics.json`` holds every per-chunk metric (all seeds) of two runs: the tiny preset
-as one 2-seed ``higl`` sweep and one ``higl_safe`` seed, 2 chunks each. Refactors must leave them
+as one 2-seed ``higl`` sweep and one ``higl_safe`` seed, 2 chunks each (the ``higl_safe`` run
+with its manager's network passes split, ``network_pass_rows=100``: passes must not change
+results). Refactors must leave them
 unchanged; an intended behaviour change re-records the file (``python -m
 tests.train.test_fixture_metrics``) in the same commit and says why.
 """
@@ -26,15 +28,21 @@ RTOL, ATOL = 1e-4, 1e-7
 
 def run_cases(out_dir: str | None = None) -> dict:
     """Run both cases and return ``{case: [per-chunk record without wall_s]}`` (host JSON types)."""
+    import dataclasses
     import tempfile
 
     from ebt_jax.train import HostConfig, Trainer, preset
 
     out = {}
-    cases = {"higl_2seeds": ("higl", 2), "higl_safe_1seed": ("higl_safe", 1)}
-    for case, (agent, seeds) in cases.items():
+    # higl_safe runs its manager's network passes (planner pair values, relabelling actions) in
+    # passes of at most 100 rows, higl in one pass: both reproduce the metrics recorded with one
+    cases = {"higl_2seeds": ("higl", 2, None), "higl_safe_1seed": ("higl_safe", 1, 100)}
+    for case, (agent, seeds, pass_rows) in cases.items():
         d = out_dir or tempfile.mkdtemp(prefix=f"fixture_{case}_")
         cfg = preset("tiny", agent, num_seeds=seeds)
+        cfg = dataclasses.replace(
+            cfg, agent=dataclasses.replace(cfg.agent, network_pass_rows=pass_rows)
+        )
         host = HostConfig(out_dir=os.path.join(d, case), checkpoint=False)
         _, history = Trainer(cfg, host, log=lambda s: None).fit()
         out[case] = [{n: v for n, v in h.items() if n not in SKIP} for h in history]

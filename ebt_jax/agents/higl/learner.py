@@ -18,7 +18,7 @@ from ebt_jax.agents.higl import acting
 from ebt_jax.agents.higl.types import HIGLState
 from ebt_jax.agents.types import Episode
 from ebt_jax.hrl import adjacency, losses, novelty, relabel
-from ebt_jax.rl import replay, td3
+from ebt_jax.rl import networks, replay, td3
 
 if TYPE_CHECKING:
     from ebt_jax.agents.higl.agent import HIGLAgent
@@ -148,6 +148,7 @@ def update_high(agent: HIGLAgent, state: HIGLState, high: td3.FlatTD3State, keys
         b.subgoal,
         n_candidates=cfg.candidate_goals,
         subgoal_scale=cfg.subgoal_scale,
+        pass_rows=networks.resolve_pass_rows(cfg.network_pass_rows),
     )
     ag = b.ag
 

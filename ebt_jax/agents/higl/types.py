@@ -106,5 +106,6 @@ class HIGLConfigs:
                 method="soft",
                 heat=cfg.planner_heat,
                 iterations=cfg.planner_iterations,
+                value_pass_rows=cfg.network_pass_rows,
             ),
         )
