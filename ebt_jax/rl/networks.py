@@ -163,10 +163,11 @@ def twin_q(stacked: dict, x: jnp.ndarray) -> jnp.ndarray:
 
 # --- network passes over many rows ------------------------------------------------------------
 # Rows per pass under pass_rows="auto" on CPU. Timed on the 2-core CPU (2026-12-17), vmapped over
-# one seed as the trainer runs them, 300-300 nets: a whole plan (11,968 pair values) 180 ms in
-# one pass, 131-134 ms in passes of 2048-4096 rows (benchmarks/learners.py, planner_soft_vmap_*);
-# HIRO relabelling (15,360 candidate actions) 70 ms in one pass, 45 ms in passes of 4096 rows.
-CPU_PASS_ROWS = 4096
+# one seed as the trainer runs them, 300-300 nets: a whole plan (11,968 pair values) 173 ms in
+# one pass, 111 ms in passes of <= 4096 rows, 99 ms of <= 2048 (benchmarks/learners.py, rows
+# planner_soft_vmap_*); HIRO relabelling (15,360 candidate actions) 70 ms in one pass, 46 ms
+# in passes of <= 4096 rows, 44 ms of <= 2048.
+CPU_PASS_ROWS = 2048
 
 
 def check_pass_rows(rows, name: str = "pass_rows") -> None:
