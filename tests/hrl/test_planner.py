@@ -265,17 +265,12 @@ def test_plan_vmap_over_seeds_is_bit_identical():
         np.testing.assert_array_equal(np.asarray(idx_b[i]), np.asarray(idx))
 
 
-@pytest.mark.parametrize("method", ["hard", "soft"])
-def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
-    """``plan`` evaluates every pair in one value-function call (one network pass) and equals
-    the per-group formulation: landmark graph, landmark -> goal columns, current -> landmark,
-    current -> goal, each valued by its own call."""
-    from ebt_jax.hrl.planner import _cut_reserve, _pair_rows, _shortest_paths_with_goal_columns
-
-    cfg = PlannerConfig(method=method)
-    landmarks, pv = geometric_world(5, n_landmarks=12, radius=4.0)
-    lms = jnp.asarray(landmarks)
-    rng = np.random.default_rng(2)
+def observed_world(world_seed, rng_seed):
+    """12 landmarks, 7 current states and goals with source observations, and a value function
+    that reads them and records the row count of each call: ``(lms, cur, goals, obs_l, obs_c,
+    pv_obs, calls)``."""
+    landmarks, pv = geometric_world(world_seed, n_landmarks=12, radius=4.0)
+    rng = np.random.default_rng(rng_seed)
     cur = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
     goals = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
     obs_l = jnp.asarray(rng.normal(size=(12, 3)), jnp.float32)
@@ -285,6 +280,19 @@ def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
     def pv_obs(x, y, x_obs):
         calls.append(x.shape[0])
         return pv(x, y) - 0.1 * jnp.abs(x_obs[:, 0])
+
+    return jnp.asarray(landmarks), cur, goals, obs_l, obs_c, pv_obs, calls
+
+
+@pytest.mark.parametrize("method", ["hard", "soft"])
+def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
+    """``plan`` evaluates every pair in one value-function call (one network pass) and equals
+    the per-group formulation: landmark graph, landmark -> goal columns, current -> landmark,
+    current -> goal, each valued by its own call."""
+    from ebt_jax.hrl.planner import _cut_reserve, _pair_rows, _shortest_paths_with_goal_columns
+
+    cfg = PlannerConfig(method=method)
+    lms, cur, goals, obs_l, obs_c, pv_obs, calls = observed_world(5, 2)
 
     sel, idx = plan(pv_obs, lms, cur, goals, cfg, landmark_obs=obs_l, current_obs=obs_c)
     assert calls == [12 * 12 + 12 * 7 + 7 * 12 + 7]
@@ -306,18 +314,7 @@ def test_plan_values_all_pairs_in_one_call_equal_to_separate_calls(method):
 def test_plan_value_passes_equal_one_pass(rows):
     """``value_pass_rows`` splits the pair values into equal ``lax.map`` passes (a CPU speed
     choice): the same plan as one pass, each pass at most ``rows`` rows."""
-    landmarks, pv = geometric_world(6, n_landmarks=12, radius=4.0)
-    lms = jnp.asarray(landmarks)
-    rng = np.random.default_rng(3)
-    cur = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
-    goals = jnp.asarray(rng.uniform(0, 12, size=(7, 2)), jnp.float32)
-    obs_l = jnp.asarray(rng.normal(size=(12, 3)), jnp.float32)
-    obs_c = jnp.asarray(rng.normal(size=(7, 3)), jnp.float32)
-    calls = []
-
-    def pv_obs(x, y, x_obs):
-        calls.append(x.shape[0])
-        return pv(x, y) - 0.1 * jnp.abs(x_obs[:, 0])
+    lms, cur, goals, obs_l, obs_c, pv_obs, calls = observed_world(6, 3)
 
     def run(cfg):
         calls.clear()
