@@ -117,13 +117,15 @@ def planner_rows(repeats: int) -> tuple[list[dict], dict]:
     config = td3.TD3Config(discount=0.95, masked_obs_dims=2)  # HIGL controller: no_xy
     state = td3.init(jax.random.key(1), config, OBS_DIM, GOAL_DIM, ACTION_DIM)
 
-    def pair_value(x: jax.Array, y: jax.Array) -> jax.Array:
+    def state_pair_value(st, x: jax.Array, y: jax.Array) -> jax.Array:
         """HIGL ``pairwise_value``: min twin low-level Q of reaching y from x, [P, 2] -> [P]."""
         obs = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (OBS_DIM - 2,))], axis=-1)
         rel = y - x
-        action = td3.act(config, state.actor_params, obs, rel)
-        q1, q2 = td3.q_values(config, state.critic_params, obs, rel, action)
+        action = td3.act(config, st.actor_params, obs, rel)
+        q1, q2 = td3.q_values(config, st.critic_params, obs, rel, action)
         return jnp.minimum(q1, q2)
+
+    pair_value = functools.partial(state_pair_value, state)
 
     k = jax.random.split(jax.random.key(2), 3)
     landmarks = jax.random.uniform(k[0], (NUM_LANDMARKS, 2), minval=-4.0, maxval=20.0)
@@ -140,13 +142,7 @@ def planner_rows(repeats: int) -> tuple[list[dict], dict]:
     seeded = jax.tree.map(lambda a: a[None], state)
 
     def seeded_plan(st, lm, cur, g, pcfg):
-        def value(x, y):
-            obs = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (OBS_DIM - 2,))], axis=-1)
-            action = td3.act(config, st.actor_params, obs, y - x)
-            q1, q2 = td3.q_values(config, st.critic_params, obs, y - x, action)
-            return jnp.minimum(q1, q2)
-
-        return planner.plan(value, lm, cur, g, pcfg)
+        return planner.plan(functools.partial(state_pair_value, st), lm, cur, g, pcfg)
 
     args = (seeded, landmarks[None], current[None], goals[None])
     for label, pass_rows in (("one_pass", None), ("passes_4096", 4096), ("passes_2048", 2048)):

@@ -192,7 +192,8 @@ def row_passes(fn, rows_in, pass_rows: int | None):
     """``fn(rows_in)`` for a row-wise ``fn`` (a pytree of ``[N, ...]`` arrays, None leaves
     allowed, to an ``[N, ...]`` array) in ``ceil(N / pass_rows)`` equal passes of a
     ``lax.map`` (the last rows padded, their outputs dropped); one call when ``pass_rows`` is
-    None or ``>= N``."""
+    None or ``>= N``. Not ``lax.map(..., batch_size=)``: that vmaps a per-row function and runs
+    the remainder as a second, differently shaped call; here every pass has one shape."""
     n = jax.tree.leaves(rows_in)[0].shape[0]
     if pass_rows is None or pass_rows >= n:
         return fn(rows_in)
