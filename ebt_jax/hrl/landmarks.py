@@ -63,7 +63,14 @@ def farthest_point_sampling(
         start = jnp.asarray(start_index, jnp.int32)
 
     def sq_dist_to(idx):
-        return jnp.sum((points - points[idx]) ** 2, axis=-1)
+        # The D (static, small) coordinates summed as element-wise adds, the same sum as a
+        # reduce over the last axis: it fuses with the running minimum below, where a reduce is a
+        # kernel of its own in each of the n - 1 sequential iterations.
+        diff = points - points[idx]
+        total = diff[:, 0] ** 2
+        for i in range(1, points.shape[1]):
+            total = total + diff[:, i] ** 2
+        return total
 
     # Invalid points get -inf so they are never the farthest; valid ones start at their distance
     # to the first pick.

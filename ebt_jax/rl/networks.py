@@ -5,9 +5,10 @@ HIGL uses 300-300 ReLU MLPs for both levels; actors end in ``scale * tanh``.
 The layers are :class:`Dense`, a drop-in for ``flax.linen.Dense`` (same parameter names) with
 PyTorch's ``nn.Linear`` initialisation (kernel and bias uniform in ±1/sqrt(fan_in), as in HIGL's
 networks; ``torch_init=False`` gives flax's lecun-normal kernel and zero bias) and whose bias
-gradient is a dot product with ones instead of a sum over the batch axes. XLA:CPU reduces a middle axis of ``[seed, B, H]`` in a different order than the leading
-axis of ``[B, H]``, so with plain ``nn.Dense`` a ``jax.vmap`` over seeds is not bit-identical to
-per-seed runs; dot products and reductions over the minor axis are.
+gradient sums the batch as the minor axis of the transposed cotangent. XLA:CPU reduces a middle
+axis of ``[seed, B, H]`` in a different order than the leading axis of ``[B, H]``, so with plain
+``nn.Dense`` a ``jax.vmap`` over seeds is not bit-identical to per-seed runs; dot products and
+reductions over the minor axis are.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import jax.numpy as jnp
 
 @jax.custom_vjp
 def add_bias(x: jnp.ndarray, bias: jnp.ndarray) -> jnp.ndarray:
-    """``x [..., H] + bias [H]`` whose bias cotangent is ``ones @ dy`` (vmap-order stable)."""
+    """``x [..., H] + bias [H]`` whose bias cotangent sums the batch as a minor axis (vmap-order
+    stable)."""
     return x + bias
 
 
@@ -30,10 +32,10 @@ def _add_bias_fwd(x: jnp.ndarray, bias: jnp.ndarray) -> tuple[jnp.ndarray, None]
 
 
 def _add_bias_bwd(_: None, dy: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    flat = dy.reshape(-1, dy.shape[-1])
-    if flat.shape[-1] == 1:  # XLA turns a vector-vector dot into a reduce: sum the minor axis
-        return dy, jnp.sum(flat[:, 0], keepdims=True)
-    return dy, jnp.ones((flat.shape[0],), dy.dtype) @ flat
+    # The batch as the minor axis of dy^T: one reduce that fuses with the transpose (a product
+    # with ones also reduces the minor axis, but XLA lowers it to a transpose copy, a dot and a
+    # reshape: three kernels per layer of every backward pass instead of one).
+    return dy, jnp.sum(dy.reshape(-1, dy.shape[-1]).T, axis=-1)
 
 
 add_bias.defvjp(_add_bias_fwd, _add_bias_bwd)
