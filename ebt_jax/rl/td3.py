@@ -138,9 +138,8 @@ def torch_adam(
         mu = jax.tree.map(lambda m, g: b1 * m + (1.0 - b1) * g, state.mu, grads)
         nu = jax.tree.map(lambda v, g: b2 * v + (1.0 - b2) * g * g, state.nu, grads)
         count = state.count + 1
-        t = count.astype(jnp.float32)
-        inv_bc1 = 1.0 / (1.0 - b1**t)
-        inv_bc2 = 1.0 / (1.0 - b2**t)
+        # both corrections in one element-wise pass (one kernel, not two)
+        inv_bc1, inv_bc2 = 1.0 / (1.0 - jnp.array([b1, b2], jnp.float32) ** count)
         updates = jax.tree.map(
             lambda m, v: -lr * (m * inv_bc1) / (jnp.sqrt(v * inv_bc2) + eps), mu, nu
         )
