@@ -17,6 +17,7 @@ import argparse
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._common import device_name, time_fn, write_results
@@ -27,15 +28,20 @@ CPU_BATCHES = "1,1024,16384"
 ACCEL_BATCHES = "1,1024,16384,65536,262144"
 
 
-def make_run(env: PointMaze, steps: int):
-    """jit((states [B], key) → states): ``steps`` random-action steps under lax.scan."""
+def make_run(env: PointMaze, steps: int, zero_actions: bool = False):
+    """jit((states [B], key) → states): ``steps`` random-action steps under lax.scan
+    (``zero_actions``: every action 0, the agents stand still: the least physics per step)."""
     vstep = jax.vmap(env.step)
 
     def run(states, key):
         def body(carry, _):
             s, k = carry
             k, ka = jax.random.split(k)
-            a = jax.random.uniform(ka, s.obs.shape[:-1] + (2,), minval=-1.0, maxval=1.0)
+            shape = s.obs.shape[:-1] + (2,)
+            if zero_actions:
+                a = jnp.zeros(shape, jnp.float32)
+            else:
+                a = jax.random.uniform(ka, shape, minval=-1.0, maxval=1.0)
             return (vstep(s, a), k), None
 
         (s, _), _ = jax.lax.scan(body, (states, key), None, length=steps)
@@ -44,11 +50,13 @@ def make_run(env: PointMaze, steps: int):
     return jax.jit(run)
 
 
-def env_rate(env: PointMaze, batch: int, steps: int, repeats: int) -> float:
-    """Env steps/s of ``env`` at ``batch`` parallel envs."""
+def env_rate(
+    env: PointMaze, batch: int, steps: int, repeats: int, zero_actions: bool = False
+) -> float:
+    """Env steps/s of ``env`` at ``batch`` parallel envs (random actions, or zero ones)."""
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     states = jax.jit(jax.vmap(env.reset))(keys)
-    run = make_run(env, steps)
+    run = make_run(env, steps, zero_actions)
     seconds = time_fn(run, states, jax.random.PRNGKey(1), repeats=repeats, warmup=1)
     return batch * steps / seconds
 

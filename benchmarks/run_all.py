@@ -28,7 +28,10 @@ Parts (each shrinkable by its flags, each reusing its own benchmark's functions)
    `table1_vs_reference_matmul_bound`: this CPU's measured f32 matmul rate
    (`train_ops.matmul_gflops`) over the FLOPs of the two 300-300 forward passes per agent step
    (low-level and subgoal actor) gives a max agent steps/s; over the reference's steps/s that is
-   the largest ratio a FLOP-bound CPU run could show.
+   the largest ratio a FLOP-bound CPU run could show; and `table1_vs_reference_env_bound`: the
+   MJX env alone at the Table I batch with zero actions (row `table1/mjx/env_only_steps_per_s`,
+   `--env-only-steps` steps: the physics without tree or networks, the agents standing still)
+   over the reference's steps/s, the largest ratio this device's MJX physics allows.
 5. **training**: one steady chunk of `--train-preset` (`_common.time_steady_chunk`, planner on),
    `--train-seeds` vmapped seeds on `--train-backend`; rows `train/env_steps_per_s` and
    `train_paper_<seeds>seeds_seconds`: an ESTIMATE, the paper preset's total steps × seeds /
@@ -160,6 +163,23 @@ def part_table1(args, goals, hidden) -> tuple[list[dict], dict]:
             ),
         ]
         out[backend] = {"stats": stats, "comp": comp, "env": env}
+        if backend == "mjx":
+            # The physics alone at the same batch, the agents standing still (the least contact
+            # work a step can have): a ceiling on this workload's agent steps/s on this device.
+            env_only = env_sps.env_rate(
+                env, args.episodes_per_goal, args.env_only_steps, repeats=2, zero_actions=True
+            )
+            print(f"table1 mjx: env alone (zero actions, batch {args.episodes_per_goal}) "
+                  f"{env_only:,.0f} env steps/s", flush=True)  # fmt: skip
+            rows.append(
+                row(
+                    "table1/mjx/env_only_steps_per_s",
+                    args.episodes_per_goal,
+                    env_only,
+                    "env steps/s, same env and batch, zero actions (physics alone: no tree, no nets)",
+                )
+            )
+            out[backend]["env_only"] = env_only
     return rows, out
 
 
@@ -270,6 +290,7 @@ def parse(argv):
     a("--goals", type=int, default=5, help="first N of the paper's 5 execution goals")
     a("--episodes-per-goal", type=int, default=500)
     a("--episode-length", type=int, default=500)
+    a("--env-only-steps", type=int, default=100, help="steps of the Table I env-alone timing")
     a("--hidden", default="300,300", help="network widths of the executed components")
     a("--table1-backends", default="mjx,kinematic")
     a("--seed", type=int, default=1, help="key of the executed episodes")
@@ -324,6 +345,7 @@ def main(argv=None) -> dict:
         mjx_sps = next(x["value"] for x in rows if x["name"] == "table1_agent_steps_per_s")
         ratios["table1_vs_reference"] = mjx_sps / ref["sps"]
         ratios["table1_vs_reference_matmul_bound"] = ref["bound_sps"] / ref["sps"]
+        ratios["table1_vs_reference_env_bound"] = table1["mjx"]["env_only"] / ref["sps"]
     if "train" not in skip:
         rows += part_train(args)
     if "train_ops" not in skip:

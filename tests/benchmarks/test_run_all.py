@@ -17,7 +17,7 @@ from benchmarks import run_all  # noqa: E402
 TINY = [
     "--repeats", "1", "--env-batches", "2", "--env-backends", "kinematic", "--env-steps", "3",
     "--c-steps", "20", "--tick-batches", "1,4", "--ticks", "3", "--goals", "2",
-    "--episodes-per-goal", "2", "--episode-length", "10", "--hidden", "8,8",
+    "--episodes-per-goal", "2", "--episode-length", "10", "--env-only-steps", "3", "--hidden", "8,8",
     "--ref-goals", "2", "--ref-episodes", "1", "--train-preset", "tiny",
     "--train-backend", "kinematic", "--train-seeds", "4", "--train-ops-preset", "tiny",
     "--train-ops-backends", "kinematic", "--train-ops-seeds", "1",
@@ -51,11 +51,15 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
         "tree_vs_lax",
         "table1_vs_reference",
         "table1_vs_reference_matmul_bound",
+        "table1_vs_reference_env_bound",
     }
     by = {r["name"]: r["value"] for r in data["rows"]}
     # ratios come from rows of the same run
     assert data["ratios"]["table1_vs_reference"] == pytest.approx(
         by["table1_agent_steps_per_s"] / by["reference_agent_steps_per_s"]
+    )
+    assert data["ratios"]["table1_vs_reference_env_bound"] == pytest.approx(
+        by["table1/mjx/env_only_steps_per_s"] / by["reference_agent_steps_per_s"]
     )
     # both sides did the same episodes: untrained networks never succeed, every step is run
     assert by["reference_agree/success"] == 1.0 and by["reference_agree/steps"] == 1.0
