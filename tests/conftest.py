@@ -1,10 +1,27 @@
-"""Shared test setup: CPU, float32, and a fixed hypothesis profile."""
+"""Shared test setup: CPU, float32, a fixed hypothesis profile, and one compilation cache per
+test session.
 
+Many tests compile the same programs (the tiny preset's training chunk, the MJX step, the tree
+executor) in different processes: pytest-xdist's workers and the CLI commands tests start. The
+pytest process that starts the session makes one fresh temporary directory for JAX's persistent
+compilation cache, hands it to every process it starts through JAX_COMPILATION_CACHE_DIR (the
+workers and the CLI inherit the environment), and deletes it at exit, so a session never reads
+programs compiled by an earlier one. The CLI's own cache (ebt_jax.cli, ~/.cache) stays off.
+"""
+
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# tests compile fresh: no persistent compilation cache from the CLI (ebt_jax.cli)
+# tests never read or write the user's cache (ebt_jax.cli); the session's own is set below
 os.environ["EBT_JAX_CACHE_DIR"] = "off"
+if "PYTEST_XDIST_WORKER" not in os.environ and "EBT_TEST_SESSION_CACHE" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="ebt-jax-test-xla-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ["EBT_TEST_SESSION_CACHE"] = _cache
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 
 import jax  # noqa: E402
 from hypothesis import settings  # noqa: E402
