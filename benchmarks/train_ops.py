@@ -464,7 +464,16 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
     t0 = time.perf_counter()
     with gpu_threefry_lowering(gpu_rng):
         lowered = trainer._run_chunk.lower(state, jnp.int32(steady_chunk(cfg)))
-    text = lowered.compile().as_text()
+    # The parts come from op names (named scopes), which JAX's persistent compilation cache
+    # (when one is on) leaves out of its key: without this, the same ops compiled earlier under
+    # other scopes would come back with those scopes' names.
+    flag = "jax_compilation_cache_include_metadata_in_key"
+    before = getattr(jax.config, flag)
+    jax.config.update(flag, True)
+    try:
+        text = lowered.compile().as_text()
+    finally:
+        jax.config.update(flag, before)
     compile_s = time.perf_counter() - t0
     counter = Counter(text, schedule_weights(cfg), loop_bounds(trainer.env))
     counts = counter.count()

@@ -3,8 +3,6 @@ higl_safe loop, and its learning leaves are real conditionals under the trainer'
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,27 +11,29 @@ from jax.extend import core as jcore
 
 from ebt_jax.agents import make_agent
 from ebt_jax.agents.ebt.training import EBTTrainingAgent
-from ebt_jax.train import preset
+from ebt_jax.train import Trainer, preset
 from ebt_jax.train.program import make_env, make_train
 
 SEEDS = 2
 
 
 def _cfg(agent: str):
-    """Tiny preset, one chunk of two episodes (100 env steps each): the first before the planner
-    starts and before any adjacency retraining, the second with the planner and a retraining."""
-    cfg = preset("tiny", agent, num_seeds=SEEDS, total_steps=200, eval_every_steps=200)
-    return dataclasses.replace(
-        cfg,
-        agent=dataclasses.replace(cfg.agent, planner_start_step=200, adj_every_steps=200),
-    )
+    """The tiny preset as the trainer runs it (200-step chunks of two episode rounds of 2 envs x
+    50 steps; the planner starts at step 200, the adjacency retrains every 400 steps): the
+    trainings of the Table I, explain and migrate tests compile the same higl_safe chunk."""
+    return preset("tiny", agent, num_seeds=SEEDS)
 
 
-def _one_chunk(agent: str):
-    prog = make_train(_cfg(agent))
-    ts = jax.jit(jax.vmap(prog.init))(jax.random.split(jax.random.PRNGKey(3), SEEDS))
-    run = jax.jit(jax.vmap(prog.run_chunk, in_axes=(0, None)))
-    return run(ts, jnp.int32(0))
+def _two_chunks(agent: str):
+    """The trainer's own compiled chunk, run twice: chunk 0 has one round before the planner
+    starts and one with it, chunk 1 has the planner throughout and one adjacency retraining."""
+    trainer = Trainer(_cfg(agent), log=lambda s: None)
+    ts = trainer.init_state()
+    metrics = []
+    for chunk in range(2):
+        ts, m = trainer._run_chunk(ts, jnp.int32(chunk))
+        metrics.append(jax.device_get(m))
+    return jax.device_get(ts), metrics
 
 
 def test_ebt_is_the_training_tree_agent_with_safe_defaults():
@@ -69,11 +69,11 @@ def test_ebt_is_the_training_tree_agent_with_safe_defaults():
 
 def test_training_through_the_tree_equals_higl_safe():
     """Same seed and config: the same parameters, optimizer states, replay buffers and metrics
-    after one chunk (vmapped over seeds, as the trainer runs it), to float tolerance (the two
+    after two chunks (vmapped over seeds, as the trainer runs them), to float tolerance (the two
     programs compile to different fusions; on an AMD EPYC one value of 64 differed by 3.7e-9),
     and the trace says which learning leaves ran."""
-    ts_h, m_h = _one_chunk("higl_safe")
-    ts_e, m_e = _one_chunk("ebt")
+    ts_h, m_h = _two_chunks("higl_safe")
+    ts_e, m_e = _two_chunks("ebt")
     leaves_h, tree_h = jax.tree.flatten(ts_h)
     leaves_e, tree_e = jax.tree.flatten(ts_e)
     assert tree_h == tree_e
@@ -83,25 +83,40 @@ def test_training_through_the_tree_equals_higl_safe():
             np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
         else:  # counters, indices, flags: exactly
             np.testing.assert_array_equal(b, a)
-    assert set(m_h) < set(m_e)
-    for name in m_h:
-        np.testing.assert_allclose(
-            np.asarray(m_e[name]), np.asarray(m_h[name]), rtol=1e-5, atol=1e-6, err_msg=name
-        )
-    # chunk means over the two episodes: which leaves ran in this chunk
-    ran = {n[len("tree/") :]: np.asarray(v) for n, v in m_e.items() if n.startswith("tree/")}
-    expected = {
-        "StoreEpisode": 1.0,
-        "UpdateNovelty": 1.0,
-        "UpdateLowAndRND": 1.0,
-        "UpdateHighNoPlanner": 0.5,  # episode 1 (global step 100 < planner_start_step)
-        "UpdateHighWithLandmarks": 0.5,  # episode 2
-        "AddTrajectories": 1.0,
-        "RetrainAdjacency": 0.5,  # episode 2 crosses adj_every_steps
-    }
-    assert set(ran) == set(expected)
-    for name, value in expected.items():
-        np.testing.assert_array_equal(ran[name], np.full((SEEDS,), value), err_msg=name)
+    # chunk means over each chunk's two episode rounds: which leaves ran in which chunk
+    expected = [
+        {
+            "StoreEpisode": 1.0,
+            "UpdateNovelty": 1.0,
+            "UpdateLowAndRND": 1.0,
+            "UpdateHighNoPlanner": 0.5,  # round 1 (global step 100 < planner_start_step)
+            "UpdateHighWithLandmarks": 0.5,  # round 2
+            "AddTrajectories": 1.0,
+            "RetrainAdjacency": 0.0,
+        },
+        {
+            "StoreEpisode": 1.0,
+            "UpdateNovelty": 1.0,
+            "UpdateLowAndRND": 1.0,
+            "UpdateHighNoPlanner": 0.0,
+            "UpdateHighWithLandmarks": 1.0,
+            "AddTrajectories": 1.0,
+            "RetrainAdjacency": 0.5,  # round 2 reaches adj_every_steps (400)
+        },
+    ]
+    for chunk, (mh, me, want) in enumerate(zip(m_h, m_e, expected, strict=True)):
+        assert set(mh) < set(me)
+        for name in mh:
+            np.testing.assert_allclose(
+                np.asarray(me[name]), np.asarray(mh[name]), rtol=1e-5, atol=1e-6,
+                err_msg=f"chunk {chunk}: {name}",
+            )  # fmt: skip
+        ran = {n[len("tree/") :]: np.asarray(v) for n, v in me.items() if n.startswith("tree/")}
+        assert set(ran) == set(want)
+        for name, value in want.items():
+            np.testing.assert_array_equal(
+                ran[name], np.full((SEEDS,), value), err_msg=f"chunk {chunk}: {name}"
+            )
 
 
 def _subjaxprs(eqn):

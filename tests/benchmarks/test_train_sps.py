@@ -13,16 +13,18 @@ from benchmarks import train_sps  # noqa: E402
 
 
 def test_train_sps_on_a_preset_writes_its_rows(tmp_path):
+    # the tiny preset's own sizes (2 seeds, 2 envs, 200-step chunks): the chunk the Table I,
+    # explain and migrate tests' higl_safe trainings compile (the session's compilation cache)
     train_sps.main(
-        ["--preset", "tiny", "--agent", "higl_safe", "--seeds", "1", "--envs", "1",
-         "--chunk-steps", "100", "--name", "sps_tiny", "--results-dir", str(tmp_path)]
+        ["--preset", "tiny", "--agent", "higl_safe", "--seeds", "2", "--envs", "2",
+         "--chunk-steps", "200", "--name", "sps_tiny", "--results-dir", str(tmp_path)]
     )  # fmt: skip
     with open(tmp_path / "sps_tiny.json") as f:
         out = json.load(f)
     assert out["device"] and set(out) >= {"device", "versions", "rows"}
     names = {r["name"] for r in out["rows"]}
     # the tiny preset trains on the kinematic twin: its backend names the rows
-    tag = "train_higl_safe_tiny_kinematic/envs1"
+    tag = "train_higl_safe_tiny_kinematic/envs2"
     assert names == {f"{tag}/{k}" for k in ("env_steps_per_s", "updates_per_s", "chunk_seconds", "first_call_seconds")}  # fmt: skip
     for r in out["rows"]:
-        assert r["batch"] == 1 and r["value"] > 0
+        assert r["batch"] == 2 and r["value"] > 0

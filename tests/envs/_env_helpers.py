@@ -32,7 +32,10 @@ def start_states(env, qpos, goal=(0.0, 8.0), qvel=None):
     qpos = jnp.asarray(qpos, jnp.float32)
     goals = jnp.broadcast_to(jnp.asarray(goal, jnp.float32), (qpos.shape[0], 2))
     qvel = jnp.zeros_like(qpos) if qvel is None else jnp.asarray(qvel, jnp.float32)
-    return jax.vmap(lambda q, g, v: env.reset_to(q, g, qvel=v))(qpos, goals, qvel)
+    states = jax.vmap(lambda q, g, v: env.reset_to(q, g, qvel=v))(qpos, goals, qvel)
+    # committed to the device like a jitted step's outputs: jit's cache tells committed arrays
+    # from uncommitted ones, so a step fed these and then its own outputs compiles once
+    return jax.device_put(states, jax.devices()[0])
 
 
 # Starts near walls (faces, a concave corner, the inner wall's convex corner) and in the open.

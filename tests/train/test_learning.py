@@ -41,7 +41,9 @@ def test_higl_learns_open_room_goal(tmp_path):
     cfg = preset(
         "tiny",
         "higl",
-        total_steps=36_000,
+        # seeds 0, 1 and 2 reach 1.0 by 4k, 6k and 6k steps and stay there to 36k (measured
+        # 2026-12-18); with the actors frozen (lr 0) the success stays near the random rate
+        total_steps=16_000,
         eval_every_steps=2_000,
         eval_episodes=10,
         num_envs=4,
