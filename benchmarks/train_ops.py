@@ -335,13 +335,15 @@ def _scoped(fn, scope: str):
     return wrapper
 
 
-def install_fallback_scopes() -> list[str]:
-    """Wrap ``FALLBACK_SCOPES`` functions in named scopes; returns the names wrapped."""
+@contextlib.contextmanager
+def fallback_scopes():
+    """Wrap ``FALLBACK_SCOPES`` functions in named scopes while the block runs (names only: the
+    program is unchanged); yields the names wrapped and puts every original back on exit."""
     import importlib
 
     import ebt_jax.train as train_mod
 
-    done = []
+    done, restore = [], []
     closure_scopes = {}
     for (mod_name, attr), scope in FALLBACK_SCOPES.items():
         if mod_name == "train":
@@ -351,6 +353,7 @@ def install_fallback_scopes() -> list[str]:
         fn = getattr(mod, attr, None)
         if fn is None:
             continue
+        restore.append((mod, attr, fn))
         setattr(mod, attr, _scoped(fn, scope))
         done.append(f"{mod_name}.{attr}")
     original = train_mod.make_train
@@ -364,8 +367,13 @@ def install_fallback_scopes() -> list[str]:
                     done.append(f"train.run_chunk:{var}")
         return init, run_chunk, train, evaluate
 
+    restore.append((train_mod, "make_train", original))
     train_mod.make_train = make_train
-    return done
+    try:
+        yield done
+    finally:
+        for mod, attr, fn in reversed(restore):
+            setattr(mod, attr, fn)
 
 
 def paper_config(
@@ -558,19 +566,19 @@ def measure_tree(args) -> dict:
     """Everything measured on the ``ebt_jax`` this process imports."""
     import ebt_jax
 
-    wrapped = install_fallback_scopes()
-    out = {"ebt_jax": str(Path(ebt_jax.__file__).parent), "wrapped": wrapped, "backends": {}}
-    for backend in args.backends:
-        cfg = paper_config(args.preset, backend, args.seeds, walls=args.walls)
-        out["backends"][backend] = count_config(cfg, gpu_rng=not args.cpu_rng_loops)
-        res = out["backends"][backend]
-        per = sum(res["chunk_ops"].values()) / cfg.eval_every_steps
-        print(f"[{out['ebt_jax']}] {backend}: {per:.1f} ops/env step", flush=True)
-    if not args.no_timing:
-        cfg = paper_config(
-            args.preset, "kinematic", args.timing_seeds, args.timing_chunk_steps, args.walls
-        )
-        out["timing"] = time_config(cfg)
+    with fallback_scopes() as wrapped:
+        out = {"ebt_jax": str(Path(ebt_jax.__file__).parent), "wrapped": wrapped, "backends": {}}
+        for backend in args.backends:
+            cfg = paper_config(args.preset, backend, args.seeds, walls=args.walls)
+            out["backends"][backend] = count_config(cfg, gpu_rng=not args.cpu_rng_loops)
+            res = out["backends"][backend]
+            per = sum(res["chunk_ops"].values()) / cfg.eval_every_steps
+            print(f"[{out['ebt_jax']}] {backend}: {per:.1f} ops/env step", flush=True)
+        if not args.no_timing:
+            cfg = paper_config(
+                args.preset, "kinematic", args.timing_seeds, args.timing_chunk_steps, args.walls
+            )
+            out["timing"] = time_config(cfg)
     return out
 
 

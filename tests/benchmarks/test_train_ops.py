@@ -130,3 +130,17 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
     # every phase of the trainer is attributed (none is silently zero)
     for p in ("low_update", "high_update", "planner", "env_actor", "evaluation", "rnd"):
         assert rows[f"train_ops/ours/kinematic/{p}"]["value"] > 0, p
+
+
+def test_fallback_scopes_wrap_only_inside_the_block(monkeypatch):
+    import ebt_jax.hrl.planner as planner
+    import ebt_jax.train as train_mod
+
+    # today's agents have their scopes (the table names the baseline's functions); one that
+    # exists here stands in for a module attribute
+    monkeypatch.setitem(train_ops.FALLBACK_SCOPES, ("ebt_jax.hrl.planner", "plan"), "planner")
+    before = (planner.plan, train_mod.make_train)
+    with train_ops.fallback_scopes() as wrapped:
+        assert "ebt_jax.hrl.planner.plan" in wrapped
+        assert planner.plan.__wrapped__ is before[0] and train_mod.make_train is not before[1]
+    assert (planner.plan, train_mod.make_train) == before
