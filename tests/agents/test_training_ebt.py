@@ -84,23 +84,19 @@ def test_training_through_the_tree_equals_higl_safe():
         else:  # counters, indices, flags: exactly
             np.testing.assert_array_equal(b, a)
     # chunk means over each chunk's two episode rounds: which leaves ran in which chunk
+    every_round = {"StoreEpisode": 1.0, "UpdateNovelty": 1.0, "UpdateLowAndRND": 1.0,
+                   "AddTrajectories": 1.0}  # fmt: skip
     expected = [
         {
-            "StoreEpisode": 1.0,
-            "UpdateNovelty": 1.0,
-            "UpdateLowAndRND": 1.0,
+            **every_round,
             "UpdateHighNoPlanner": 0.5,  # round 1 (global step 100 < planner_start_step)
             "UpdateHighWithLandmarks": 0.5,  # round 2
-            "AddTrajectories": 1.0,
             "RetrainAdjacency": 0.0,
         },
         {
-            "StoreEpisode": 1.0,
-            "UpdateNovelty": 1.0,
-            "UpdateLowAndRND": 1.0,
+            **every_round,
             "UpdateHighNoPlanner": 0.0,
             "UpdateHighWithLandmarks": 1.0,
-            "AddTrajectories": 1.0,
             "RetrainAdjacency": 0.5,  # round 2 reaches adj_every_steps (400)
         },
     ]
