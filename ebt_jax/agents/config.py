@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from ebt_jax.rl.networks import check_pass_rows
+from ebt_jax.rl.networks import check_paired, check_pass_rows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +76,10 @@ class AgentConfig:
     # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
     # passes on CPU); performance only (ebt_jax.rl.networks.resolve_pass_rows)
     network_pass_rows: int | None | Literal["auto"] = "auto"
+    # each online network and its frozen partner (TD3 target actor / critics, RND target) as one
+    # batched pass in the updates: True, False or "auto" (on GPU, off on CPU); performance only
+    # (ebt_jax.rl.networks.resolve_paired)
+    paired_passes: bool | Literal["auto"] = "auto"
     # env steps before the planner (and landmark loss) starts
     planner_start_step: int = 60_000
     # novelty store: drop stored states within this distance of new ones
@@ -128,6 +132,7 @@ class AgentConfig:
                 f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
             )
         check_pass_rows(self.network_pass_rows, "network_pass_rows")
+        check_paired(self.paired_passes)
         if int(self.k * self.adj_factor) < 2:
             raise ValueError(
                 f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"

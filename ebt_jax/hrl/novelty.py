@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ebt_jax.rl.networks import MLP
+from ebt_jax.rl.networks import MLP, check_paired, resolve_paired
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +40,9 @@ class RNDConfig:
     out_dim: int = 128
     # Adam learning rate of the predictor; HIGL --rnd_lr 1e-3.
     lr: float = 1e-3
+    # predictor and target as one batched pass in the update: True, False or "auto" (on GPU /
+    # TPU, off on CPU); performance only (ebt_jax.rl.networks.resolve_paired)
+    paired_passes: bool | str = "auto"
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -47,6 +50,7 @@ class RNDConfig:
             raise ValueError(f"bad RND sizes: hidden={self.hidden}, out_dim={self.out_dim}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        check_paired(self.paired_passes)
 
 
 @flax.struct.dataclass
@@ -79,7 +83,8 @@ def rnd_init(key: jax.Array, config: RNDConfig, in_dim: int) -> RNDState:
 
 
 def _check_x(state: RNDState | FlatRNDState, x: jax.Array) -> None:
-    in_dim = state.target["params"]["Dense_0"]["kernel"].shape[0]
+    target = state.unravel(state.target) if isinstance(state, FlatRNDState) else state.target
+    in_dim = target["params"]["Dense_0"]["kernel"].shape[0]
     if x.ndim < 1 or x.shape[-1] != in_dim:
         raise ValueError(f"RND input must be [..., {in_dim}], got {x.shape}")
 
@@ -94,26 +99,27 @@ def rnd_novelty(config: RNDConfig, state: RNDState, x: jax.Array) -> jax.Array:
 
 @flax.struct.dataclass
 class FlatRNDState:
-    """An :class:`RNDState` with the predictor as one flat vector: the form a scan of
+    """An :class:`RNDState` with predictor and target as flat vectors: the form a scan of
     :func:`rnd_update_flat` steps carries (Adam is one elementwise pass; the network reads its
-    layers as slices). :func:`rnd_flatten` / :func:`rnd_unflatten` convert."""
+    layers as slices; the pair stacks as one array). :func:`rnd_flatten` / :func:`rnd_unflatten`
+    convert."""
 
     predictor: jax.Array  # [P] predictor parameters (ravel_pytree)
-    target: dict  # frozen target parameters
+    target: jax.Array  # [P] frozen target parameters (same layout)
     opt_state: optax.OptState
-    # flat vector -> predictor parameter pytree (static)
+    # flat vector -> parameter pytree of the predictor or the target (static)
     unravel: Callable = flax.struct.field(pytree_node=False)
 
 
 def rnd_flatten(state: RNDState) -> FlatRNDState:
     """``state`` with a flat predictor (see :class:`FlatRNDState`)."""
     flat, unravel = ravel_pytree(state.predictor)
-    return FlatRNDState(flat, state.target, state.opt_state, unravel)
+    return FlatRNDState(flat, ravel_pytree(state.target)[0], state.opt_state, unravel)
 
 
 def rnd_unflatten(flat: FlatRNDState) -> RNDState:
     """Inverse of :func:`rnd_flatten`."""
-    return RNDState(flat.unravel(flat.predictor), flat.target, flat.opt_state)
+    return RNDState(flat.unravel(flat.predictor), flat.unravel(flat.target), flat.opt_state)
 
 
 def rnd_update(config: RNDConfig, state: RNDState, x: jax.Array) -> tuple[RNDState, dict]:
@@ -129,10 +135,17 @@ def rnd_update_flat(
     """:func:`rnd_update` on a :class:`FlatRNDState`."""
     _check_x(state, x)
     net = _net(config)
-    target_feat = jax.lax.stop_gradient(net.apply(state.target, x))
+    if resolve_paired(config.paired_passes):
+        # predictor and frozen target stacked: one batched pass
+        def loss_fn(flat):
+            both = jnp.stack([flat, jax.lax.stop_gradient(state.target)])
+            feat = jax.vmap(lambda p: net.apply(state.unravel(p), x))(both)
+            return jnp.mean((feat[0] - feat[1]) ** 2)
+    else:
+        target_feat = jax.lax.stop_gradient(net.apply(state.unravel(state.target), x))
 
-    def loss_fn(flat):
-        return jnp.mean((net.apply(state.unravel(flat), x) - target_feat) ** 2)
+        def loss_fn(flat):
+            return jnp.mean((net.apply(state.unravel(flat), x) - target_feat) ** 2)
 
     loss, grads = jax.value_and_grad(loss_fn)(state.predictor)
     updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.predictor)

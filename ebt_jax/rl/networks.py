@@ -190,6 +190,25 @@ def resolve_pass_rows(rows: int | None | str) -> int | None:
     return CPU_PASS_ROWS if jax.default_backend() == "cpu" else None
 
 
+def check_paired(paired, name: str = "paired_passes") -> None:
+    """Raise unless ``paired`` is True, False or "auto" (``name`` in the message)."""
+    if not (paired is True or paired is False or paired == "auto"):
+        raise ValueError(f"{name} must be True, False or 'auto', got {paired!r}")
+
+
+def resolve_paired(paired: bool | str) -> bool:
+    """Whether a learner runs each online network and its frozen partner (target actor,
+    target critics, RND's target) as one batched pass: True / False, or "auto" = True on GPU /
+    TPU, False on CPU (the backend being traced for). A pair is one kernel per layer instead of
+    two, the fewer kernels a GPU step is bound by; its backward runs over both halves (the
+    frozen half's gradient is zero and dropped), which on a CPU costs time (a low-level TD3
+    update ~1.5x). Performance only: the values are the same."""
+    check_paired(paired)
+    if paired != "auto":
+        return paired
+    return jax.default_backend() != "cpu"
+
+
 def row_passes(fn, rows_in, pass_rows: int | None):
     """``fn(rows_in)`` for a row-wise ``fn`` (a pytree of ``[N, ...]`` arrays, None leaves
     allowed, to an ``[N, ...]`` array) in ``ceil(N / pass_rows)`` equal passes of a

@@ -33,7 +33,14 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ebt_jax.rl.networks import Actor, TwinCritic, stack_twin, twin_q
+from ebt_jax.rl.networks import (
+    Actor,
+    TwinCritic,
+    check_paired,
+    resolve_paired,
+    stack_twin,
+    twin_q,
+)
 
 Array = jax.Array
 Params = dict
@@ -60,6 +67,9 @@ class TD3Config:
         0  # zero the first n obs entries for actor/critic (HIGL no_xy: low 2, high 0)
     )
     torch_init: bool = True  # torch nn.Linear init U(±1/sqrt(fan_in)) (HIGL); False: flax lecun
+    # actor with target actor, critics with target critics, each pair as one batched pass: True,
+    # False or "auto" (on GPU / TPU, off on CPU); performance only (networks.resolve_paired)
+    paired_passes: bool | str = "auto"
 
     def __post_init__(self) -> None:
         if not self.hidden or any(int(w) <= 0 for w in self.hidden):
@@ -76,6 +86,7 @@ class TD3Config:
             raise ValueError("policy_noise and noise_clip must be >= 0")
         if self.masked_obs_dims < 0:
             raise ValueError(f"masked_obs_dims must be >= 0, got {self.masked_obs_dims}")
+        check_paired(self.paired_passes)
 
 
 class Transition(NamedTuple):
@@ -349,37 +360,75 @@ def update_flat(
     def q(critic_flat: Array, obs: Array, goal: Array, action: Array) -> tuple[Array, Array]:
         return q_values(config, state.unravel_critic(critic_flat), obs, goal, action)
 
+    # Paired (networks.resolve_paired): each online network and its target as one batched pass,
+    # the target half under stop_gradient; the same numbers as the separate passes.
+    paired = resolve_paired(config.paired_passes)
+
+    def pair(online: Array, frozen: Array) -> Array:
+        return jnp.stack([online, frozen])
+
     # --- critic: clipped double-Q target with target policy smoothing
     noise = config.policy_noise * noise_unit * jax.random.normal(key, batch.action.shape)
     noise = jnp.clip(noise, -config.noise_clip * noise_unit, config.noise_clip * noise_unit)
-    next_action = pi(state.target_actor, batch.next_obs, batch.next_goal)
+    if paired:
+        # pi(obs) for the actor loss and the target pi'(next_obs) in one pass; the actor's
+        # gradient later runs back through it (pi_vjp)
+        def pi_pair(actor_flat: Array) -> Array:
+            params = pair(actor_flat, jax.lax.stop_gradient(state.target_actor))
+            obs = pair(batch.obs, batch.next_obs)
+            return jax.vmap(pi)(params, obs, pair(batch.goal, batch.next_goal))
+
+        pi_both, pi_vjp = jax.vjp(pi_pair, state.actor)
+        next_action = pi_both[1]
+    else:
+        next_action = pi(state.target_actor, batch.next_obs, batch.next_goal)
     next_action = jnp.clip(next_action + noise, -scale, scale)
-    tq1, tq2 = q(state.target_critic, batch.next_obs, batch.next_goal, next_action)
-    target = config.reward_scale * batch.reward + (
-        1.0 - batch.done
-    ) * config.discount * jnp.minimum(tq1, tq2)
-    target = jax.lax.stop_gradient(target)
 
-    def critic_loss(critic_flat: Array) -> tuple[Array, Array]:
-        q1, q2 = q(critic_flat, batch.obs, batch.goal, batch.action)
+    def bootstrap(tq1: Array, tq2: Array) -> Array:
+        target = config.reward_scale * batch.reward + (
+            1.0 - batch.done
+        ) * config.discount * jnp.minimum(tq1, tq2)
+        return jax.lax.stop_gradient(target)
+
+    def critic_loss(critic_flat: Array) -> tuple[Array, tuple[Array, Array]]:
+        if paired:  # the critics on the batch and the target critics on the bootstrap, one pass
+            q1s, q2s = jax.vmap(q)(
+                pair(critic_flat, jax.lax.stop_gradient(state.target_critic)),
+                pair(batch.obs, batch.next_obs),
+                pair(batch.goal, batch.next_goal),
+                pair(batch.action, next_action),
+            )
+            (q1, q2), target = (q1s[0], q2s[0]), bootstrap(q1s[1], q2s[1])
+        else:
+            target = bootstrap(
+                *q(state.target_critic, batch.next_obs, batch.next_goal, next_action)
+            )
+            q1, q2 = q(critic_flat, batch.obs, batch.goal, batch.action)
         loss = _critic_loss_fn(config, q1, target) + _critic_loss_fn(config, q2, target)
-        return loss, q1
+        return loss, (q1, target)
 
-    (c_loss, q1), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+    (c_loss, (q1, target)), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
     c_updates, critic_opt_state = critic_optimizer(config).update(
         c_grads, state.critic_opt_state, state.critic
     )
     critic = optax.apply_updates(state.critic, c_updates)
 
     # --- actor and targets (delayed)
-    def actor_loss(actor_flat: Array) -> tuple[Array, Array]:
-        actions = pi(actor_flat, batch.obs, batch.goal)
+    def loss_of_actions(actions: Array) -> tuple[Array, Array]:
         q_pi, _ = q(critic, batch.obs, batch.goal, actions)
         extra = jnp.zeros((), q_pi.dtype) if actor_extra_loss is None else actor_extra_loss(actions)
         return -jnp.mean(q_pi) + extra, extra
 
     def actor_step(_: None) -> tuple[Array, optax.OptState, Array, Array, Array, Array]:
-        (a_loss, extra), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
+        if paired:  # d loss / d actions, then back through the paired pass (target half zero)
+            (a_loss, extra), d_actions = jax.value_and_grad(loss_of_actions, has_aux=True)(
+                pi_both[0]
+            )
+            (a_grads,) = pi_vjp(pair(d_actions, jnp.zeros_like(d_actions)))
+        else:
+            (a_loss, extra), a_grads = jax.value_and_grad(
+                lambda a: loss_of_actions(pi(a, batch.obs, batch.goal)), has_aux=True
+            )(state.actor)
         a_updates, a_opt = actor_optimizer(config).update(
             a_grads, state.actor_opt_state, state.actor
         )

@@ -215,3 +215,31 @@ def test_a_scan_carrying_the_flat_rnd_state_equals_repeated_updates_bit_for_bit(
         np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="RND input"):
         rnd_update_flat(cfg, rnd_flatten(state), jnp.zeros((4, 5)))
+
+
+def test_paired_rnd_passes_give_the_separate_passes_numbers():
+    """``paired_passes`` (predictor and target as one batched pass, the GPU's form) is a
+    performance choice: vmapped over seeds, a scan of updates gives the same predictor, Adam
+    state and losses (up to the last bits of a batched matmul); the target stays frozen."""
+    from ebt_jax.hrl.novelty import rnd_flatten, rnd_update_flat
+
+    cfgs = {p: RNDConfig(hidden=(16, 16), out_dim=8, paired_passes=p) for p in (False, True)}
+    seeds = jax.random.split(jax.random.key(2), 3)
+    xs = jnp.tile(jax.random.normal(jax.random.key(3), (1, 32, 3)), (6, 1, 1))  # one batch
+
+    def run(cfg, seed):
+        def step(s, x):
+            s, m = rnd_update_flat(cfg, s, x)
+            return s, m["rnd/loss"]
+
+        return jax.lax.scan(step, rnd_flatten(rnd_init(seed, cfg, 3)), xs)
+
+    out = {p: jax.jit(jax.vmap(lambda k, c=c: run(c, k)))(seeds) for p, c in cfgs.items()}
+    for a, b in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    start = jax.vmap(lambda k: rnd_flatten(rnd_init(k, cfgs[True], 3)))(seeds)
+    np.testing.assert_array_equal(out[True][0].target, start.target)
+    assert not np.allclose(out[True][0].predictor, start.predictor)
+    assert np.all(out[True][1][:, -1] < out[True][1][:, 0])  # the loss on the batch fell
+    with pytest.raises(ValueError, match="paired_passes"):
+        RNDConfig(paired_passes="sometimes")

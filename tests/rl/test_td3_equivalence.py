@@ -30,7 +30,9 @@ def _batch(key):
 
 
 def _ref_config(config: td3.TD3Config) -> ref.TD3Config:
-    return ref.TD3Config(**dataclasses.asdict(config))
+    fields = dataclasses.asdict(config)
+    fields.pop("paired_passes")  # performance only: the reference has separate passes
+    return ref.TD3Config(**fields)
 
 
 def test_twin_q_equals_two_separate_heads():
@@ -52,9 +54,12 @@ def test_twin_q_equals_two_separate_heads():
         networks.stack_twin({"params": {"q1": {}}})
 
 
+@pytest.mark.parametrize("paired", [False, True])
 @pytest.mark.parametrize("policy_freq", [1, 2])
-def test_updates_match_the_separate_head_per_leaf_reference(policy_freq):
-    config = td3.TD3Config(hidden=(32, 16), policy_freq=policy_freq, masked_obs_dims=2)
+def test_updates_match_the_separate_head_per_leaf_reference(policy_freq, paired):
+    config = td3.TD3Config(
+        hidden=(32, 16), policy_freq=policy_freq, masked_obs_dims=2, paired_passes=paired
+    )
     rconfig = _ref_config(config)
     key = jax.random.key(3)
     new = td3.init(key, config, OBS, GOAL, ACT)
@@ -126,3 +131,49 @@ def test_a_scan_carrying_the_flat_state_equals_repeated_updates_bit_for_bit(poli
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(state), strict=True):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(td3.flatten(state).critic, ravel_pytree(state.critic_params)[0])
+
+
+@pytest.mark.parametrize("policy_freq", [1, 2])
+def test_paired_passes_give_the_separate_passes_numbers(policy_freq):
+    """``paired_passes`` (online and target networks as one batched pass, the GPU's form) is a
+    performance choice: vmapped over seeds as the trainer runs it, a scan of updates with the
+    landmark-style extra loss gives the same parameters, optimizer states and metrics, up to
+    the last bits of a batched matmul (XLA:CPU may pick another kernel for the pair)."""
+    configs = {
+        p: td3.TD3Config(
+            hidden=(16, 8), policy_freq=policy_freq, masked_obs_dims=1, paired_passes=p
+        )
+        for p in (False, True)
+    }
+    seeds = jax.random.split(jax.random.key(5), 3)
+
+    def extra(actions):
+        return 0.2 * jnp.mean(jnp.abs(actions - 0.1))
+
+    def run(config, seed):
+        state = td3.flatten(td3.init(seed, config, OBS, GOAL, ACT))
+
+        def body(s, k):
+            return td3.update_flat(config, s, _batch(k), jax.random.fold_in(k, 1), extra)
+
+        return jax.lax.scan(body, state, jax.random.split(seed, 5))
+
+    out = {p: jax.jit(jax.vmap(lambda k, c=c: run(c, k)))(seeds) for p, c in configs.items()}
+    for a, b in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    # the updates moved the parameters and the actor loss is not trivially zero
+    assert not np.allclose(out[True][0].actor[:, :5], out[True][0].target_actor[:, :5], atol=0)
+    assert np.all(np.abs(out[True][1]["actor_loss"]).max(axis=1) > 0)
+
+
+def test_paired_passes_must_be_true_false_or_auto():
+    with pytest.raises(ValueError, match="paired_passes must be True, False or 'auto'"):
+        td3.TD3Config(paired_passes="yes")
+    with pytest.raises(ValueError, match="paired_passes"):
+        td3.TD3Config(paired_passes=1)
+    from ebt_jax.agents import agent_config
+
+    with pytest.raises(ValueError, match="paired_passes"):
+        agent_config("higl", paired_passes=None)
+    # "auto" follows the backend traced for: separate passes on this CPU
+    assert networks.resolve_paired("auto") is (jax.default_backend() != "cpu")

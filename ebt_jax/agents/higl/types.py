@@ -78,6 +78,7 @@ class HIGLConfigs:
             critic_lr=cfg.critic_lr,
             policy_freq=1,
             torch_init=cfg.td3_init == "torch",
+            paired_passes=cfg.paired_passes,
         )
         (x0, y0), (x1, y1) = env.maze.bounds
         return cls(
@@ -88,7 +89,7 @@ class HIGLConfigs:
             high=td3.TD3Config(
                 discount=cfg.high_discount, action_scale=cfg.subgoal_scale, **common
             ),
-            rnd=novelty.RNDConfig(),
+            rnd=novelty.RNDConfig(paired_passes=cfg.paired_passes),
             adjacency=adjacency.AdjacencyConfig(
                 margin_pos=cfg.r_margin_pos,
                 margin_neg=cfg.r_margin_neg,
