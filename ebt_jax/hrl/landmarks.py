@@ -81,7 +81,8 @@ def farthest_point_sampling(
         dist = jnp.minimum(dist, sq_dist_to(idx))
         return dist, idx
 
-    _, rest = jax.lax.scan(body, dist0, None, length=n - 1)
+    # unrolled: n - 1 iterations of a few element-wise kernels, no loop counter or condition
+    _, rest = jax.lax.scan(body, dist0, None, length=n - 1, unroll=True)
     return jnp.concatenate([start[None], rest]).astype(jnp.int32)
 
 

@@ -192,7 +192,8 @@ def shortest_paths(weights: jax.Array, config: PlannerConfig) -> jax.Array:
     def body(d, _):
         return prod(d, d), None
 
-    d, _ = jax.lax.scan(body, d0, None, length=config.iterations)
+    # unrolled: a few kernels per iteration, no loop counter or condition between them
+    d, _ = jax.lax.scan(body, d0, None, length=config.iterations, unroll=True)
     return d
 
 
@@ -230,7 +231,9 @@ def _shortest_paths_with_goal_columns(
             return jnp.max(a, axis=-1), None
         return soft(a, config.heat, axis=-1), None
 
-    m, _ = jax.lax.scan(body, jnp.concatenate([d0, w_lg], axis=1), None, length=config.iterations)
+    m0 = jnp.concatenate([d0, w_lg], axis=1)
+    # unrolled (as in shortest_paths)
+    m, _ = jax.lax.scan(body, m0, None, length=config.iterations, unroll=True)
     return m[:, :n], m[:, n:]
 
 
