@@ -10,6 +10,9 @@ on brax's own wrappers (the env is a ``brax.envs.Env``, SPEC §B).
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +32,49 @@ class GoalWrapper(Wrapper):
 
     def reset(self, rng: jax.Array):
         return self.env.reset(rng, self.goal)
+
+
+def scan_records(step: Callable, carry: Any, xs: Any, lead: int) -> tuple[Any, Any]:
+    """``jax.lax.scan(step, carry, xs)`` whose per-step float32 records travel as one row
+    ``[*lead_shape, K]`` (their concatenation) and are split back after the loop: one buffer
+    write per step instead of one per record. The records come back unchanged (other dtypes
+    are scanned as they are). ``lead``: the leading axes every record shares (the envs)."""
+    layout: dict[str, Any] = {}
+
+    def body(c, x):
+        c, records = step(c, x)
+        leaves, treedef = jax.tree.flatten(records)
+        packed = [i for i, leaf in enumerate(leaves) if leaf.dtype == jnp.float32]
+        layout.update(treedef=treedef, packed=packed, shapes=[leaf.shape for leaf in leaves])
+        parts = [leaves[i].reshape(*leaves[i].shape[:lead], -1) for i in packed]
+        row = _join_bits(parts) if parts else None
+        return c, (row, [leaf for i, leaf in enumerate(leaves) if i not in packed])
+
+    carry, (rows, others) = jax.lax.scan(body, carry, xs)
+    others = iter(others)
+    leaves, offset = [], 0
+    for i, shape in enumerate(layout["shapes"]):
+        if i in layout["packed"]:
+            size = math.prod(shape[lead:])
+            leaves.append(rows[..., offset : offset + size].reshape(rows.shape[0], *shape))
+            offset += size
+        else:
+            leaves.append(next(others))
+    return carry, jax.tree.unflatten(layout["treedef"], leaves)
+
+
+def _join_bits(parts: list[jax.Array]) -> jax.Array:
+    """``concatenate(parts, -1)`` of float32 arrays as zero-padded bit patterns OR-ed together:
+    element-wise, so XLA fuses the row with its producers and its buffer write (a concatenate
+    of many operands stays a kernel of its own, with each operand materialised)."""
+    total = sum(p.shape[-1] for p in parts)
+    row, offset = None, 0
+    for p in parts:
+        pad = [(0, 0)] * (p.ndim - 1) + [(offset, total - offset - p.shape[-1])]
+        bits = jnp.pad(jax.lax.bitcast_convert_type(p, jnp.uint32), pad)
+        row = bits if row is None else row | bits
+        offset += p.shape[-1]
+    return jax.lax.bitcast_convert_type(row, jnp.float32)
 
 
 def evaluation_env(env: PointMaze) -> PointMaze:
@@ -64,7 +110,7 @@ def training_unroll(
         return (nxt, actor), rec
 
     steps = (jnp.arange(T), agent.episode_keys(k_steps, T))
-    _, episode = jax.lax.scan(step, (env_state, actor), steps)
+    _, episode = scan_records(step, (env_state, actor), steps, lead=1)
     return episode
 
 
@@ -101,7 +147,7 @@ def evaluation_unroll(
         rec = dict(xy=env.achieved_goal(nxt.obs), active=active, **info)
         return (nxt, actor), rec
 
-    (final, _), rec = jax.lax.scan(step, (env_state, actor), jnp.arange(T))
+    (final, _), rec = scan_records(step, (env_state, actor), jnp.arange(T), lead=1)
     counts = final.info["eval_metrics"]
     episodes = dict(
         success=counts.episode_metrics["success"],

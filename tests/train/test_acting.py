@@ -9,7 +9,7 @@ import pytest
 from ebt_jax.agents import make_agent
 from ebt_jax.envs import PointMaze
 from ebt_jax.train import preset
-from ebt_jax.train.acting import evaluation_env, evaluation_unroll, training_unroll
+from ebt_jax.train.acting import evaluation_env, evaluation_unroll, scan_records, training_unroll
 
 
 @pytest.fixture(scope="module")
@@ -64,3 +64,30 @@ def test_training_unroll_records_the_env_verdicts(setup):
     np.testing.assert_array_equal(ep.obs[1:], ep.next_obs[:-1])  # one continuing episode
     viol = _violation_at(env, env.achieved_goal(ep.next_obs))
     np.testing.assert_array_equal(ep.violation, viol)
+
+
+def test_scan_records_returns_the_records_of_a_plain_scan_bit_for_bit():
+    """The float32 records travel as one bit-joined row per step: every bit comes back (-0.0,
+    NaN, inf, subnormals), other dtypes and the carry are untouched, and shapes are kept."""
+    special = jnp.array([-0.0, jnp.nan, jnp.inf, 1e-45], jnp.float32)
+
+    def step(c, x):
+        c = c * 1.5 + x
+        records = {
+            "a": (c * special[0])[:, None],  # [N, 1]: -0.0 where c > 0
+            "b": jnp.stack([c, -c, jnp.full_like(c, special[1])], -1),  # [N, 3] with NaN
+            "flag": c > 0,  # bool stays as it is
+            "count": jnp.full((3,), 7, jnp.int32),
+            "tail": c[:, None, None] * special[2:, None] * jnp.ones((2,)),  # [N, 2, 2]: inf
+        }
+        return c, records
+
+    carry = jnp.array([1.0, -2.0, 0.5], jnp.float32)
+    xs = jnp.linspace(-1, 1, 4)[:, None] * jnp.ones((4, 3), jnp.float32)
+    want = jax.jit(lambda c: jax.lax.scan(step, c, xs))(carry)
+    got = jax.jit(lambda c: scan_records(step, c, xs, lead=1))(carry)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_array_equal(np.asarray(a).view(np.uint8), np.asarray(b).view(np.uint8))
+    assert np.isnan(np.asarray(got[1]["b"])[..., 2]).all() and np.signbit(got[1]["a"]).any()
