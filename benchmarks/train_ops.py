@@ -463,9 +463,12 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
 
     import ebt_jax.train as train_mod
 
-    if hasattr(cfg.agent, "network_pass_rows"):
-        # the GPU's form (one network pass per row batch; "auto" would split them on this CPU)
-        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, network_pass_rows=None))
+    # the GPU's form of the performance-only options ("auto" picks the CPU's form here): one
+    # network pass per row batch, each online network paired with its frozen partner
+    gpu_form = {"network_pass_rows": None, "paired_passes": True}
+    fields = {f.name for f in dataclasses.fields(cfg.agent)}
+    gpu_form = {k: v for k, v in gpu_form.items() if k in fields}
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **gpu_form))
     trainer = train_mod.Trainer(cfg, log=lambda s: None)
     keys = jax.ShapeDtypeStruct((cfg.num_seeds, 2), jnp.uint32)
     state = jax.eval_shape(trainer._init, keys)

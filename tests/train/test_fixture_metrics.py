@@ -7,8 +7,9 @@ more. Bit identity on one device is what the resume tests check (``test_train.py
 
 ``fixture_metrics.json`` holds every per-chunk metric (all seeds) of two runs: the tiny preset
 as one 2-seed ``higl`` sweep and one ``higl_safe`` seed, 2 chunks each (the ``higl_safe`` run
-with its manager's network passes split, ``network_pass_rows=100``: passes must not change
-results). Refactors must leave them
+in the other form of the performance-only options: its manager's network passes split,
+``network_pass_rows=100``, and each online network paired with its target,
+``paired_passes=True``, the GPU's choice: neither may change results). Refactors must leave them
 unchanged; an intended behaviour change re-records the file (``python -m
 tests.train.test_fixture_metrics``) in the same commit and says why.
 """
@@ -35,14 +36,16 @@ def run_cases(out_dir: str | None = None) -> dict:
 
     out = {}
     # higl_safe runs its manager's network passes (planner pair values, relabelling actions) in
-    # passes of at most 100 rows, higl in one pass: both reproduce the metrics recorded with one
-    cases = {"higl_2seeds": ("higl", 2, None), "higl_safe_1seed": ("higl_safe", 1, 100)}
-    for case, (agent, seeds, pass_rows) in cases.items():
+    # passes of at most 100 rows and its networks paired with their targets, higl in one pass
+    # and unpaired (this CPU's "auto"): both reproduce the metrics recorded with one, unpaired
+    cases = {
+        "higl_2seeds": ("higl", 2, dict(network_pass_rows=None, paired_passes=False)),
+        "higl_safe_1seed": ("higl_safe", 1, dict(network_pass_rows=100, paired_passes=True)),
+    }
+    for case, (agent, seeds, options) in cases.items():
         d = out_dir or tempfile.mkdtemp(prefix=f"fixture_{case}_")
         cfg = preset("tiny", agent, num_seeds=seeds)
-        cfg = dataclasses.replace(
-            cfg, agent=dataclasses.replace(cfg.agent, network_pass_rows=pass_rows)
-        )
+        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **options))
         host = HostConfig(out_dir=os.path.join(d, case), checkpoint=False)
         _, history = Trainer(cfg, host, log=lambda s: None).fit()
         out[case] = [{n: v for n, v in h.items() if n not in SKIP} for h in history]
