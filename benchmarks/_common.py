@@ -54,22 +54,35 @@ def time_fn(fn: Callable[..., Any], *args: Any, repeats: int = 5, warmup: int = 
     return statistics.median(times)
 
 
-def time_steady_chunk(trainer) -> tuple[float, float]:
+def time_steady_chunk(trainer, repeats: int = 1) -> tuple[float, float]:
     """(seconds of one steady-state training chunk, seconds of the first call incl. compile).
 
-    Both chunks lie just past ``planner_start_step`` (every manager update plans) and do not cross
-    an adjacency retraining boundary; ``trainer`` is an ``ebt_jax.train.Trainer``.
+    The chunks lie just past ``planner_start_step`` (every manager update plans) and do not cross
+    an adjacency retraining boundary; ``trainer`` is an ``ebt_jax.train.Trainer``. With
+    ``repeats`` > 1 the next ``repeats`` chunks are timed one after another and the fastest
+    counts (a shared or throttled CPU only ever slows a chunk down).
     """
     cfg = trainer.cfg
-    chunk = jax.numpy.int32(cfg.agent.planner_start_step // cfg.eval_every_steps + 1)
+    chunk = cfg.agent.planner_start_step // cfg.eval_every_steps + 1
+    first_step = (chunk + 1) * cfg.eval_every_steps
+    last_step = (chunk + 1 + repeats) * cfg.eval_every_steps
+    every = cfg.agent.adj_every_steps
+    if repeats < 1 or first_step // every != (last_step - 1) // every:
+        raise ValueError(
+            f"{repeats} timed chunks from env step {first_step} would cross an adjacency "
+            f"retraining (every {every} steps): use fewer"
+        )
     t0 = time.perf_counter()
-    state, _ = trainer._run_chunk(trainer.init_state(), chunk)
+    state, _ = trainer._run_chunk(trainer.init_state(), jax.numpy.int32(chunk))
     jax.block_until_ready(state)
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, _ = trainer._run_chunk(state, chunk + 1)
-    jax.block_until_ready(state)
-    return time.perf_counter() - t0, first
+    times = []
+    for i in range(1, repeats + 1):
+        t0 = time.perf_counter()
+        state, _ = trainer._run_chunk(state, jax.numpy.int32(chunk + i))
+        jax.block_until_ready(state)
+        times.append(time.perf_counter() - t0)
+    return min(times), first
 
 
 def row(name: str, batch: int, value: float, unit: str) -> dict[str, Any]:

@@ -10,7 +10,9 @@ novelty) and 128 current states / goals, with edge values from the low-level TD3
     python benchmarks/learners.py --updates 50 --seeds 1 4     # quick CPU run
 
 Writes ``benchmarks/results/learners.json`` (SPEC §I). Ratio ``td3_vmap_speedup``: updates/s
-over all vmapped seeds divided by updates/s of one seed (largest seed count).
+over all vmapped seeds divided by updates/s of one seed (largest seed count);
+``td3_paired_vs_separate``: updates/s with ``paired_passes=True`` over separate passes (largest
+seed count).
 """
 
 from __future__ import annotations
@@ -85,27 +87,33 @@ def _run_updates(
 
 
 def td3_rows(seed_counts: list[int], updates: int, repeats: int) -> tuple[list[dict], dict]:
-    """Rows ``td3_updates_per_s`` (all seeds together) and ``td3_us_per_update`` per seed count."""
-    config = td3.TD3Config()  # HIGL: 300-300, Huber, coupled L2, policy_freq 1
+    """Rows ``td3_updates_per_s`` (all seeds together) and ``td3_us_per_update`` per seed count,
+    with separate passes, and the same as ``td3_paired_*`` with each online network paired with
+    its target (``paired_passes=True``, the GPU's "auto"); same numbers, other kernels."""
     rows, per_s = [], {}
-    for seeds in seed_counts:
-        keys = jax.random.split(jax.random.key(0), seeds)
-        run = functools.partial(_run_updates, config, updates)
-        if seeds == 1:
-            state, buffer = jax.jit(functools.partial(_setup, config))(keys[0])
-            fn, args = jax.jit(run), (state, buffer, keys[0])
-        else:
-            state, buffer = jax.jit(jax.vmap(functools.partial(_setup, config)))(keys)
-            fn, args = jax.jit(jax.vmap(run)), (state, buffer, keys)
-        seconds = time_fn(fn, *args, repeats=repeats, warmup=1)
-        total = seeds * updates / seconds
-        per_s[seeds] = total
-        rows.append(row("td3_updates_per_s", seeds, total, "updates/s"))
-        rows.append(row("td3_us_per_update", seeds, 1e6 * seconds / updates, "us/step (all seeds)"))
+    for prefix, paired in (("td3", False), ("td3_paired", True)):
+        # HIGL: 300-300, Huber, coupled L2, policy_freq 1
+        config = td3.TD3Config(paired_passes=paired)
+        for seeds in seed_counts:
+            keys = jax.random.split(jax.random.key(0), seeds)
+            run = functools.partial(_run_updates, config, updates)
+            if seeds == 1:
+                state, buffer = jax.jit(functools.partial(_setup, config))(keys[0])
+                fn, args = jax.jit(run), (state, buffer, keys[0])
+            else:
+                state, buffer = jax.jit(jax.vmap(functools.partial(_setup, config)))(keys)
+                fn, args = jax.jit(jax.vmap(run)), (state, buffer, keys)
+            seconds = time_fn(fn, *args, repeats=repeats, warmup=1)
+            total = seeds * updates / seconds
+            per_s[prefix, seeds] = total
+            rows.append(row(f"{prefix}_updates_per_s", seeds, total, "updates/s"))
+            us = 1e6 * seconds / updates
+            rows.append(row(f"{prefix}_us_per_update", seeds, us, "us/step (all seeds)"))
     ratios = {}
     largest = max(seed_counts)
-    if 1 in per_s and largest > 1:
-        ratios["td3_vmap_speedup"] = per_s[largest] / per_s[1]
+    if 1 in seed_counts and largest > 1:
+        ratios["td3_vmap_speedup"] = per_s["td3", largest] / per_s["td3", 1]
+    ratios["td3_paired_vs_separate"] = per_s["td3_paired", largest] / per_s["td3", largest]
     return rows, ratios
 
 
@@ -159,6 +167,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--updates", type=int, default=500, help="TD3 updates per timed call")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls (median)")
     parser.add_argument("--no-planner", action="store_true", help="skip section 2")
+    parser.add_argument("--results-dir", default=None, help="default: benchmarks/results")
     args = parser.parse_args(argv)
     if args.updates < 1 or any(s < 1 for s in args.seeds):
         raise ValueError("--updates and --seeds must be >= 1")
@@ -166,7 +175,7 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.no_planner:
         p_rows, p_ratios = planner_rows(args.repeats)
         rows, ratios = rows + p_rows, ratios | p_ratios
-    write_results("learners", rows, ratios)
+    write_results("learners", rows, ratios, results_dir=args.results_dir)
     return {"rows": rows, "ratios": ratios}
 
 

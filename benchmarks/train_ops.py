@@ -46,8 +46,9 @@ Method
 Baseline: ``--baseline-commit C`` checks ``C`` out into a temporary ``git worktree`` and runs this
 same script on it in a subprocess (``PYTHONPATH`` = that tree, so its ``ebt_jax`` is imported),
 so both counts come from one invocation; ratios ``ops_per_step_vs_baseline_<backend>`` = ours /
-baseline. The same run times one short steady chunk of each tree on CPU (``time_steady_chunk``,
-kinematic, ``--timing-chunk-steps``) and reports ``train_sps_vs_baseline_kinematic``.
+baseline. The same run times short steady chunks of each tree on CPU (``time_steady_chunk``,
+kinematic, ``--timing-chunk-steps``, the fastest of ``--timing-repeats`` consecutive chunks: a
+shared or throttled CPU only slows a chunk down) and reports ``train_sps_vs_baseline_kinematic``.
 
     python benchmarks/train_ops.py --baseline-commit 7844073           # paper preset, both backends
     python benchmarks/train_ops.py --preset tiny --backends kinematic --no-timing   # seconds
@@ -506,11 +507,13 @@ def _load_common():
     return mod
 
 
-def time_config(cfg) -> dict:
-    """CPU env-steps/s of one steady chunk (all seeds), via ``time_steady_chunk``."""
+def time_config(cfg, repeats: int = 1) -> dict:
+    """CPU env-steps/s of a steady chunk (all seeds; the fastest of ``repeats`` consecutive
+    chunks), via ``time_steady_chunk``."""
     import ebt_jax.train as train_mod
 
-    dt, first = _load_common().time_steady_chunk(train_mod.Trainer(cfg, log=lambda s: None))
+    trainer = train_mod.Trainer(cfg, log=lambda s: None)
+    dt, first = _load_common().time_steady_chunk(trainer, repeats)
     return {
         "env_steps_per_s": cfg.num_seeds * cfg.eval_every_steps / dt,
         "chunk_s": dt,
@@ -581,7 +584,7 @@ def measure_tree(args) -> dict:
             cfg = paper_config(
                 args.preset, "kinematic", args.timing_seeds, args.timing_chunk_steps, args.walls
             )
-            out["timing"] = time_config(cfg)
+            out["timing"] = time_config(cfg, args.timing_repeats)
     return out
 
 
@@ -600,6 +603,7 @@ def run_baseline(args, commit: str) -> dict:
             cmd += ["--walls", args.walls]
             cmd += ["--timing-seeds", str(args.timing_seeds)]
             cmd += ["--timing-chunk-steps", str(args.timing_chunk_steps)]
+            cmd += ["--timing-repeats", str(args.timing_repeats)]
             if args.no_timing:
                 cmd.append("--no-timing")
             if args.cpu_rng_loops:
@@ -689,6 +693,12 @@ def main(argv=None) -> dict:
     p.add_argument("--no-timing", action="store_true", help="skip the CPU env-steps/s chunks")
     p.add_argument("--timing-chunk-steps", type=int, default=1000)
     p.add_argument("--timing-seeds", type=int, default=1)
+    p.add_argument(
+        "--timing-repeats",
+        type=int,
+        default=3,
+        help="consecutive steady chunks timed per tree; the fastest counts (default 3)",
+    )
     p.add_argument(
         "--cpu-rng-loops",
         action="store_true",

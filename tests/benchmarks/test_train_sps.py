@@ -28,3 +28,17 @@ def test_train_sps_on_a_preset_writes_its_rows(tmp_path):
     assert names == {f"{tag}/{k}" for k in ("env_steps_per_s", "updates_per_s", "chunk_seconds", "first_call_seconds")}  # fmt: skip
     for r in out["rows"]:
         assert r["batch"] == 2 and r["value"] > 0
+
+
+def test_timed_chunks_may_not_cross_an_adjacency_retraining():
+    # tiny: planner from step 200, 200-step chunks, retraining every 400 steps: the timed chunk
+    # (steps 600-800, after the first chunk 400-600) is the only one before the retraining at 800
+    import pytest
+
+    from benchmarks._common import time_steady_chunk
+    from ebt_jax.train import Trainer, preset
+
+    trainer = Trainer(preset("tiny", "higl"), log=lambda s: None)
+    for repeats in (0, 2):
+        with pytest.raises(ValueError, match="adjacency retraining|fewer"):
+            time_steady_chunk(trainer, repeats)
