@@ -202,7 +202,9 @@ def resolve_paired(paired: bool | str) -> bool:
     TPU, False on CPU (the backend being traced for). A pair is one kernel per layer instead of
     two, the fewer kernels a GPU step is bound by; its backward runs over both halves (the
     frozen half's gradient is zero and dropped), which on a CPU costs time (a low-level TD3
-    update ~1.5x). Performance only: the values are the same."""
+    update, 4 vmapped seeds, 1.4x: ``benchmarks/learners.py``, ratio ``td3_paired_vs_separate``
+    0.71 on the 2-core CPU). Performance only: the values are the same up to the last bits of a
+    batched matmul (tests/rl/test_td3_equivalence.py)."""
     check_paired(paired)
     if paired != "auto":
         return paired
