@@ -336,6 +336,10 @@ def update_flat(
     ``policy_freq = 1`` unconditionally). ``actor_extra_loss(actions [B, A]) -> []`` receives
     the current actor's actions on ``(batch.obs, batch.goal)`` (HIGL's landmark loss closure).
 
+    With ``config.paired_passes`` resolved to True (on GPU under "auto") the actor and the target
+    actor run as one batched pass, and the critics and the target critics as another (the
+    target halves under ``stop_gradient``); the numbers are those of the separate passes.
+
     Metrics (scalars): ``critic_loss``, ``actor_loss`` (0 on steps without actor update),
     ``actor_extra_loss``, ``actor_updated`` (0/1), ``q_mean`` (Q1 on the batch before the
     update), ``target_q_mean``.
