@@ -91,3 +91,6 @@ def test_scan_records_returns_the_records_of_a_plain_scan_bit_for_bit():
         assert a.shape == b.shape and a.dtype == b.dtype
         np.testing.assert_array_equal(np.asarray(a).view(np.uint8), np.asarray(b).view(np.uint8))
     assert np.isnan(np.asarray(got[1]["b"])[..., 2]).all() and np.signbit(got[1]["a"]).any()
+
+    with pytest.raises(ValueError, match="share their first 1 axes"):
+        scan_records(lambda c, x: (c, {"a": c, "b": c[:2]}), carry, xs, lead=1)
