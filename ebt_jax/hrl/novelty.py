@@ -83,7 +83,9 @@ def rnd_init(key: jax.Array, config: RNDConfig, in_dim: int) -> RNDState:
 
 
 def _check_x(state: RNDState | FlatRNDState, x: jax.Array) -> None:
-    target = state.unravel(state.target) if isinstance(state, FlatRNDState) else state.target
+    # the flat form's layer shapes without unravelling the vector into the traced program
+    flat = isinstance(state, FlatRNDState)
+    target = jax.eval_shape(state.unravel, state.target) if flat else state.target
     in_dim = target["params"]["Dense_0"]["kernel"].shape[0]
     if x.ndim < 1 or x.shape[-1] != in_dim:
         raise ValueError(f"RND input must be [..., {in_dim}], got {x.shape}")
@@ -112,7 +114,7 @@ class FlatRNDState:
 
 
 def rnd_flatten(state: RNDState) -> FlatRNDState:
-    """``state`` with a flat predictor (see :class:`FlatRNDState`)."""
+    """``state`` with flat predictor and target (see :class:`FlatRNDState`)."""
     flat, unravel = ravel_pytree(state.predictor)
     return FlatRNDState(flat, ravel_pytree(state.target)[0], state.opt_state, unravel)
 

@@ -44,13 +44,13 @@ def scan_records(step: Callable, carry: Any, xs: Any, lead: int) -> tuple[Any, A
     def body(c, x):
         c, records = step(c, x)
         leaves, treedef = jax.tree.flatten(records)
-        packed = [i for i, leaf in enumerate(leaves) if leaf.dtype == jnp.float32]
+        packed = {i for i, leaf in enumerate(leaves) if leaf.dtype == jnp.float32}
         layout.update(treedef=treedef, packed=packed, shapes=[leaf.shape for leaf in leaves])
         heads = {leaves[i].shape[:lead] for i in packed if leaves[i].ndim >= lead}
         if len(heads) > 1 or any(leaves[i].ndim < lead for i in packed):
-            shapes = [leaves[i].shape for i in packed]
+            shapes = [leaves[i].shape for i in sorted(packed)]
             raise ValueError(f"float32 records must share their first {lead} axes, got {shapes}")
-        parts = [leaves[i].reshape(*leaves[i].shape[:lead], -1) for i in packed]
+        parts = [leaves[i].reshape(*leaves[i].shape[:lead], -1) for i in sorted(packed)]
         row = _join_bits(parts) if parts else None
         return c, (row, [leaf for i, leaf in enumerate(leaves) if i not in packed])
 
