@@ -117,8 +117,10 @@ def write_results(
     extra_versions: Iterable[str] = (),
     results_dir: str | Path | None = None,
     print_it: bool = True,
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write benchmarks/results/<name>.json in the SPEC §I format (and print the table)."""
+    """Write benchmarks/results/<name>.json in the SPEC §I format (and print the table);
+    ``extra``: further top-level keys (a benchmark's detailed report)."""
     rows = [row(r["name"], r["batch"], r["value"], r["unit"]) for r in rows]
     ratios = {k: float(v) for k, v in (ratios or {}).items()}
     out_dir = Path(results_dir) if results_dir is not None else RESULTS_DIR
@@ -129,6 +131,7 @@ def write_results(
         "versions": versions(extra_versions),
         "rows": rows,
         "ratios": ratios,
+        **dict(extra or {}),
     }
     path.write_text(json.dumps(payload, indent=2) + "\n")
     if print_it:

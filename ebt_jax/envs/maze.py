@@ -53,9 +53,47 @@ SENSOR_ANGLES = tuple((2 * k + 1) * math.pi / 8 for k in range(8))
 WALL_MODES = ("higl", "contact")
 # HIGL's floor is at z = 0, touching the sphere at distance exactly 0, where whether MuJoCo
 # counts the contact (and its friction, the only damping) hangs on the rounding of the heading's
-# rotation, differently in float32 (MJX) and float64 (C). Raised this much, the contact is
-# always on in both; its position term (stiffness × 1e-4) is negligible next to the friction.
+# rotation, differently in float32 (MJX) and float64 (C). Raised this much ("merged" physics),
+# the contact is always on in both; its position term (stiffness × 1e-4) is negligible next to
+# the friction.
 FLOOR_Z = 1e-4
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+    """One MJCF variant of HIGL's ``point.xml`` + ``maze_env.py`` model (``walls="higl"``)."""
+
+    # one 4×4 box per wall cell (HIGL's maze_env) instead of the merged rectangles
+    cell_boxes: bool
+    # floor plane height (HIGL: 0, touching the sphere); None: no floor
+    floor_z: float | None
+    # MuJoCo integrator (HIGL: RK4)
+    integrator: str
+    # Newton solver caps: iterations, line-search iterations (MuJoCo's defaults: 100, 50)
+    iterations: int
+    ls_iterations: int
+    # "mjx": mjx.step; "shared_contacts": RK4 whose stages share the step's contacts, each
+    # stage's constraint problem solved by `iterations` dense Newton steps (envs.point_physics)
+    solver: str = "mjx"
+
+
+# The HIGL wall model's physics variants, scored against MuJoCo C on "exact" by
+# benchmarks/physics_fidelity.py (see README, "Physics").
+PHYSICS: dict[str, Physics] = {
+    # HIGL's model as it is: 18 cell boxes, floor at z = 0, RK4, MuJoCo's default solver
+    "exact": Physics(True, 0.0, "RK4", 100, 50),
+    # the same model, one Newton iteration (4 line-search steps) per RK4 stage
+    "newton1": Physics(True, 0.0, "RK4", 1, 4),
+    # the same, without the floor (whose friction the rounding switches on and off)
+    "newton1_nofloor": Physics(True, None, "RK4", 1, 4),
+    # merged wall rectangles, floor raised by FLOOR_Z (friction always on), Newton caps 10 / 10
+    "merged": Physics(False, FLOOR_Z, "RK4", 10, 10),
+    # Euler instead of RK4 (a quarter of the stages), one Newton iteration, no floor
+    "euler_newton1": Physics(True, None, "Euler", 1, 4),
+    # RK4 whose four stages share the contacts found at the step's start, each stage's
+    # constraint problem solved to convergence (4 dense Newton steps), no floor
+    "rk4_shared_contacts": Physics(True, None, "RK4", 4, 4, solver="shared_contacts"),
+}
 # Height of the agent's centre (and of its rays) in each wall model's MJCF.
 RAY_Z = {"higl": 0.5, "contact": 0.0}
 
@@ -397,8 +435,9 @@ class Maze:
         self,
         timestep: float = 0.02,
         walls: str = "higl",
-        iterations: int = 100,
-        ls_iterations: int = 50,
+        iterations: int | None = None,
+        ls_iterations: int | None = None,
+        physics: str = "merged",
     ) -> str:
         """MJCF text of this maze for a wall model: wall boxes, the point agent, 8 rangefinders.
 
@@ -406,9 +445,9 @@ class Maze:
         MuJoCo's default solver, a floor plane, walls 2 high (z ∈ [0, 2]) colliding with the
         sphere (r 0.5, centre z 0.5) and the heading arrow (box 0.5×0.1×0.1 at x 0.6), condim 3,
         friction (1, 0.5, 0.5), density 100, default solref/solimp: soft contacts, so the body
-        can penetrate walls and contact forces build up qvel, as in HIGL. ``iterations`` and
-        ``ls_iterations`` cap that solver's Newton and line-search iterations (MuJoCo's defaults
-        100 and 50; :class:`~ebt_jax.envs.PointMazeConfig` sets them).
+        can penetrate walls and contact forces build up qvel, as in HIGL. ``physics`` names the
+        variant in :data:`PHYSICS` (cell boxes or merged rectangles, the floor, the integrator,
+        the Newton solver's caps); ``iterations`` / ``ls_iterations`` override its caps.
 
         ``walls="contact"`` (SPEC §B): frictionless (condim 1) sphere–wall contacts only, a direct
         ``solref`` (stiffness 1/h², damping 1/h) with impedance 0.9999 so one step of the Newton
@@ -423,8 +462,17 @@ class Maze:
         h = float(timestep)
         higl = walls == "higl"
         z = RAY_Z[walls]
+        if physics not in PHYSICS:
+            raise ValueError(f"unknown physics {physics!r}; choose one of {tuple(PHYSICS)}")
+        ph = PHYSICS[physics]
+        iterations = ph.iterations if iterations is None else int(iterations)
+        ls_iterations = ph.ls_iterations if ls_iterations is None else int(ls_iterations)
+        boxes_lo, boxes_hi = self.boxes_lo, self.boxes_hi
+        if higl and ph.cell_boxes:
+            centres = self.wall_centers
+            boxes_lo, boxes_hi = centres - self.scale / 2, centres + self.scale / 2
         geoms = []
-        for n, (lo, hi) in enumerate(zip(self.boxes_lo, self.boxes_hi, strict=True)):
+        for n, (lo, hi) in enumerate(zip(boxes_lo, boxes_hi, strict=True)):
             c, s = (lo + hi) / 2, (hi - lo) / 2
             zc, aff = ("1", "1") if higl else ("0", "0")
             geoms.append(
@@ -445,18 +493,20 @@ class Maze:
         if higl:
             head = [
                 '  <compiler angle="radian" inertiafromgeom="true"/>',
-                f'  <option timestep="{h}" integrator="RK4" iterations="{int(iterations)}" '
-                f'ls_iterations="{int(ls_iterations)}"/>',
+                f'  <option timestep="{h}" integrator="{ph.integrator}" iterations="{iterations}" '
+                f'ls_iterations="{ls_iterations}"/>',
                 "  <default>",
                 '    <joint armature="0" damping="0" limited="false"/>',
                 '    <geom conaffinity="0" condim="3" density="100" friction="1 0.5 0.5" '
                 'margin="0"/>',
                 "  </default>",
             ]
-            floor = [
-                f'    <geom name="floor" type="plane" pos="0 0 {FLOOR_Z:g}" size="40 40 40" '
-                'material="floor" conaffinity="1" condim="3"/>'
-            ]
+            floor = []
+            if ph.floor_z is not None:
+                floor = [
+                    f'    <geom name="floor" type="plane" pos="0 0 {ph.floor_z:g}" '
+                    'size="40 40 40" material="floor" conaffinity="1" condim="3"/>'
+                ]
             agent = [
                 f'      <geom name="agent" type="sphere" size="{self.radius}" pos="0 0 0.5" '
                 'material="agent"/>',

@@ -43,7 +43,15 @@ from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
-from ebt_jax.envs.maze import RAY_Z, SENSOR_ANGLES, WALL_MODES, Maze, readings_from_distance
+from ebt_jax.envs.maze import (
+    PHYSICS,
+    RAY_Z,
+    SENSOR_ANGLES,
+    WALL_MODES,
+    Maze,
+    readings_from_distance,
+)
+from ebt_jax.envs.point_physics import SharedContactRK4
 
 BACKENDS = ("mjx", "kinematic")
 GOAL_SAMPLINGS = ("higl", "free")
@@ -119,12 +127,13 @@ class PointMazeConfig:
     # obs vx, vy, ω: "qvel" (physics velocity, HIGL's obs; 0 in the higl twin),
     # "displacement" (realised move / dt) or "zero"
     obs_velocity: str = "displacement"
-    # walls="higl" physics: caps on the Newton solver's iterations and line-search iterations.
-    # MuJoCo's defaults are 100 / 50; the solver converges well before 10 / 10 here (a 256 × 300
-    # wall-pressing rollout differs from 100 / 50 by ≤ 1e-4 in qpos) at about 3× the speed of
-    # the batched MJX step, whose while loops run until the slowest element stops.
-    solver_iterations: int = 10
-    solver_ls_iterations: int = 10
+    # walls="higl" physics on MJX: a variant of HIGL's model in envs.maze.PHYSICS, scored
+    # against MuJoCo C on "exact" (HIGL's model as it is) by benchmarks/physics_fidelity.py
+    physics: str = "newton1"
+    # walls="higl" physics: overrides of the variant's Newton caps (iterations, line-search
+    # iterations); None: the variant's own
+    solver_iterations: int | None = None
+    solver_ls_iterations: int | None = None
 
 
 class PointMaze(brax_envs.Env):
@@ -184,6 +193,7 @@ class PointMaze(brax_envs.Env):
             walls=cfg.walls,
             iterations=cfg.solver_iterations,
             ls_iterations=cfg.solver_ls_iterations,
+            physics=cfg.physics,
         )
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
         self._agent_body = self.mj_model.body("agent").id
@@ -199,6 +209,13 @@ class PointMaze(brax_envs.Env):
             # The JAX implementation explicitly (MJX may pick Warp on CUDA when asked to by env).
             self.mjx_model = mjx.put_model(m, impl="jax")
             self._mjx_template = mjx.put_data(m, d, impl="jax")
+            self._shared_rk4 = None
+            ph = PHYSICS[cfg.physics]
+            if cfg.walls == "higl" and ph.solver == "shared_contacts":
+                iters = cfg.solver_iterations or ph.iterations
+                self._shared_rk4 = SharedContactRK4(
+                    self.mj_model, self.mjx_model, self._agent_body, iters
+                )
         self._sensor_angles = jnp.asarray(SENSOR_ANGLES, jnp.float32)
 
     @classmethod
@@ -345,7 +362,9 @@ class PointMaze(brax_envs.Env):
         pose = jnp.concatenate([target, theta[None]])
         data = ps.data
         if cfg.walls == "higl":
-            if cfg.backend == "mjx":
+            if cfg.backend == "mjx" and self._shared_rk4 is not None:
+                data, pose, qvel = self._shared_rk4.step(data, pose, ps.qvel)
+            elif cfg.backend == "mjx":
                 data = mjx.step(self.mjx_model, data.replace(qpos=pose, qvel=ps.qvel))
                 pose, qvel = data.qpos, data.qvel
             else:
@@ -479,10 +498,12 @@ def _validate_config(cfg: PointMazeConfig) -> None:
         v = getattr(cfg, name)
         if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite non-negative number, got {v!r}")
+    if cfg.physics not in PHYSICS:
+        raise ValueError(f"unknown physics {cfg.physics!r}; choose one of {tuple(PHYSICS)}")
     for name in ("solver_iterations", "solver_ls_iterations"):
         v = getattr(cfg, name)
-        if not isinstance(v, int | np.integer) or v < 1:
-            raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if v is not None and (not isinstance(v, int | np.integer) or v < 1):
+            raise ValueError(f"{name} must be None or a positive int, got {v!r}")
     if not (isinstance(cfg.dt, int | float) and cfg.dt > 0):
         raise ValueError(f"dt must be positive, got {cfg.dt!r}")
     if cfg.walls == "contact" and cfg.move_scale >= 0.5:

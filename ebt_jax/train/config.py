@@ -263,6 +263,8 @@ LEGACY_VALUES: dict[str, object] = {
     # MuJoCo's own caps, before PointMazeConfig made them fields
     "config.env.solver_iterations": 100,
     "config.env.solver_ls_iterations": 50,
+    # HIGL-wall physics before the variants of envs.maze.PHYSICS: merged walls, raised floor
+    "config.env.physics": "merged",
     # the unsafe-subgoal penalty was fixed into the stored segment reward
     "config.agent.subgoal_penalty": "stored",
 }

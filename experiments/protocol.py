@@ -1,0 +1,82 @@
+"""Train (or inspect) the runs of a pre-registered protocol (``ebt_jax.results.protocol``).
+
+    python experiments/protocol.py show --protocol cpu          # the protocol, as registered
+    python experiments/protocol.py train --protocol cpu [--time-budget-s 2700] [--agents higl]
+    python experiments/protocol.py status --protocol cpu        # steps reached per run
+
+``train`` trains each agent's run (all S seeds in one compiled sweep) into
+``<runs_root>/<name>/<agent>``, resuming from its checkpoints, until the protocol's budget or the
+time budget (stopping at a chunk boundary: run it again to continue). A run directory that exists
+but does not match the protocol is refused (one line), never overwritten. Then:
+``ebt-jax table1 --protocol cpu`` and ``ebt-jax figure5 --protocol cpu``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from typing import Literal
+
+import tyro
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ebt_jax.results import protocol as proto  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """Train, show or check a protocol's runs."""
+
+    # what to do
+    action: tyro.conf.Positional[Literal["show", "train", "status"]]
+    # the protocol (ebt_jax.results.protocol.PROTOCOLS)
+    protocol: str = "cpu"
+    # where its runs live (default: the protocol's runs_root)
+    runs_root: str | None = None
+    # train only these agents (default: every trained agent of the protocol)
+    agents: tuple[str, ...] | None = None
+    # wall-clock budget of this invocation, all agents together (None: until done)
+    time_budget_s: float | None = None
+
+
+def main(args: Args) -> None:
+    p = proto.get(args.protocol, args.runs_root)
+    agents = args.agents or p.trained
+    unknown = sorted(set(agents) - set(p.trained))
+    if unknown:
+        raise SystemExit(f"--agents: {unknown} are not trained by protocol {p.name} ({p.trained})")
+    if args.action == "show":
+        print(json.dumps(dataclasses.asdict(p), indent=2))
+        return
+    if args.action == "status":
+        for a in agents:
+            d = p.run_dir(a)
+            print(f"{a}: {proto.steps_done(d)} / {p.total_steps} steps ({d})")
+        return
+    from ebt_jax.train import HostConfig, Trainer
+
+    t0 = time.perf_counter()
+    for a in agents:
+        d = p.run_dir(a)
+        if os.path.exists(os.path.join(d, "config.json")):
+            proto.check_run(p, a, final=False)
+        if proto.steps_done(d) >= p.total_steps:
+            print(f"{a}: done ({d})")
+            continue
+        left = (
+            None if args.time_budget_s is None else args.time_budget_s - (time.perf_counter() - t0)
+        )
+        if left is not None and left <= 0:
+            print(f"time budget spent before {a}")
+            break
+        print(f"== protocol {p.name}: {a}, {p.seeds} seeds, {p.total_steps} steps -> {d}")
+        trainer = Trainer(p.config(a), HostConfig(out_dir=d))
+        trainer.fit(resume=True, time_budget_s=left)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args, description=__doc__))
