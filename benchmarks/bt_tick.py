@@ -14,11 +14,13 @@ and blackboards first. Writes benchmarks/results/bt_tick.json.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 from jax import lax
 
 from benchmarks._common import device_name, time_fn, write_results
@@ -124,19 +126,26 @@ def make_runs(batch: int, ticks: int):
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class BtTickConfig:
+    """Ticks per second of the compiled tree against a hand-written lax tick."""
+
+    # comma-separated batch sizes (trees ticked in lockstep)
+    batches: str = "1,1024,65536"
+    # ticks per timed scan
+    ticks: int = 100
+    # timed repeats (median)
+    repeats: int = 5
+    # add tree_traced rows
+    traced: bool = False
+    # how the tree's tick rebuilds per-node vectors (ebt_jax.bt.runtime.JOIN_MODES)
+    join: Literal["auto", "stack", "pack"] = "auto"
+    # add tree_stack and tree_pack rows
+    compare_join: bool = False
+
+
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batches", default="1,1024,65536", help="comma-separated batch sizes")
-    parser.add_argument("--ticks", type=int, default=100, help="ticks per timed scan")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median)")
-    parser.add_argument("--traced", action="store_true", help="add tree_traced rows")
-    parser.add_argument(
-        "--join", default="auto", choices=("auto", "stack", "pack"), help="JOIN_MODE for `tree`"
-    )
-    parser.add_argument(
-        "--compare-join", action="store_true", help="add tree_stack and tree_pack rows"
-    )
-    args = parser.parse_args(argv)
+    args = tyro.cli(BtTickConfig, args=argv, description=__doc__.splitlines()[0])
     batches = [int(x) for x in args.batches.split(",") if x]
     if not batches or min(batches) < 1 or args.ticks < 1:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")

@@ -32,7 +32,6 @@ env steps/s (all seeds), ratio `ebt_vs_higl_safe_training`. Writes benchmarks/re
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import tempfile
@@ -41,13 +40,15 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from benchmarks._common import RESULTS_DIR, device_name, time_fn, time_steady_chunk, write_results
 from ebt_jax.agents import agent_config, ebt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.higl import make_higl
+from ebt_jax.agents.registry import AGENTS
 from ebt_jax.envs import PointMaze
-from ebt_jax.results.experiments import PRESETS
+from ebt_jax.results.experiments import PresetName
 from ebt_jax.train import HostConfig, Trainer, preset
 
 GOAL = (0.0, 8.0)
@@ -58,8 +59,8 @@ def components_for(
 ) -> ebt.Components:
     """Fresh higl_safe networks of width `hidden` and `landmarks` coverage landmarks in `env`
     (None: the paper's 20; 0: every landmark path is the goal alone)."""
-    train_cfg = preset("paper", "higl_safe")
-    train_cfg = dataclasses.replace(train_cfg, agent=agent_config("higl_safe", hidden=hidden))
+    train_cfg = preset("paper", PLAIN_AGENT)
+    train_cfg = dataclasses.replace(train_cfg, agent=agent_config(PLAIN_AGENT, hidden=hidden))
     agent = make_higl(train_cfg, env)
     cfg = agent.config
     k_agent, k_pool, k_fps = jax.random.split(jax.random.PRNGKey(seed), 3)
@@ -111,9 +112,16 @@ def measure(
     return {e: steps[e] / best[e] for e in fns}
 
 
-TRAINING_AGENTS = ("higl_safe", "ebt")
+# the training EBT (the registry's tree-executed agent) and the plain loop it is measured against
+# (the agent whose run its Table I row executes when it has none of its own)
+EBT_AGENT = next(n for n, e in AGENTS.items() if e.executor == "tree")
+PLAIN_AGENT = AGENTS[EBT_AGENT].row_from
+TRAINING_AGENTS = (PLAIN_AGENT, EBT_AGENT)
+TRAINING_RATIO = f"{EBT_AGENT}_vs_{PLAIN_AGENT}_training"
 SECTIONS = {"execution": "execution_", "training": "training_"}
-SECTION_RATIOS = {"execution": "tree_vs_policy_execution", "training": "ebt_vs_higl_safe_training"}
+SECTION_RATIOS = {"execution": "tree_vs_policy_execution", "training": TRAINING_RATIO}
+# the results file: benchmarks/results/<this module's name>.json
+BENCHMARK = Path(__file__).stem
 
 
 def training_trainer(agent: str, preset_name: str, seeds: int, chunk_steps: int | None) -> Trainer:
@@ -144,7 +152,7 @@ def measure_training(
 
 def _previous(results_dir: str | None) -> dict:
     path = Path(results_dir) if results_dir is not None else RESULTS_DIR
-    path = path / "ebt.json"
+    path = path / f"{BENCHMARK}.json"
     return json.loads(path.read_text()) if path.exists() else {}
 
 
@@ -162,21 +170,38 @@ def _carried(previous: dict, section: str) -> tuple[list, dict, dict | None]:
     return rows, ratios, (None if work is None else {**work, "carried_from_previous_file": True})
 
 
+@dataclasses.dataclass(frozen=True)
+class EbtBenchConfig:
+    """Cost of the EBT's trees: execution by the tree vs the policy, training EBT vs plain loop."""
+
+    # comma-separated sections to measure (the others are carried from the existing file)
+    sections: str = "execution,training"
+    # episodes executed in lockstep
+    batch: int = 2500
+    # steps per executed episode
+    episode_length: int = 500
+    # comma-separated physics backends of the execution section
+    backends: str = "kinematic,mjx"
+    # comma-separated network widths of the executed components
+    hidden: str = "300,300"
+    # timed repeats of the execution section (fastest)
+    repeats: int = 3
+    # coverage landmarks of the executed components (0: the goal alone)
+    landmarks: int = 20
+    # training preset of the training section
+    train_preset: PresetName = "paper"
+    # seeds of the training section
+    train_seeds: int = 1
+    # env steps per seed of the timed training chunk (None: the preset's)
+    train_chunk_steps: int | None = None
+    # timed repeats of the training section (fastest)
+    train_repeats: int = 3
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--sections", default="execution,training")
-    p.add_argument("--batch", type=int, default=2500)
-    p.add_argument("--episode-length", type=int, default=500)
-    p.add_argument("--backends", default="kinematic,mjx")
-    p.add_argument("--hidden", default="300,300")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--landmarks", type=int, default=20)
-    p.add_argument("--train-preset", default="paper", choices=PRESETS)
-    p.add_argument("--train-seeds", type=int, default=1)
-    p.add_argument("--train-chunk-steps", type=int, default=None)
-    p.add_argument("--train-repeats", type=int, default=3)
-    p.add_argument("--results-dir", default=None)
-    args = p.parse_args(argv)
+    args = tyro.cli(EbtBenchConfig, args=argv, description=__doc__.split("\n\n")[0])
     sections = args.sections.split(",")
     unknown = sorted(set(sections) - set(SECTIONS))
     if unknown or not sections:
@@ -237,8 +262,8 @@ def main(argv=None) -> dict:
                         "unit": "env steps/s (all seeds)",
                     }
                 )
-            ratios["ebt_vs_higl_safe_training"] = sps["ebt"] / sps["higl_safe"]
-            cfg = preset(args.train_preset, "ebt")
+            ratios[TRAINING_RATIO] = sps[EBT_AGENT] / sps[PLAIN_AGENT]
+            cfg = preset(args.train_preset, EBT_AGENT)
             workload["training"] = {
                 "preset": args.train_preset,
                 "seeds": args.train_seeds,
@@ -247,7 +272,7 @@ def main(argv=None) -> dict:
                 "timed": "one steady chunk per agent past planner_start_step (time_steady_chunk)",
                 "repeats": args.train_repeats,
             }
-    path = write_results("ebt", rows, ratios, results_dir=args.results_dir)
+    path = write_results(BENCHMARK, rows, ratios, results_dir=args.results_dir)
     # The workloads beside the SPEC §I keys (rows carry only the batch size).
     payload = json.loads(path.read_text())
     payload["sections_measured"] = sections

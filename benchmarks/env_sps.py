@@ -13,12 +13,13 @@ Batches that run out of memory are reported and skipped. Writes benchmarks/resul
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax.envs import PointMaze
@@ -81,18 +82,34 @@ def _is_oom(err: Exception) -> bool:
     return "resource_exhausted" in text or "out of memory" in text or "oom" in text
 
 
+@dataclasses.dataclass(frozen=True)
+class EnvSpsConfig:
+    """Env steps per second of both backends over batch sizes, and MuJoCo C's."""
+
+    # comma-separated batch sizes (None: the device's, CPU_BATCHES or ACCEL_BATCHES)
+    batches: str | None = None
+    # steps per timed rollout (None: 100 on CPU, 500 on an accelerator)
+    steps: int | None = None
+    # MuJoCo C steps timed
+    c_steps: int = 20000
+    # timed repeats (best)
+    repeats: int = 3
+    # comma-separated backends measured
+    backends: str = "mjx,kinematic"
+    # maze layout
+    layout: str = "u_maze"
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    args = tyro.cli(EnvSpsConfig, args=argv, description=__doc__)
     on_cpu = jax.devices()[0].platform == "cpu"
-    p.add_argument("--batches", default=CPU_BATCHES if on_cpu else ACCEL_BATCHES)
-    p.add_argument("--steps", type=int, default=100 if on_cpu else 500)
-    p.add_argument("--c-steps", type=int, default=20000)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--backends", default="mjx,kinematic")
-    p.add_argument("--layout", default="u_maze")
-    p.add_argument("--results-dir", default=None, help="default: benchmarks/results")
-    args = p.parse_args(argv)
-    batches = [int(b) for b in args.batches.split(",") if b]
+    batches = [
+        int(b) for b in (args.batches or (CPU_BATCHES if on_cpu else ACCEL_BATCHES)).split(",") if b
+    ]
+    steps = args.steps if args.steps is not None else (100 if on_cpu else 500)
+    args = dataclasses.replace(args, steps=steps)
     backends = [b for b in args.backends.split(",") if b]
     if not batches or min(batches) < 1 or args.steps < 1:
         raise SystemExit("--batches must be positive ints and --steps ≥ 1")

@@ -17,13 +17,14 @@ seed count).
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import functools
 import os
 import sys
 
 import jax
 import jax.numpy as jnp
+import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -161,14 +162,24 @@ def planner_rows(repeats: int) -> tuple[list[dict], dict]:
     return rows, {}
 
 
+@dataclasses.dataclass(frozen=True)
+class LearnersConfig:
+    """TD3 update throughput (one seed vs vmapped seeds) and the planner."""
+
+    # seed counts
+    seeds: tuple[int, ...] = (1, 16)
+    # TD3 updates per timed call
+    updates: int = 500
+    # timed calls (median)
+    repeats: int = 5
+    # skip section 2 (the planner)
+    no_planner: bool = False
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 16], help="seed counts")
-    parser.add_argument("--updates", type=int, default=500, help="TD3 updates per timed call")
-    parser.add_argument("--repeats", type=int, default=5, help="timed calls (median)")
-    parser.add_argument("--no-planner", action="store_true", help="skip section 2")
-    parser.add_argument("--results-dir", default=None, help="default: benchmarks/results")
-    args = parser.parse_args(argv)
+    args = tyro.cli(LearnersConfig, args=argv, description=__doc__.splitlines()[0])
     if args.updates < 1 or any(s < 1 for s in args.seeds):
         raise ValueError("--updates and --seeds must be >= 1")
     rows, ratios = td3_rows(sorted(set(args.seeds)), args.updates, args.repeats)

@@ -16,12 +16,13 @@ with throughput in seed·env-steps/s. Results go to ``benchmarks/results/multigp
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
+from typing import Literal
 
 import jax
+import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -32,7 +33,8 @@ from benchmarks._common import (  # noqa: E402
     time_steady_chunk,
     write_results,
 )
-from ebt_jax.results.experiments import PRESETS  # noqa: E402
+from ebt_jax.agents.registry import default_agent  # noqa: E402
+from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
@@ -66,19 +68,28 @@ def measure(agent: str, preset_name: str, seeds: int, devices, chunk_steps: int 
     return cfg.eval_every_steps * seeds / dt, dt, first
 
 
+@dataclasses.dataclass(frozen=True)
+class MultiGpuConfig:
+    """Weak scaling of the seed-sharded sweep over devices."""
+
+    # agents measured (default: the registry's default agent)
+    agents: tuple[AgentName, ...] = (default_agent(),)
+    # the training preset
+    preset: PresetName = "paper"
+    # seeds per device
+    seeds_per_device: int = 8
+    # device counts to run (None: 1, 2, 4, ... up to every visible device)
+    devices: tuple[int, ...] | None = None
+    # env steps per timed chunk (None: the preset's evaluation interval)
+    chunk_steps: int | None = None
+    # physics backend (None: the preset's)
+    backend: Literal["mjx", "kinematic"] | None = None
+
+
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--agents", nargs="+", default=["higl"], choices=["higl", "higl_safe", "ebt"])
-    p.add_argument("--preset", default="paper", choices=PRESETS)
-    p.add_argument("--seeds-per-device", type=int, default=8)
-    p.add_argument("--devices", type=int, nargs="+", default=None, help="device counts to run")
-    p.add_argument("--chunk-steps", type=int, default=None, help="env steps per timed chunk")
-    p.add_argument("--backend", default=None, choices=["mjx", "kinematic"])
-    args = p.parse_args(argv)
+    args = tyro.cli(MultiGpuConfig, args=argv, description=__doc__)
     all_devices = jax.devices()
-    counts = device_counts(len(all_devices), args.devices)
+    counts = device_counts(len(all_devices), list(args.devices) if args.devices else None)
     print(f"{len(all_devices)} x {device_name()}; device counts {counts}", flush=True)
     rows, ratios = [], {}
     for agent in args.agents:
@@ -97,7 +108,7 @@ def main(argv=None) -> None:
                 row(f"{tag}/chunk_seconds", seeds, dt, "s per chunk"),
                 row(f"{tag}/first_call_seconds", seeds, first, "s (compile + first chunk)"),
             ]
-        suffix = "" if agent == "higl" else f"_{agent}"
+        suffix = "" if agent == default_agent() else f"_{agent}"
         for g in counts[1:]:
             ratios[f"scaling_efficiency_{g}gpu{suffix}"] = thr[g] / (g * thr[1])
     print_table(rows, ratios)

@@ -29,7 +29,6 @@ Writes benchmarks/results/reference_pytrees.json.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import time
@@ -40,13 +39,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import py_trees
+import tyro
 
 from benchmarks._common import write_results
 from ebt_jax import bt
 from ebt_jax.agents import ebt
 from ebt_jax.agents.ebt import scripted
 from ebt_jax.agents.higl import acting
-from ebt_jax.envs.maze import _np_sdf
+from ebt_jax.envs.maze import HIGL_WALLS, _np_sdf
 from ebt_jax.envs.reference import CPointMaze
 from ebt_jax.hrl.planner import PlannerConfig
 
@@ -354,8 +354,8 @@ class ReferenceEpisode:
         self.comp, self.env = comp, env
         self.cfg = env.config
         self.exec_cfg = ebt.ExecConfig() if config is None else config
-        if self.cfg.walls != "higl":
-            raise ValueError(f"reference: walls='higl' only, got {self.cfg.walls!r}")
+        if self.cfg.walls != HIGL_WALLS:
+            raise ValueError(f"reference: walls={HIGL_WALLS!r} only, got {self.cfg.walls!r}")
         self.sim = CPointMaze(env)
         self._bounds = env.maze.bounds
         self.board: _Board | None = None
@@ -495,16 +495,25 @@ def run_reference(
     return out, time.perf_counter() - t0
 
 
+@dataclasses.dataclass(frozen=True)
+class ReferenceConfig:
+    """The paper-style stack (MuJoCo C, numpy leaves, py_trees) executing the Fig. 3 tree."""
+
+    # episodes executed
+    episodes: int = 2
+    # steps per episode
+    episode_length: int = 500
+    # comma-separated network widths of the executed components
+    hidden: str = "300,300"
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv=None) -> dict:
     from benchmarks.ebt import components_for
     from ebt_jax.envs import PointMaze
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--episode-length", type=int, default=500)
-    p.add_argument("--hidden", default="300,300")
-    p.add_argument("--results-dir", default=None)
-    args = p.parse_args(argv)
+    args = tyro.cli(ReferenceConfig, args=argv, description=__doc__.split("\n\n")[0])
     if args.episodes < 1 or args.episode_length < 1:
         raise SystemExit("--episodes and --episode-length must be >= 1")
     env = PointMaze(backend="kinematic", sensors=True, episode_length=args.episode_length)

@@ -45,17 +45,19 @@ Skip any part with `--skip env,bt_tick,table1,reference,train,train_ops`.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import re
 import sys
 import time
+from typing import Literal
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import tyro  # noqa: E402
 
 from benchmarks import bt_tick, env_sps, reference_pytrees, train_ops  # noqa: E402
 from benchmarks._common import (  # noqa: E402
@@ -70,7 +72,7 @@ from benchmarks.ebt import components_for  # noqa: E402
 from ebt_jax.agents import ebt  # noqa: E402
 from ebt_jax.agents.ebt import execute  # noqa: E402
 from ebt_jax.envs import PointMaze  # noqa: E402
-from ebt_jax.results.experiments import PRESETS  # noqa: E402
+from ebt_jax.results.experiments import PresetName  # noqa: E402
 
 PARTS = ("env", "bt_tick", "table1", "reference", "train", "train_ops")
 # The paper's five execution goals (Fig. 4; ebt_jax.evaluate.PAPER_GOALS).
@@ -274,53 +276,83 @@ def part_train_ops(args) -> list[dict]:
     return rows
 
 
-def parse(argv):
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    a = p.add_argument
-    a("--skip", default="", help=f"comma-separated parts to skip, of {','.join(PARTS)}")
-    a("--repeats", type=int, default=3, help="timed repeats (median) of env and bt_tick")
-    a("--env-batches", default="1,1024,16384")
-    a("--env-backends", default="mjx,kinematic")
-    a("--env-steps", type=int, default=100, help="steps per timed env scan")
-    a("--c-steps", type=int, default=5000, help="MuJoCo C steps timed")
-    a("--tick-batches", default="1,1024,65536")
-    a("--ticks", type=int, default=100)
-    a("--goals", type=int, default=5, help="first N of the paper's 5 execution goals")
-    a("--episodes-per-goal", type=int, default=500)
-    a("--episode-length", type=int, default=500)
-    a("--env-only-steps", type=int, default=100, help="steps of the Table I env-alone timing")
-    a("--hidden", default="300,300", help="network widths of the executed components")
-    a("--table1-backends", default="mjx,kinematic")
-    a("--seed", type=int, default=1, help="key of the executed episodes")
-    a("--ref-goals", type=int, default=1, help="goals the reference runs")
-    a("--ref-episodes", type=int, default=3, help="reference episodes per goal")
-    a("--train-preset", default="paper", choices=PRESETS)
-    a("--train-backend", default="mjx", choices=("mjx", "kinematic"))
-    a("--train-seeds", type=int, default=4)
-    a("--train-chunk-steps", type=int, default=None, help="default: the preset's eval period")
-    a(
-        "--train-ops-preset", default="paper", choices=("paper", "quick", "tiny")
-    )  # the baseline tree's
-    a("--train-ops-backends", default="kinematic,mjx")
-    a("--train-ops-seeds", type=int, default=4)
-    a("--results-dir", default=None, help="default: benchmarks/results")
-    args = p.parse_args(argv)
+@dataclasses.dataclass(frozen=True)
+class RunAllConfig:
+    """Every benchmark part in one run, one results file per device."""
+
+    # comma-separated parts to skip, of PARTS
+    skip: str = ""
+    # timed repeats (median) of env and bt_tick
+    repeats: int = 3
+    # comma-separated env batch sizes
+    env_batches: str = "1,1024,16384"
+    # comma-separated env backends
+    env_backends: str = "mjx,kinematic"
+    # steps per timed env scan
+    env_steps: int = 100
+    # MuJoCo C steps timed
+    c_steps: int = 5000
+    # comma-separated tree batch sizes
+    tick_batches: str = "1,1024,65536"
+    # ticks per timed tree scan
+    ticks: int = 100
+    # first N of the paper's 5 execution goals
+    goals: int = 5
+    # Table I episodes per goal
+    episodes_per_goal: int = 500
+    # Table I episode length
+    episode_length: int = 500
+    # steps of the Table I env-alone timing
+    env_only_steps: int = 100
+    # comma-separated network widths of the executed components
+    hidden: str = "300,300"
+    # comma-separated backends of the Table I part
+    table1_backends: str = "mjx,kinematic"
+    # key of the executed episodes
+    seed: int = 1
+    # goals the reference runs
+    ref_goals: int = 1
+    # reference episodes per goal
+    ref_episodes: int = 3
+    # training preset of the train part
+    train_preset: PresetName = "paper"
+    # physics backend of the train part
+    train_backend: Literal["mjx", "kinematic"] = "mjx"
+    # seeds of the train part
+    train_seeds: int = 4
+    # env steps per timed training chunk (None: the preset's evaluation period)
+    train_chunk_steps: int | None = None
+    # preset of the train_ops part (the baseline tree's)
+    train_ops_preset: Literal["paper", "quick", "tiny"] = "paper"
+    # comma-separated backends of the train_ops part
+    train_ops_backends: str = "kinematic,mjx"
+    # seeds of the train_ops part
+    train_ops_seeds: int = 4
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
+def parse(argv) -> tuple[RunAllConfig, set[str]]:
+    """The options and the parts skipped; SystemExit naming a bad option before anything runs."""
+    args = tyro.cli(RunAllConfig, args=argv, description=__doc__)
     skip = {s for s in args.skip.split(",") if s}
     unknown = skip - set(PARTS)
+
+    def error(message: str):
+        raise SystemExit(f"run_all: {message}")
+
     if unknown:
-        p.error(f"--skip: unknown parts {sorted(unknown)}; choose from {PARTS}")
+        error(f"--skip: unknown parts {sorted(unknown)}; choose from {PARTS}")
     if not 1 <= args.goals <= len(PAPER_GOALS):
-        p.error(f"--goals must be in 1..{len(PAPER_GOALS)}")
+        error(f"--goals must be in 1..{len(PAPER_GOALS)}")
     for name in ("episodes_per_goal", "episode_length", "ref_goals", "ref_episodes", "ticks"):
         if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
+            error(f"--{name.replace('_', '-')} must be >= 1")
     if args.ref_goals > args.goals or args.ref_episodes > args.episodes_per_goal:
-        p.error("the reference runs a subset of the Table I episodes: need --ref-goals <= "
-                "--goals and --ref-episodes <= --episodes-per-goal")  # fmt: skip
+        error("the reference runs a subset of the Table I episodes: need --ref-goals <= "
+              "--goals and --ref-episodes <= --episodes-per-goal")  # fmt: skip
     if "reference" not in skip and ("table1" in skip or "mjx" not in args.table1_backends):
-        p.error("the reference part needs the table1 part on mjx (its agreement and ratio)")
+        error("the reference part needs the table1 part on mjx (its agreement and ratio)")
     return args, skip
 
 
@@ -362,7 +394,7 @@ def main(argv=None) -> dict:
     )
     print_table(rows, ratios)
     print(f"wrote {path}")
-    return {"rows": rows, "ratios": ratios, "path": str(path), "args": vars(args)}
+    return {"rows": rows, "ratios": ratios, "path": str(path), "args": dataclasses.asdict(args)}
 
 
 if __name__ == "__main__":

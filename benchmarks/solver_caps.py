@@ -13,14 +13,16 @@ Writes benchmarks/results/solver_caps.json; ratio ``caps_<it>_<ls>_vs_default`` 
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from benchmarks._common import time_fn, write_results
 from ebt_jax.envs import PointMaze
+from ebt_jax.envs.maze import HIGL_WALLS
 
 DEFAULT = (100, 50)
 
@@ -44,20 +46,30 @@ def make_rollout(env: PointMaze, batch: int, steps: int):
     return jax.jit(rollout)
 
 
+@dataclasses.dataclass(frozen=True)
+class SolverCapsConfig:
+    """Speed and trajectory difference of solver caps against MuJoCo's defaults."""
+
+    # MJX episodes in one batch
+    batch: int = 256
+    # steps per episode
+    steps: int = 300
+    # timed repeats (median)
+    repeats: int = 2
+    # solver caps compared, "iterations,ls_iterations" each
+    caps: tuple[str, ...] = ("10,10", "6,10", "4,4")
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--batch", type=int, default=256)
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--repeats", type=int, default=2)
-    p.add_argument("--caps", nargs="+", default=["10,10", "6,10", "4,4"], help="it,ls pairs")
-    p.add_argument("--results-dir", default=None)
-    a = p.parse_args(argv)
+    a = tyro.cli(SolverCapsConfig, args=argv, description=__doc__)
     caps = [DEFAULT] + [tuple(int(v) for v in c.split(",")) for c in a.caps]
     key = jax.random.PRNGKey(0)
     rows, ratios, ref, ref_rate = [], {}, None, None
     for it, ls in caps:
         env = PointMaze(
-            backend="mjx", walls="higl", sensors=True, solver_iterations=it,
+            backend="mjx", walls=HIGL_WALLS, sensors=True, solver_iterations=it,
             solver_ls_iterations=ls,
         )  # fmt: skip
         run = make_rollout(env, a.batch, a.steps)

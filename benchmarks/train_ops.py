@@ -59,7 +59,6 @@ Writes ``benchmarks/results/train_ops.json`` (SPEC §I format; rows ``train_ops/
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import functools
@@ -72,6 +71,9 @@ import sys
 import tempfile
 from collections import defaultdict
 from pathlib import Path
+from typing import Literal
+
+import tyro
 
 HERE = Path(__file__).resolve()
 REPO = HERE.parent.parent
@@ -598,7 +600,7 @@ def run_baseline(args, commit: str) -> dict:
         )
         try:
             out_json = os.path.join(tmp, "baseline.json")
-            cmd = [sys.executable, str(HERE), "--_tree-json", out_json, "--preset", args.preset]
+            cmd = [sys.executable, str(HERE), "--tree-json", out_json, "--preset", args.preset]
             cmd += ["--backends", *args.backends, "--seeds", str(args.seeds)]
             cmd += ["--walls", args.walls]
             cmd += ["--timing-seeds", str(args.timing_seeds)]
@@ -673,40 +675,42 @@ def build_rows(trees: dict[str, dict], seeds: int) -> tuple[list[dict], dict[str
     return rows, ratios
 
 
+@dataclasses.dataclass(frozen=True)
+class TrainOpsConfig:
+    """HLO ops per env step of the compiled training program (and CPU env steps/s)."""
+
+    # the preset counted
+    preset: Literal["paper", "quick", "tiny"] = "paper"
+    # physics backends counted
+    backends: tuple[Literal["kinematic", "mjx"], ...] = ("kinematic", "mjx")
+    # vmapped seeds of the counted program
+    seeds: int = 4
+    # wall model counted, one of ebt_jax.envs.WALL_MODES (contact: the only one the baseline
+    # commit has; the env refuses others)
+    walls: str = "contact"
+    # results file name
+    name: str = "train_ops"
+    # git commit counted as the baseline
+    baseline_commit: str | None = None
+    # skip the CPU env-steps/s chunks
+    no_timing: bool = False
+    # env steps per timed chunk
+    timing_chunk_steps: int = 1000
+    # seeds of the timed chunks
+    timing_seeds: int = 1
+    # consecutive steady chunks timed per tree; the fastest counts
+    timing_repeats: int = 3
+    # count XLA:CPU's rolled threefry loops (default: the GPU lowering, see the module docstring)
+    cpu_rng_loops: bool = False
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+    # internal: measure this tree only and write the result to this JSON (the baseline's
+    # subprocess)
+    tree_json: str | None = None
+
+
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--preset", default="paper", choices=["paper", "quick", "tiny"])
-    p.add_argument(
-        "--backends", nargs="+", default=["kinematic", "mjx"], choices=["kinematic", "mjx"]
-    )
-    p.add_argument("--seeds", type=int, default=4, help="vmapped seeds of the counted program")
-    p.add_argument(
-        "--walls",
-        default="contact",
-        choices=["contact", "higl"],
-        help="wall model counted (default contact: the only one the baseline commit has)",
-    )
-    p.add_argument("--name", default="train_ops", help="results file name (default train_ops)")
-    p.add_argument("--baseline-commit", default=None, help="git commit counted as the baseline")
-    p.add_argument("--no-timing", action="store_true", help="skip the CPU env-steps/s chunks")
-    p.add_argument("--timing-chunk-steps", type=int, default=1000)
-    p.add_argument("--timing-seeds", type=int, default=1)
-    p.add_argument(
-        "--timing-repeats",
-        type=int,
-        default=3,
-        help="consecutive steady chunks timed per tree; the fastest counts (default 3)",
-    )
-    p.add_argument(
-        "--cpu-rng-loops",
-        action="store_true",
-        help="count XLA:CPU's rolled threefry loops (default: the GPU lowering, see docstring)",
-    )
-    p.add_argument("--results-dir", default=None, help="default benchmarks/results")
-    p.add_argument("--_tree-json", dest="tree_json", default=None, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
+    args = tyro.cli(TrainOpsConfig, args=argv, description=__doc__)
     if args.seeds < 1 or args.timing_seeds < 1:
         raise SystemExit("--seeds and --timing-seeds must be >= 1")
     if args.tree_json is not None:  # subprocess on another tree: measure, hand back, stop
@@ -764,6 +768,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    if "--_tree-json" not in sys.argv:
+    if "--tree-json" not in sys.argv:
         sys.path.insert(0, str(REPO))
     main()

@@ -15,15 +15,18 @@ Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
+from typing import Literal
+
+import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._common import row, time_steady_chunk, write_results  # noqa: E402
-from ebt_jax.results.experiments import PRESETS  # noqa: E402
+from ebt_jax.agents.registry import default_agent  # noqa: E402
+from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
 
 
@@ -63,24 +66,33 @@ def measure(
     ]
 
 
+@dataclasses.dataclass(frozen=True)
+class TrainSpsConfig:
+    """Training throughput of one preset and agent over seeds x parallel envs."""
+
+    # seed counts (vmapped in one program each)
+    seeds: tuple[int, ...] = (1, 4, 16, 64)
+    # parallel envs per seed
+    envs: tuple[int, ...] = (1, 10)
+    # physics backend (None: the preset's)
+    backend: Literal["mjx", "kinematic"] | None = None
+    # env steps per seed of the timed chunk
+    chunk_steps: int = 5000
+    # the agent trained (default: the registry's default agent)
+    agent: AgentName = default_agent()
+    # the training preset
+    preset: PresetName = "paper"
+    # results file benchmarks/results/NAME.json
+    name: str = "train_sps"
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+
+
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--seeds", type=int, nargs="+", default=[1, 4, 16, 64])
-    p.add_argument("--envs", type=int, nargs="+", default=[1, 10])
-    p.add_argument(
-        "--backend", default=None, choices=["mjx", "kinematic"], help="default: the preset's"
-    )
-    p.add_argument("--chunk-steps", type=int, default=5000)
-    p.add_argument("--agent", default="higl", choices=["higl", "higl_safe", "ebt"])
-    p.add_argument("--preset", default="paper", choices=PRESETS)
-    p.add_argument("--name", default="train_sps", help="results file benchmarks/results/NAME.json")
-    p.add_argument("--results-dir", default=None)
-    args = p.parse_args(argv)
+    args = tyro.cli(TrainSpsConfig, args=argv, description=__doc__)
     backend = args.backend or preset(args.preset, args.agent).env.backend
     tag = f"train_{args.agent}_{backend}"
-    if args.preset != "paper":
+    if args.preset != TrainSpsConfig.preset:
         tag = f"train_{args.agent}_{args.preset}_{backend}"
     rows = []
     for envs in args.envs:

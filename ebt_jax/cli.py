@@ -34,8 +34,8 @@ from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E40
 from ebt_jax.results.sweep import SweepConfig  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
 
-# `ebt-jax train` without a preset runs the quick preset of higl.
-DEFAULT_TRAIN = preset("quick", "higl")
+# `ebt-jax train` without a preset runs the quick preset of the registry's default agent.
+DEFAULT_TRAIN = preset("quick")
 
 
 def train(
@@ -132,6 +132,7 @@ def explain(
         backend: execute on this physics backend instead of the one the agent trained on.
     """
     from ebt_jax.agents import ebt
+    from ebt_jax.agents.registry import tree_agents
     from ebt_jax.results import experiments
     from ebt_jax.shipped import ShippedAgentError
     from ebt_jax.train import make_env, split_source
@@ -140,7 +141,7 @@ def explain(
         # every check on the config alone, before any checkpoint is read or anything compiles
         cfg = experiments.run_config(run)
         if executor is None:
-            executor = "tree" if cfg.agent.name in ebt.TREE_AGENTS else "policy"
+            executor = "tree" if cfg.agent.name in tree_agents() else "policy"
         if executor == "tree":
             ebt.check_tree_agent(cfg.agent.name)
         make_env(cfg).check_goals(np.asarray([goal], np.float32))

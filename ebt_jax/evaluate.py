@@ -9,6 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ebt_jax.agents import ebt
+from ebt_jax.agents.registry import check_agent
+from ebt_jax.envs.render import plot_maze
+from ebt_jax.runs import device_kind, load_run, run_config
+from ebt_jax.train import make_env
+
 # Fig. 4 of the paper: the five execution goals; goal 2, (0, 8), is the training evaluation goal.
 PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
 
@@ -58,9 +64,6 @@ def evaluate_run_dir(
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
-    from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind, load_run, run_config
-    from ebt_jax.train import make_env
-
     cfg = run_config(run_dir)  # RUN_DIR@best: the best evaluation's checkpoint
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
@@ -70,12 +73,10 @@ def evaluate_run_dir(
         if len(goals) % 2:
             raise ValueError(f"goals are x y pairs, got {len(goals)} numbers")
         goals = tuple(zip(goals[::2], goals[1::2], strict=True))
-    executor = AGENT_EXECUTOR[cfg.agent.name] if executor is None else executor
+    executor = check_agent(cfg.agent.name).executor if executor is None else executor
     if executor not in ("policy", "tree"):
         raise ValueError(f"unknown executor {executor!r}; choose policy or tree")
     if executor == "tree":
-        from ebt_jax.agents import ebt
-
         ebt.check_tree_agent(cfg.agent.name)
     make_env(cfg).check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
     run = load_run(run_dir)
@@ -173,8 +174,6 @@ def plot_eval_trajectory(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ebt_jax.envs.render import plot_maze
-
     trainer.env.check_goals(np.asarray([goal], np.float32))
     agent = jax.tree.map(lambda x: x[seed_index], state.agent)
     stats, traj = jax.jit(
@@ -190,7 +189,8 @@ def plot_eval_trajectory(
         trajectory=xy,
         start=xy[0],
         goal=np.asarray(goal),
-        subgoals=traj["subgoal"][0][: n : trainer.cfg.agent.k],
+        # an agent with subgoals records them per step; one is proposed every k steps
+        subgoals=traj["subgoal"][0][: n : trainer.cfg.agent.k] if "subgoal" in traj else None,
     )
     reached = bool(stats["success"][0] > 0)
     verdict = f"reached in {n} steps" if reached else f"not reached in {n} steps"

@@ -30,6 +30,7 @@ from ebt_jax import bt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.ebt.components import Components
 from ebt_jax.agents.ebt.tree import ExecConfig
+from ebt_jax.envs.render import plot_maze
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,8 +177,6 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ebt_jax.envs.render import plot_maze
 
     xy = np.array([records[0]["xy"]] + [r["next_xy"] for r in records]) if records else None
     if executor == "tree":

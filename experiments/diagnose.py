@@ -19,13 +19,15 @@ which compiles in seconds) with the same learned state.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from ebt_jax import evaluate
 from ebt_jax.agents.higl import acting
@@ -90,13 +92,22 @@ def diagnose(run_dir: str, goal=(0.0, 8.0), backend: str | None = None, out: str
     return result, path, png
 
 
+@dataclasses.dataclass(frozen=True)
+class DiagnoseConfig:
+    """What a trained run's planner, controller values and manager do on the way to a goal."""
+
+    # the trained run directory
+    run_dir: tyro.conf.Positional[str]
+    # x y of the goal diagnosed
+    goal: tuple[float, float] = (0.0, 8.0)
+    # execute on this physics backend instead of the one the run trained on
+    backend: Literal["mjx", "kinematic"] | None = None
+    # where the JSON and PNG go (None: RUN_DIR/diagnosis)
+    out: str | None = None
+
+
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("run_dir")
-    p.add_argument("--goal", type=float, nargs=2, default=(0.0, 8.0))
-    p.add_argument("--backend", choices=("mjx", "kinematic"), default=None)
-    p.add_argument("--out", default=None)
-    a = p.parse_args(argv)
+    a = tyro.cli(DiagnoseConfig, args=argv, description=__doc__)
     result, path, png = diagnose(a.run_dir, tuple(a.goal), a.backend, a.out)
     print(f"{result['agent']} after {result['steps']} steps, executed on {result['executed_on']}")
     print("planner's landmark towards", result["goal"], "from:")

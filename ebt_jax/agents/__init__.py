@@ -1,11 +1,20 @@
-"""The paper's agents (SPEC §E): one interface (``types.Agent``), one registry (``AGENTS``).
+"""The paper's agents: one interface (``types.Agent``), one registry (``registry.AGENTS``).
 
-``higl`` and ``higl_safe`` live in ``agents/higl``; ``ebt`` is trained as ``higl_safe`` until
-``agents/ebt`` adds its own entry to ``AGENTS``.
+HIGL and HIGL Safe live in ``agents/higl``; EBT (the training EBT and the Fig. 3 execution tree)
+in ``agents/ebt``. Every per-agent fact is an entry of ``registry.AGENTS``.
 """
 
-from ebt_jax.agents.config import AgentConfig, agent_config
-from ebt_jax.agents.registry import AGENTS, AgentEntry, make_agent
+from ebt_jax.agents.config import AgentConfig
+from ebt_jax.agents.registry import AGENTS, AgentEntry, agent_config, make_agent, register
 from ebt_jax.agents.types import Agent, Episode
 
-__all__ = ["AGENTS", "Agent", "AgentConfig", "AgentEntry", "Episode", "agent_config", "make_agent"]
+__all__ = [
+    "AGENTS",
+    "Agent",
+    "AgentConfig",
+    "AgentEntry",
+    "Episode",
+    "agent_config",
+    "make_agent",
+    "register",
+]

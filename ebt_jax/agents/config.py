@@ -16,8 +16,8 @@ class AgentConfig:
     environment alone decides what a violation and an unsafe subgoal are (SPEC §B).
     """
 
-    # one of ebt_jax.agents.AGENTS: "higl", "higl_safe", "ebt"
-    name: str = "higl"
+    # the agent: a name registered in ebt_jax.agents.registry.AGENTS (its entry gives the rest)
+    name: str
     # subgoal period: the subgoal policy acts every k env steps (HIGL manager_propose_freq)
     k: int = 10
     # subgoal range ±10 (HIGL man_scale for PointMaze)
@@ -110,10 +110,8 @@ class AgentConfig:
         return () if self.safe else ("subgoal_penalty",)
 
     def __post_init__(self):
-        from ebt_jax.agents.registry import AGENTS
-
-        if self.name not in AGENTS:
-            raise ValueError(f"unknown agent {self.name!r}; choose one of {tuple(AGENTS)}")
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"the agent's name must be a non-empty string, got {self.name!r}")
         if self.subgoal_penalty not in ("relabelled", "stored"):
             raise ValueError(
                 f"subgoal_penalty must be 'relabelled' or 'stored', got {self.subgoal_penalty!r}"
@@ -137,12 +135,3 @@ class AgentConfig:
             raise ValueError(
                 f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"
             )
-
-
-def agent_config(name: str, **overrides) -> AgentConfig:
-    """The paper's agent presets (``AGENTS[name].defaults`` + ``overrides``)."""
-    from ebt_jax.agents.registry import AGENTS
-
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
-    return AgentConfig(**{"name": name, **AGENTS[name].defaults, **overrides})

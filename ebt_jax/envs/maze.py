@@ -51,6 +51,8 @@ SENSOR_ANGLES = tuple((2 * k + 1) * math.pi / 8 for k in range(8))
 # Wall models (SPEC §B): "higl" = HIGL's PointMaze-v1 step (teleport, centre-in-wall revert);
 # "contact" = frictionless push-out, the body slides along walls.
 WALL_MODES = ("higl", "contact")
+# the wall model of HIGL's PointMaze-v1 (and of the paper)
+HIGL_WALLS = WALL_MODES[0]
 # HIGL's floor is at z = 0, touching the sphere at distance exactly 0, where whether MuJoCo
 # counts the contact (and its friction, the only damping) hangs on the rounding of the heading's
 # rotation, differently in float32 (MJX) and float64 (C). Raised this much, the contact is

@@ -43,7 +43,14 @@ from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
-from ebt_jax.envs.maze import RAY_Z, SENSOR_ANGLES, WALL_MODES, Maze, readings_from_distance
+from ebt_jax.envs.maze import (
+    RAY_Z,
+    SENSOR_ANGLES,
+    WALL_MODES,
+    Maze,
+    _np_sdf,
+    readings_from_distance,
+)
 
 BACKENDS = ("mjx", "kinematic")
 GOAL_SAMPLINGS = ("higl", "free")
@@ -205,6 +212,11 @@ class PointMaze(brax_envs.Env):
     def from_config(cls, config: PointMazeConfig) -> PointMaze:
         """The env of a PointMazeConfig."""
         return cls(**dataclasses.asdict(config))
+
+    @classmethod
+    def default_config(cls) -> PointMazeConfig:
+        """The config of this env class when nothing is overridden."""
+        return PointMazeConfig()
 
     # ----- sizes and metadata ----------------------------------------------------------------
     @property
@@ -421,9 +433,6 @@ class PointMaze(brax_envs.Env):
         return State(ps, obs, jnp.asarray(reward, jnp.float32), done, metrics, info)
 
 
-brax_envs.register_environment(BRAX_NAME, PointMaze)
-
-
 def _check_action(action) -> jax.Array:
     action = jnp.asarray(action)
     if action.shape != (2,):
@@ -447,8 +456,6 @@ def _concrete_or_none(x) -> np.ndarray | None:
 
 
 def _host_body_clearance(maze: Maze, xy) -> np.ndarray:
-    from ebt_jax.envs.maze import _np_sdf
-
     return _np_sdf(maze, np.asarray(xy, np.float64).reshape(-1, 2)) - maze.radius
 
 

@@ -6,12 +6,18 @@ own artists (graph paths, subtask colouring) on the same picture.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import tyro
 
-from ebt_jax.envs.maze import SENSOR_ANGLES, Maze
+from ebt_jax.envs.maze import LAYOUTS, SENSOR_ANGLES, Maze
+from ebt_jax.envs.point_maze import PointMaze
 
 DEFAULT_COLORS = {
     "wall": "#8c7355",
@@ -154,22 +160,19 @@ def save_maze_png(path: str, maze: Maze, figsize=(5, 5), dpi: int = 100, **kwarg
     return path
 
 
-def main(argv: Sequence[str] | None = None) -> list[str]:
-    """``python -m ebt_jax.envs.render OUT_DIR``: a picture of every layout with a sample run."""
-    import argparse
-    from pathlib import Path
+@dataclasses.dataclass(frozen=True)
+class RenderConfig:
+    """A picture of every layout with a sample run."""
 
-    import jax
-    import jax.numpy as jnp
+    # where the PNGs go (one per layout)
+    out_dir: tyro.conf.Positional[str]
+    # control steps of the sample run (forward at full speed, random turns)
+    steps: int = 150
 
-    from ebt_jax.envs.maze import LAYOUTS
-    from ebt_jax.envs.point_maze import PointMaze
 
-    p = argparse.ArgumentParser(description=main.__doc__)
-    p.add_argument("out_dir")
-    p.add_argument("--steps", type=int, default=150)
-    args = p.parse_args(argv)
-    out = Path(args.out_dir)
+def render_layouts(cfg: RenderConfig) -> list[str]:
+    """Write ``<out_dir>/<layout>.png`` for every layout of ``LAYOUTS``; returns the paths."""
+    out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in LAYOUTS:
@@ -177,7 +180,7 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
         step = jax.jit(env.step)
         s = env.reset(jax.random.PRNGKey(0), goal=jnp.asarray(env.eval_goal))
         traj = [np.asarray(s.obs[:3])]
-        turns = jax.random.uniform(jax.random.PRNGKey(1), (args.steps,), minval=-0.6, maxval=0.6)
+        turns = jax.random.uniform(jax.random.PRNGKey(1), (cfg.steps,), minval=-0.6, maxval=0.6)
         for t in turns:
             s = step(s, jnp.stack([jnp.ones(()), t]))
             traj.append(np.asarray(s.obs[:3]))
@@ -194,6 +197,12 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
                 title=f"{name}: random run, start, goal, sensor rays",
             )
         )
+    return paths
+
+
+def main(argv: Sequence[str] | None = None) -> list[str]:
+    """``python -m ebt_jax.envs.render OUT_DIR [--steps N]``."""
+    paths = render_layouts(tyro.cli(RenderConfig, args=argv, description=RenderConfig.__doc__))
     print("\n".join(paths))
     return paths
 

@@ -11,15 +11,15 @@ callable ``executor(trainer, state, goals, episodes, seed) -> report`` where ``g
 (E = ``episodes`` deterministic episodes per goal and seed; ``steps`` = env steps to reach the goal,
 or the episode length when not reached). ``"policy"`` is HIGL's evaluation (the subgoal policy on
 the final goal every k steps); ``"tree"`` is the paper's Fig. 3 execution tree,
-``ebt_jax.agents.ebt.evaluate_tree`` (same signature). HIGL and HIGL Safe
-rows use ``"policy"``, the EBT row ``"tree"`` on the higl_safe checkpoint (SPEC §E: one trained
-model yields both rows) unless an ``ebt`` run is given.
+``ebt_jax.agents.ebt.evaluate_tree`` (same signature). Each row's executor, the checkpoints it
+may execute and the run it falls back on are the agent's registry entry
+(``ebt_jax.agents.registry``): HIGL and HIGL Safe rows use ``"policy"``, the EBT row ``"tree"``
+on the HIGL Safe checkpoint (one trained model yields both rows) unless an EBT run is given.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import os
 import time
@@ -28,226 +28,84 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ebt_jax import evaluate
+from ebt_jax.agents import ebt
+from ebt_jax.agents.registry import (
+    AGENTS,
+    agent_names,
+    paper_table1,
+    row_checkpoints,
+    table_order,
+)
+from ebt_jax.evaluate import PAPER_GOALS
 from ebt_jax.results import figure5 as fig5
 from ebt_jax.results import table1 as tab1
+from ebt_jax.runs import (
+    SHIPPED_PREFIX,
+    LoadedRun,
+    device_kind,
+    infer_preset,
+    load_run,
+    load_shipped_run,
+    load_source,
+    on_backend,
+    run_config,
+    run_labels,
+    train_run,
+    trained_agent,
+    walls_of,
+)
+from ebt_jax.train import (
+    HostConfig,
+    Trainer,
+    config_from_json,
+    make_env,
+    preset,
+    read_history,
+    split_source,
+)
+from ebt_jax.train.config import PRESETS
 
-# Fig. 4 of the paper: the five execution goals (ebt_jax.evaluate.PAPER_GOALS, restated here so the
-# config module imports no JAX; a test checks they agree).
-PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
-AGENT_NAMES = ("higl", "higl_safe", "ebt")
-# the training presets' names (ebt_jax.train.PRESETS, restated without JAX; a test checks)
-PRESETS = ("paper", "cpu", "quick", "tiny")
-PresetName = Literal[PRESETS]
-# How each agent's row is executed by default (SPEC §E).
-AGENT_EXECUTOR = {"higl": "policy", "higl_safe": "policy", "ebt": "tree"}
-# Which trained agents each row may execute (the EBT row: higl_safe's components, SPEC §E).
-ROW_CHECKPOINTS = {
-    "higl": ("higl",),
-    "higl_safe": ("higl_safe", "ebt"),
-    "ebt": ("higl_safe", "ebt"),
-}
-# Fields that do not change what a run learns: ignored when recognising a run's preset.
-_NOT_PRESET_FIELDS = ("num_seeds", "seed", "total_steps")
+__all__ = [  # the run loaders are re-exported: results code and its callers read runs here
+    "SHIPPED_PREFIX",
+    "LoadedRun",
+    "device_kind",
+    "infer_preset",
+    "load_run",
+    "load_shipped_run",
+    "load_source",
+    "on_backend",
+    "run_config",
+    "run_labels",
+    "train_run",
+    "walls_of",
+]
+
+PresetName = Literal[tuple(PRESETS)]
+# Agent names on command lines: the registered agents (validated against the registry at run
+# time, so an agent registered after import is accepted too).
+AgentName = Literal[agent_names()]
 
 Executor = Callable[..., dict]
 
 
 def policy_executor(trainer, state, goals, episodes: int, seed: int) -> dict:
     """HIGL's evaluation (subgoal policy conditioned on the final goal): ``[G, S, E]`` report."""
-    from ebt_jax import evaluate
-
     return evaluate.evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
 
 
-def load_tree_executor() -> Executor:
-    """``ebt_jax.agents.ebt.evaluate_tree``, or a clear error when the EBT executor is not there."""
-    try:
-        ebt = importlib.import_module("ebt_jax.agents.ebt")
-    except ImportError as e:
-        raise RuntimeError(
-            "the EBT row of Table I needs the Fig. 3 tree executor `ebt_jax.agents.ebt.evaluate_tree"
-            "(trainer, state, goals, episodes, seed)`, but `ebt_jax.agents.ebt` cannot be imported "
-            f"({e}); pass executors={{'tree': ...}} or leave 'ebt' out of agents"
-        ) from e
-    fn = getattr(ebt, "evaluate_tree", None)
-    if not callable(fn):
-        raise RuntimeError(
-            "`ebt_jax.agents.ebt` has no `evaluate_tree(trainer, state, goals, episodes, seed)`: "
-            "the EBT row of Table I cannot be executed by the Fig. 3 tree"
-        )
-    return fn
+def default_executors() -> dict[str, Executor]:
+    """The executors by name (``ebt_jax.agents.registry.EXECUTORS``): ``"policy"`` is
+    :func:`policy_executor`, ``"tree"`` the Fig. 3 tree (``ebt_jax.agents.ebt.evaluate_tree``)."""
+    return {"policy": policy_executor, "tree": ebt.evaluate_tree}
 
 
-def default_executors() -> dict[str, Executor | None]:
-    """``{"policy": policy_executor, "tree": None}``: None = :func:`load_tree_executor` when needed."""
-    return {"policy": policy_executor, "tree": None}
-
-
-def infer_preset(cfg) -> str:
-    """The preset a run's ``TrainConfig`` was made from, ignoring seeds, budget, host fields and
-    the agent's inert fields (``AgentConfig.inert_fields``):
-    ``"quick"``, or ``"paper (env.backend=kinematic)"`` when up to 3 fields were overridden, or
-    ``"custom"``."""
-    from ebt_jax.train import preset
-
-    def flat(d: dict, prefix: str = "") -> dict:
-        out = {}
-        for k, v in d.items():
-            if isinstance(v, dict):
-                out.update(flat(v, f"{prefix}{k}."))
-            elif prefix or k not in _NOT_PRESET_FIELDS:
-                out[f"{prefix}{k}"] = v
-        return out
-
-    ours = flat(dataclasses.asdict(cfg))
-    inert = {f"agent.{f}" for f in cfg.agent.inert_fields()}
-    best = None
-    for name in PRESETS:
-        ref = flat(dataclasses.asdict(preset(name, cfg.agent.name)))
-        diff = sorted(
-            k for k in set(ref) | set(ours) if k not in inert and ref.get(k) != ours.get(k)
-        )
-        if best is None or len(diff) < len(best[1]):
-            best = (name, diff)
-    name, diff = best
-    if not diff:
-        return name
-    if len(diff) <= 3:
-        return f"{name} ({', '.join(f'{k}={ours.get(k)}' for k in diff)})"
-    return "custom"
-
-
-def walls_of(cfg) -> str:
-    """The wall model of a run. Configs from before the ``walls`` field ran the contact model."""
-    return getattr(cfg.env, "walls", "contact")
-
-
-def device_kind() -> str:
-    import jax
-
-    return jax.devices()[0].device_kind
-
-
-@dataclasses.dataclass(frozen=True)
-class LoadedRun:
-    """A trained run ready to execute: its trainer (compiled lazily), final state and labels."""
-
-    # the run directory (config.json, checkpoints/, metrics_seed*.jsonl)
-    run_dir: str
-    # the ebt_jax.train.Trainer of the run's config
-    trainer: Any
-    # the restored TrainState (leading seed axis)
-    state: Any
-    # environment steps per seed the checkpoint was trained for
-    steps: int
-    # the backend it trained on when executed on another (on_backend); None: the trainer's
-    trained_backend: str | None = None
-    # which checkpoint of the run: "latest" or "best" (the best evaluation's)
-    checkpoint: str = "latest"
-
-
-def load_run(source: str) -> LoadedRun:
-    """Load the newest complete checkpoint of an ``ebt-jax train`` run directory (which may have
-    been moved: its path is a host option, not part of the config); ``RUN_DIR@best`` loads the
-    checkpoint of its best evaluation instead (``HostConfig.keep_best``)."""
-    from ebt_jax.train import HostConfig, Trainer, split_source
-
-    run_dir, which = split_source(source)
-    cfg = run_config(run_dir)
-    host = HostConfig(out_dir=run_dir, checkpoint=False)
-    trainer = Trainer(cfg, host, log=lambda s: None)
-    restored = trainer.restore(which)
-    if restored is None:
-        where = trainer.checkpoints(which).directory
-        raise FileNotFoundError(f"no complete checkpoint in {where}")
-    state, chunk = restored
-    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps, checkpoint=which)
-
-
-SHIPPED_PREFIX = "shipped:"
-
-
-def run_config(source: str):
-    """The ``TrainConfig`` of a run directory (its config.json) or of ``shipped:<agent>``, read
-    without loading any checkpoint (for checks before anything is compiled)."""
-    if source.startswith(SHIPPED_PREFIX):
-        from ebt_jax.shipped import load_shipped
-
-        return load_shipped(source[len(SHIPPED_PREFIX) :]).config
-    from ebt_jax.train import config_from_json, split_source
-
-    source = split_source(source)[0]
-    cfg_path = os.path.join(source, "config.json")
-    if not os.path.exists(cfg_path):
-        raise FileNotFoundError(f"{cfg_path} not found: is {source!r} an `ebt-jax train` run?")
-    with open(cfg_path) as f:
-        return config_from_json(f.read())
-
-
-def load_source(source: str, backend: str | None = None) -> LoadedRun:
-    """:func:`load_run` of a run directory, or the shipped agent of ``shipped:<agent>``;
-    ``backend``: executed on that physics backend (:func:`on_backend`)."""
-    if source.startswith(SHIPPED_PREFIX):
-        from ebt_jax.shipped import load_shipped_run
-
-        run = load_shipped_run(source[len(SHIPPED_PREFIX) :])
-    else:
-        run = load_run(source)
-    return on_backend(run, backend)
-
-
-def on_backend(run: LoadedRun, backend: str | None) -> LoadedRun:
-    """``run`` executed on another physics backend (``"mjx"`` | ``"kinematic"``; None: its own):
-    the same learned state, a trainer whose env differs only in ``env.backend``. Labels record
-    the executed backend and ``trained_backend``."""
-    from ebt_jax.train import Trainer
-
-    cfg = run.trainer.cfg
-    if backend is None or backend == cfg.env.backend:
-        return run
-    # an unknown backend is refused by the env the Trainer builds
-    moved = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
-    trainer = Trainer(moved, run.trainer.host, log=run.trainer.log)
-    return dataclasses.replace(run, trainer=trainer, trained_backend=cfg.env.backend)
-
-
-def train_run(
-    preset_name: str,
-    agent: str,
-    seeds: int,
-    run_dir: str,
-    total_steps: int | None = None,
-    resume: bool = False,
-    log: Callable[[str], None] = print,
-) -> LoadedRun:
-    """Train ``agent`` with a preset for ``seeds`` seeds (one compiled sweep) into ``run_dir``."""
-    from ebt_jax.train import HostConfig, Trainer, preset
-
-    over: dict[str, Any] = dict(num_seeds=seeds)
-    if total_steps is not None:
-        over["total_steps"] = total_steps
-    cfg = preset(preset_name, agent, **over)
-    trainer = Trainer(cfg, HostConfig(out_dir=run_dir), log=log)
-    state, history = trainer.fit(resume=resume)
-    return LoadedRun(run_dir, trainer, state, int(history[-1]["steps"]) if history else 0)
-
-
-def run_labels(run: LoadedRun) -> dict:
-    """What a result made from ``run`` is labelled with (SPEC §H)."""
-    cfg = run.trainer.cfg
-    return {
-        "run_dir": run.run_dir,
-        "agent_trained": cfg.agent.name,
-        "preset": infer_preset(cfg),
-        "steps": run.steps,
-        "checkpoint": run.checkpoint,
-        "backend": cfg.env.backend,
-        "trained_backend": run.trained_backend or cfg.env.backend,
-        "walls": walls_of(cfg),
-        "seeds": cfg.num_seeds,
-        "base_seed": cfg.seed,
-        "episode_length": cfg.env.episode_length,
-    }
+def split_row_run(item: str) -> tuple[str, str]:
+    """``"AGENT=RUN_DIR"`` -> ``(agent, run_dir)``; ValueError when it has no ``=``."""
+    agent, sep, run_dir = item.partition("=")
+    if not sep or not agent or not run_dir:
+        raise ValueError(f"a row's run is AGENT=RUN_DIR (e.g. higl=runs/higl), got {item!r}")
+    return agent, run_dir
 
 
 def _common(values: Mapping[str, Any]):
@@ -261,18 +119,14 @@ def _common(values: Mapping[str, Any]):
 
 @dataclasses.dataclass(frozen=True)
 class Table1Config:
-    """Table I: train (or load) HIGL, HIGL Safe and EBT, execute each on the five goals, tabulate."""
+    """Table I: train (or load) each agent's run, execute it on the five goals, tabulate."""
 
-    # rows of the table (paper: higl, higl_safe, ebt)
-    agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
-    # run directories of trained higl agents (RUN_DIR@best: its best evaluation's checkpoint),
-    # their seeds pooled in the row; None: train one with `preset`
-    higl_run: tuple[str, ...] | None = None
-    # run directories of trained higl_safe agents (seeds pooled); None: train one with `preset`
-    higl_safe_run: tuple[str, ...] | None = None
-    # run directories executed for the EBT row (higl_safe or ebt; seeds pooled); None: the
-    # higl_safe runs (SPEC §E)
-    ebt_run: tuple[str, ...] | None = None
+    # rows of the table, in table order (default: every registered agent)
+    agents: tuple[AgentName, ...] = agent_names()
+    # trained runs of the rows, AGENT=RUN_DIR (RUN_DIR@best: its best evaluation's checkpoint);
+    # several runs of one row pool their seeds; a row without one is trained with `preset` (or
+    # executes the run of the agent its registry entry names, e.g. the EBT row the HIGL Safe run)
+    run: tuple[str, ...] = ()
     # agents without a run directory come from ebt_jax/shipped/ (no training) instead of `preset`
     shipped: bool = False
     # where the shipped agent files are read from (None: inside the installed package)
@@ -304,52 +158,45 @@ class Table1Config:
     backend: Literal["mjx", "kinematic"] | None = None
 
     def __post_init__(self):
-        # one run directory may be given as a plain string (Python callers)
-        for row in AGENT_NAMES:
-            if isinstance(getattr(self, f"{row}_run"), str):
-                object.__setattr__(self, f"{row}_run", (getattr(self, f"{row}_run"),))
+        # one run may be given as a plain string (Python callers)
+        if isinstance(self.run, str):
+            object.__setattr__(self, "run", (self.run,))
 
     def row_runs(self, row: str) -> tuple[str, ...]:
         """The run directories given for `row` (empty: none given)."""
-        return getattr(self, f"{row}_run") or ()
+        return tuple(d for a, d in map(split_row_run, self.run) if a == row)
 
     def validate(self) -> None:
         """Fail before anything is compiled on options that cannot run."""
         if not self.agents or len(set(self.agents)) != len(self.agents):
             raise ValueError(f"agents must be distinct and non-empty, got {self.agents}")
-        bad = [a for a in self.agents if a not in AGENT_NAMES]
+        bad = [a for a in self.agents if a not in AGENTS]
         if bad:
-            raise ValueError(f"unknown agents {bad}; choose from {AGENT_NAMES}")
+            raise ValueError(f"unknown agents {bad}; choose from {agent_names()}")
         if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}; choose from {PRESETS}")
+            raise ValueError(f"unknown preset {self.preset!r}; choose from {tuple(PRESETS)}")
         if self.seeds < 1 or self.episodes_per_goal < 1:
             raise ValueError("seeds and episodes_per_goal must be >= 1")
         if not self.goals or any(len(g) != 2 for g in self.goals):
             raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
-        from ebt_jax.train import split_source
-
-        for row in AGENT_NAMES:
+        rows = [split_row_run(item)[0] for item in self.run]
+        unused = sorted(set(rows) - set(self.agents))
+        if unused:
+            raise ValueError(f"runs given for {unused}, which are not rows of the table")
+        for row in dict.fromkeys(rows):
             given = [split_source(d)[0] for d in self.row_runs(row)]
-            if getattr(self, f"{row}_run") is not None and not given:
-                raise ValueError(f"{row}_run is empty; give run directories or leave it out")
             if len(set(given)) != len(given):
-                raise ValueError(f"{row}_run names a run directory twice: {given}")
+                raise ValueError(f"the {row} row names a run directory twice: {given}")
             for d in self.row_runs(row):
                 self._check_run(row, d)
 
     def _check_run(self, row: str, d: str) -> None:
         """Run directory `d` exists and trained an agent the `row` row can execute."""
-        from ebt_jax.train import split_source
-
-        path = os.path.join(split_source(d)[0], "config.json")  # RUN_DIR or RUN_DIR@best
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"{row}_run={d!r}: no config.json there (not a run directory)")
-        with open(path) as f:
-            trained = json.load(f).get("agent", {}).get("name")
-        if trained not in ROW_CHECKPOINTS[row]:
+        trained = trained_agent(d)  # RUN_DIR or RUN_DIR@best
+        if trained not in row_checkpoints(row):
             raise ValueError(
-                f"{row}_run={d!r} trained {trained!r}; the {row} row executes a "
-                f"{' or '.join(ROW_CHECKPOINTS[row])} checkpoint"
+                f"run {row}={d!r} trained {trained!r}; the {row} row executes a "
+                f"{' or '.join(row_checkpoints(row))} checkpoint"
             )
 
 
@@ -421,23 +268,14 @@ def run_table1(
     """Train or load each agent, execute it on ``cfg.goals``, write Table I; returns
     :func:`ebt_jax.results.table1.write_table1`'s ``{"table", "paths"}``.
 
-    ``executors`` overrides :func:`default_executors` by name (``"policy"``, ``"tree"``); a None
-    ``"tree"`` is :func:`load_tree_executor`, resolved (or refused) before anything is trained.
+    ``executors`` overrides :func:`default_executors` by name (``"policy"``, ``"tree"``).
     """
     cfg.validate()
     execs = {**default_executors(), **(executors or {})}
-    needed = {AGENT_EXECUTOR[a] for a in cfg.agents}
-    for name in needed:
-        if execs.get(name) is None:
-            if name != "tree":
-                raise ValueError(f"no executor {name!r} given")
-            execs["tree"] = load_tree_executor()
     goals = np.asarray(cfg.goals, np.float32)
     if not cfg.shipped:
-        from ebt_jax.train import make_env, preset
-
         # a goal in a wall is refused before anything is trained or compiled
-        make_env(preset(cfg.preset, "higl")).check_goals(goals)
+        make_env(preset(cfg.preset, cfg.agents[0])).check_goals(goals)
 
     runs: dict[str, list[LoadedRun]] = {}
 
@@ -446,12 +284,10 @@ def run_table1(
             return runs[agent]
         given = cfg.row_runs(agent)
         if not given and cfg.shipped:
-            from ebt_jax.shipped import load_shipped_run
-
             log(f"== {agent}: the shipped agent")
             runs[agent] = [load_shipped_run(agent, cfg.shipped_dir)]
-        elif not given and agent == "ebt":
-            runs[agent] = get("higl_safe")
+        elif not given and AGENTS[agent].row_from is not None:
+            runs[agent] = get(AGENTS[agent].row_from)
         elif given:
             runs[agent] = []
             for d in given:
@@ -473,7 +309,7 @@ def run_table1(
             run.trainer.env.check_goals(goals)
     records, labels = {}, {}
     for agent in cfg.agents:
-        exec_name = AGENT_EXECUTOR[agent]
+        exec_name = AGENTS[agent].executor
         fn = execs[exec_name]
         reports, wall = [], 0.0
         for run in rows[agent]:
@@ -498,7 +334,8 @@ def run_table1(
         "eval_seed": cfg.eval_seed,
         "runs": labels,
     }  # fmt: skip
-    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name)
+    records = {a: records[a] for a in table_order(records)}
+    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1())
     log(f"wrote {', '.join(out['paths'].values())}")
     return out
 
@@ -511,7 +348,7 @@ class Figure5Config:
     """Fig. 5: training curves (eval success on (0, 8) and violations), mean ± std over seeds."""
 
     # agents to train (ignored with from_run)
-    agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
+    agents: tuple[AgentName, ...] = agent_names()
     # training preset
     preset: PresetName = "paper"
     # seeds per agent (one compiled sweep per agent)
@@ -566,8 +403,6 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
 
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """
-    from ebt_jax.train import HostConfig, Trainer, config_from_json, preset, read_history
-
     if cfg.smoothing_window < 1:
         raise ValueError("smoothing_window must be >= 1")
     if cfg.from_run:

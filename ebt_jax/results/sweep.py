@@ -19,7 +19,7 @@ turn (:meth:`~ebt_jax.train.Trainer.with_seed`). More seeds in one vmapped run: 
 
 **Values.** ``FIELD`` is a dotted TrainConfig field path (``agent.critic_lr``, ``env.backend``,
 ``total_steps``, ``seed``); values are separated by commas and parsed to the field's type (ints
-also as ``1e5``, bools as true/false). A tuple field takes one value as ``64,64`` and several in
+also as ``1e5``, bools as true/false; each value is parsed by tyro as the field's flag would be). A tuple field takes one value as ``64,64`` and several in
 brackets: ``agent.hidden=(64,64),(128,128)``. ``num_seeds`` is ``--seeds``, ``agent.name`` is
 ``--agents``.
 
@@ -34,8 +34,10 @@ compile included).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
+import io
 import itertools
 import json
 import os
@@ -47,8 +49,24 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
+from ebt_jax.agents.registry import AGENTS, agent_names
+from ebt_jax.checkpoint import Checkpoints
 from ebt_jax.results import figure5 as fig5
-from ebt_jax.results.experiments import AGENT_NAMES, PRESETS, PresetName
+from ebt_jax.results.experiments import AgentName, PresetName
+from ebt_jax.runs import device_kind
+from ebt_jax.train import (
+    PRESETS,
+    HostConfig,
+    NonFiniteError,
+    TrainConfig,
+    Trainer,
+    config_json,
+    make_env,
+    preset,
+    read_history,
+)
+from ebt_jax.train.config import normalize_config
+from ebt_jax.train.trainer import EXTENDABLE
 
 # an evaluation "solves" the maze at this seed-mean success (SPEC §H: >= 90% on (0, 8))
 SOLVED_SUCCESS = 0.9
@@ -64,7 +82,7 @@ class SweepConfig:
     # presets of the grid (each crossed with every agent and every --set combination)
     presets: tuple[PresetName, ...] = ("quick",)
     # agents of the grid
-    agents: tuple[Literal["higl", "higl_safe", "ebt"], ...] = AGENT_NAMES
+    agents: tuple[AgentName, ...] = agent_names()
     # seeds per run, vmapped in its program (TrainConfig.num_seeds)
     seeds: int = 2
     # a grid axis FIELD=V1,V2,... over a dotted TrainConfig field (agent.critic_lr=1e-3,3e-3;
@@ -89,8 +107,8 @@ class SweepConfig:
     def validate(self) -> None:
         """Fail before anything is built on options that cannot run."""
         for name, given, known in (
-            ("presets", self.presets, PRESETS),
-            ("agents", self.agents, AGENT_NAMES),
+            ("presets", self.presets, tuple(PRESETS)),
+            ("agents", self.agents, tuple(AGENTS)),
         ):
             if not given or len(set(given)) != len(given):
                 raise ValueError(f"{name} must be distinct and non-empty, got {given}")
@@ -132,8 +150,6 @@ class RunSpec:
 
 def field_type(path: str):
     """The type of the dotted TrainConfig field ``path``; ValueError naming an unknown part."""
-    from ebt_jax.train import TrainConfig
-
     cls, parts = TrainConfig, path.split(".")
     for i, part in enumerate(parts):
         hints = typing.get_type_hints(cls)
@@ -214,40 +230,51 @@ def parse_value(text: str, tp):
         if len(items) != len(args):
             raise ValueError(f"{text!r} is not a {_type_name(tp)} ({len(args)} elements)")
         return tuple(parse_value(x, a) for x, a in zip(items, args, strict=True))
-    if typing.get_origin(tp) is Literal:
-        for choice in typing.get_args(tp):
-            if text == str(choice):
-                return choice
-        raise ValueError(f"{text!r} is not one of {typing.get_args(tp)}")
     if not text:
         raise ValueError(f"an empty value is not a valid {_type_name(tp)}")
-    if tp is bool:
-        low = text.lower()
-        if low in ("true", "1", "yes"):
-            return True
-        if low in ("false", "0", "no"):
-            return False
-        raise ValueError(f"{text!r} is not a bool (true or false)")
-    if tp is int:
+    if tp is bool and text.lower() in _BOOL_WORDS:
+        text = _BOOL_WORDS[text.lower()]
+    try:
+        return tyro_value(text, tp)
+    except ValueError:
+        if tp is int and _integral_float(text):
+            return int(float(text))  # 1e5
+        raise
+
+
+# bool spellings accepted besides tyro's own True / False
+_BOOL_WORDS = {
+    "true": "True",
+    "yes": "True",
+    "1": "True",
+    "false": "False",
+    "no": "False",
+    "0": "False",
+}
+
+
+def _integral_float(text: str) -> bool:
+    try:
+        return float(text).is_integer()
+    except ValueError:
+        return False
+
+
+def tyro_value(text: str, tp):
+    """One command-line value of type ``tp`` parsed by tyro (as a flag of that type would be);
+    ValueError naming the value and the type when tyro refuses it."""
+    if not (tp in (bool, int, float, str) or typing.get_origin(tp) is Literal):
+        raise ValueError(f"fields of type {_type_name(tp)} cannot be set from the command line")
+    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         try:
-            return int(text)
-        except ValueError:
+            return tyro.cli(tp, args=[text])
+        except SystemExit:
             pass
-        try:
-            v = float(text)  # 1e5
-        except ValueError:
-            v = None
-        if v is None or not v.is_integer():
-            raise ValueError(f"{text!r} is not an int")
-        return int(v)
-    if tp is float:
-        try:
-            return float(text)
-        except ValueError:
-            raise ValueError(f"{text!r} is not a float") from None
-    if tp is str:
-        return text
-    raise ValueError(f"fields of type {_type_name(tp)} cannot be set from the command line")
+    if typing.get_origin(tp) is Literal:
+        raise ValueError(f"{text!r} is not one of {typing.get_args(tp)}")
+    name = _type_name(tp)
+    what = "a bool (true or false)" if tp is bool else f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+    raise ValueError(f"{text!r} is not {what}")
 
 
 def _type_name(tp) -> str:
@@ -308,7 +335,6 @@ def run_name(preset: str, agent: str, overrides: Sequence[tuple[str, Any]]) -> s
 def expand_grid(cfg: SweepConfig) -> list[RunSpec]:
     """Every run of the grid, its TrainConfig built and validated (ValueError naming the run or
     ``--set`` option that cannot run); nothing is compiled."""
-    from ebt_jax.train import preset
 
     cfg.validate()
     axes = [parse_set(s) for s in cfg.set]
@@ -354,12 +380,8 @@ def group_runs(runs: Sequence[RunSpec]) -> list[list[RunSpec]]:
 
 def _chunks_done(run_dir: str, tcfg) -> int:
     """Chunks a run directory holds: its newest checkpoint, or (never checkpointed) its metrics."""
-    from ebt_jax.train import config_json, read_history
-
     ck = os.path.join(run_dir, "checkpoints")
     if os.path.isdir(ck):
-        from ebt_jax.checkpoint import Checkpoints
-
         ckpts = Checkpoints(ck, config_json(tcfg))
         step = ckpts.latest_step()
         ckpts.close()
@@ -370,9 +392,6 @@ def _chunks_done(run_dir: str, tcfg) -> int:
 def check_run_dirs(runs: Sequence[RunSpec], cfg: SweepConfig) -> None:
     """Refuse, before training, run directories that hold another run (or any run, without
     ``--resume``: a sweep never overwrites results)."""
-    from ebt_jax.train import config_json
-    from ebt_jax.train.config import normalize_config
-    from ebt_jax.train.trainer import EXTENDABLE
 
     for r in runs:
         d = os.path.join(cfg.out_dir, r.name)
@@ -452,8 +471,6 @@ def run_sweep(cfg: SweepConfig, log: Callable[[str], None] = print) -> dict:
     cfg.validate()
     if cfg.summary_only:
         return write_summary(cfg.out_dir, log)
-    from ebt_jax.results.experiments import device_kind
-    from ebt_jax.train import HostConfig, NonFiniteError, Trainer, make_env
 
     runs = expand_grid(cfg)
     groups = group_runs(runs)
@@ -514,8 +531,6 @@ def run_sweep(cfg: SweepConfig, log: Callable[[str], None] = print) -> dict:
 
 def summary_row(entry: Mapping, out_dir: str) -> dict:
     """One run's row from its metrics JSONL (``read_history``); statistics over seeds, std ddof 0."""
-    from ebt_jax.train import read_history
-
     config = entry["config"]
     run_dir = os.path.join(out_dir, entry["name"])
     history = read_history(run_dir, config["num_seeds"])

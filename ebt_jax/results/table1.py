@@ -35,27 +35,6 @@ import numpy as np
 from scipy import stats as sps
 
 RECORD_FIELDS = ("violations", "steps", "success", "goal", "seed")
-# Agents in the paper's row order; pairs are named "<a>_vs_<b>" with a before b in this order.
-AGENT_ORDER = ("higl", "higl_safe", "ebt")
-# Paper Table I (2500 episodes: 500 for each of the five goals), SPEC §H.
-PAPER_TABLE1 = {
-    "episodes": 2500,
-    "agents": {
-        "higl": {
-            "violations": {"mean": 8.1, "median": 6.0, "std": 7.45},
-            "timesteps": {"mean": 90.6, "median": 95.0, "std": 34.7},
-        },
-        "higl_safe": {
-            "violations": {"mean": 0.06, "median": 0.0, "std": 0.4},
-            "timesteps": {"mean": 112.3, "median": 111.0, "std": 33.2},
-        },
-        "ebt": {
-            "violations": {"mean": 0.01, "median": 0.0, "std": 0.17},
-            "timesteps": {"mean": 111.0, "median": 113.0, "std": 31.2},
-        },
-    },
-    "p_values": "p < 0.001 (two-sample t-test) for higl vs higl_safe and higl vs ebt",
-}
 
 
 def check_records(name: str, rec: Mapping[str, np.ndarray], num_goals: int) -> dict:
@@ -139,29 +118,26 @@ def ttests(a: np.ndarray, b: np.ndarray) -> dict:
     }
 
 
-def ordered(names) -> list[str]:
-    """Agent names in the paper's order, then any others alphabetically."""
-    names = list(names)
-    return [n for n in AGENT_ORDER if n in names] + sorted(n for n in names if n not in AGENT_ORDER)
-
-
 def compute_table1(
     records: Mapping[str, Mapping[str, np.ndarray]],
     goals: Sequence[Sequence[float]],
     meta: Mapping | None = None,
+    paper: Mapping | None = None,
 ) -> dict:
     """Table I as a JSON-ready dict (SPEC §H keys plus ``per_goal``, ``p_values_detail``, ``paper``).
 
-    ``records``: per agent, the record dict of the module docstring. ``goals``: ``[G, 2]``.
+    ``records``: per agent in table order, the record dict of the module docstring (pairs are
+    named ``"<a>_vs_<b>"`` with ``a`` before ``b`` in that order). ``goals``: ``[G, 2]``.
     ``meta``: extra top-level keys (``device``, ``seeds``, ``episodes_per_goal``, ``preset``,
-    ``steps``, ``backend``, ``walls``, ...), written as given.
+    ``steps``, ``backend``, ``walls``, ...), written as given. ``paper``: the paper's rows
+    written beside (``{"episodes", "agents": {name: row}, "p_values"}``; None: none).
     """
     goals = np.asarray(goals, np.float64)
     if goals.ndim != 2 or goals.shape[1] != 2:
         raise ValueError(f"goals must be [G, 2], got shape {goals.shape}")
     if not records:
         raise ValueError("no agents' records to tabulate")
-    recs = {n: check_records(n, records[n], len(goals)) for n in ordered(records)}
+    recs = {n: check_records(n, records[n], len(goals)) for n in records}
     agents = {n: row(r) for n, r in recs.items()}
     per_goal = {
         n: [
@@ -189,7 +165,7 @@ def compute_table1(
         p_values_detail=detail,
         per_goal=per_goal,
         goals=goals.tolist(),
-        paper=PAPER_TABLE1,
+        paper=dict(paper) if paper is not None else None,
     )
     return out
 
@@ -222,7 +198,7 @@ def format_markdown(table: Mapping) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     lines = list(head)
-    paper = table.get("paper", PAPER_TABLE1)["agents"]
+    paper = (table.get("paper") or {}).get("agents", {})
     for name, r in table["agents"].items():
         v, t = r["violations"], r["timesteps"]
         lines.append(
@@ -251,7 +227,9 @@ def format_markdown(table: Mapping) -> str:
             f"| {pair} | {_fmt_p(d['violations']['student'])} | {_fmt_p(d['violations']['welch'])} | "
             f"{_fmt_p(d['timesteps']['student'])} | {_fmt_p(d['timesteps']['welch'])} |"
         )
-    lines += ["", f"Paper: {table.get('paper', PAPER_TABLE1)['p_values']}.", "", "## Per goal", ""]
+    if table.get("paper"):
+        lines += ["", f"Paper: {table['paper']['p_values']}."]
+    lines += ["", "## Per goal", ""]
     lines += [
         "| agent | goal | violations mean | median | std | timesteps mean | median | std | success |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -329,12 +307,13 @@ def write_table1(
     goals,
     meta: Mapping | None = None,
     name: str = "table1",
+    paper: Mapping | None = None,
 ) -> dict:
     """Compute Table I and write ``<name>.json``, ``.md``, ``.csv`` and ``<name>_records.npz``.
 
     Returns ``{"table": dict, "paths": {"json", "md", "csv", "records"}}``.
     """
-    table = compute_table1(records, goals, meta)
+    table = compute_table1(records, goals, meta, paper)
     os.makedirs(out_dir, exist_ok=True)
     paths = {
         "json": os.path.join(out_dir, f"{name}.json"),

@@ -110,16 +110,11 @@ class Segment(NamedTuple):
         z = jnp.zeros((), jnp.float32)
         o, g = jnp.zeros((obs_dim,), jnp.float32), jnp.zeros((goal_dim,), jnp.float32)
         return cls(
-            obs=o,
-            goal=g,
-            subgoal=g,
-            reward=z,
-            next_obs=o,
-            done=z,
+            obs=o, goal=g, subgoal=g, reward=z, next_obs=o, done=z,
             obs_seq=jnp.zeros((k, obs_dim), jnp.float32),
             action_seq=jnp.zeros((k, action_dim), jnp.float32),
             ag_seq=jnp.zeros((k + 1, goal_dim), jnp.float32),
-        )
+        )  # fmt: skip
 
     @property
     def ag(self) -> Array:

@@ -467,14 +467,9 @@ def update_flat(
     actor, actor_opt_state, target_actor, target_critic, a_loss, extra = outs
 
     new_state = state.replace(
-        actor=actor,
-        critic=critic,
-        target_actor=target_actor,
-        target_critic=target_critic,
-        actor_opt_state=actor_opt_state,
-        critic_opt_state=critic_opt_state,
-        step=state.step + 1,
-    )
+        actor=actor, critic=critic, target_actor=target_actor, target_critic=target_critic,
+        actor_opt_state=actor_opt_state, critic_opt_state=critic_opt_state, step=state.step + 1,
+    )  # fmt: skip
     metrics = {
         "critic_loss": c_loss,
         "actor_loss": a_loss,

@@ -3,7 +3,7 @@ fresh install without training.
 
 One file per agent, ``ebt_jax/shipped/<agent>.npz``, made from a real run directory by::
 
-    python -m ebt_jax.shipped.make --run RUN_DIR --agent {higl,higl_safe,ebt}
+    python -m ebt_jax.shipped.make --run RUN_DIR --agent NAME
 
 **Format** (``ebt-jax-shipped/1``, no pickle): an ``.npz`` whose entry ``meta`` is the UTF-8 bytes
 (uint8 array) of a JSON object ``{"format", "agent", "config" (the run's TrainConfig as
@@ -30,7 +30,12 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from ebt_jax.agents.registry import row_checkpoints, shipped_agents
+from ebt_jax.train import config_from_json
 
 FORMAT = "ebt-jax-shipped/1"
 SHIPPED_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -43,11 +48,15 @@ PARAM_PREFIXES = (
 )
 REPLAY_OBS = ".agent.low_buf.data.obs"
 REPLAY_COUNTERS = (".agent.low_buf.size", ".agent.low_buf.position")
-SHIPPED_AGENTS = ("higl", "higl_safe", "ebt")
 
 
 class ShippedAgentError(RuntimeError):
     """A shipped agent file is missing, corrupt, or does not fit this version of ebt-jax."""
+
+
+def _check_shipped(agent: str) -> None:
+    if agent not in shipped_agents():
+        raise ValueError(f"unknown agent {agent!r}; choose from {shipped_agents()}")
 
 
 def make_command(agent: str) -> str:
@@ -92,16 +101,13 @@ def write_shipped(
     rtol: float = 1e-3,
 ) -> dict:
     """Write the shipped file of ``state`` (a ``TrainState`` with a leading seed axis); returns meta."""
-    import jax
-
-    if agent not in SHIPPED_AGENTS:
-        raise ValueError(f"unknown agent {agent!r}; choose from {SHIPPED_AGENTS}")
+    _check_shipped(agent)
     cfg = json.loads(config_json)
     trained = cfg["agent"]["name"]
-    if not (trained == agent or (agent == "ebt" and trained == "higl_safe")):
+    if trained not in row_checkpoints(agent):
         raise ValueError(
-            f"{run_dir} trained {trained!r}: it cannot be shipped as {agent!r} (the ebt agent may "
-            "come from a higl_safe run, executed by the Fig. 3 tree)"
+            f"{run_dir} trained {trained!r}: it cannot be shipped as {agent!r} (its row executes "
+            f"{' or '.join(row_checkpoints(agent))} checkpoints)"
         )
     leaves = {
         jax.tree_util.keystr(p): np.asarray(x)
@@ -186,10 +192,7 @@ def _corrupt(agent: str, path: str, why: str) -> ShippedAgentError:
 
 def load_shipped(agent: str, directory: str | None = None) -> ShippedAgent:
     """Read ``<directory>/<agent>.npz`` (default: inside the package), verified by its checksum."""
-    from ebt_jax.train import config_from_json
-
-    if agent not in SHIPPED_AGENTS:
-        raise ValueError(f"unknown agent {agent!r}; choose from {SHIPPED_AGENTS}")
+    _check_shipped(agent)
     path = path_for(agent, directory)
     if not os.path.exists(path):
         raise ShippedAgentError(
@@ -220,9 +223,6 @@ def load_shipped(agent: str, directory: str | None = None) -> ShippedAgent:
 def into_state(template, shipped: ShippedAgent):
     """``template`` (a ``TrainState`` of the shipped config, e.g. ``trainer.init_state()``) with the
     shipped leaves put in; raises ``ShippedAgentError`` when a shape does not fit."""
-    import jax
-    import jax.numpy as jnp
-
     agent = shipped.meta["agent"]
     seen = set()
 
@@ -268,16 +268,3 @@ def into_state(template, shipped: ShippedAgent):
             f"it with `{make_command(agent)}`"
         )
     return state
-
-
-def load_shipped_run(agent: str, directory: str | None = None):
-    """A :class:`ebt_jax.results.experiments.LoadedRun` of the shipped agent (trainer + state)."""
-    from ebt_jax.results.experiments import LoadedRun
-    from ebt_jax.train import HostConfig, Trainer
-
-    shipped = load_shipped(agent, directory)
-    # execution only: nothing is written (no checkpoints, no metrics)
-    host = HostConfig(out_dir=f"runs/shipped_{agent}", checkpoint=False)
-    trainer = Trainer(shipped.config, host, log=lambda s: None)
-    state = into_state(trainer.init_state(), shipped)
-    return LoadedRun(f"shipped:{path_for(agent, directory)}", trainer, state, shipped.meta["steps"])

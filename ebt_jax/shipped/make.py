@@ -1,8 +1,8 @@
 """Make a shipped agent from a trained run: ``python -m ebt_jax.shipped.make --run RUN_DIR --agent NAME``.
 
 Reads the newest complete checkpoint of ``RUN_DIR`` (an ``ebt-jax train`` run) and writes
-``ebt_jax/shipped/<NAME>.npz`` (format: :mod:`ebt_jax.shipped`). ``--agent ebt`` accepts a
-higl_safe run: the EBT row is the higl_safe model executed by the Fig. 3 tree.
+``ebt_jax/shipped/<NAME>.npz`` (format: :mod:`ebt_jax.shipped`). A run of any agent whose
+checkpoints the row of NAME executes is accepted (``ebt_jax.agents.registry.row_checkpoints``).
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Literal
 import tyro
 
 from ebt_jax import shipped
+from ebt_jax.agents.registry import shipped_agents
+from ebt_jax.runs import load_run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,8 +24,9 @@ class MakeConfig:
 
     # the trained run directory (config.json, checkpoints/)
     run: str
-    # the shipped name: higl, higl_safe or ebt (ebt may come from a higl_safe run)
-    agent: Literal["higl", "higl_safe", "ebt"]
+    # the shipped name (ebt_jax.agents.registry.shipped_agents(); a row may ship a checkpoint
+    # of another agent it executes, e.g. the EBT row a HIGL Safe run)
+    agent: Literal[shipped_agents()]
     # where the file goes (None: inside the installed package, ebt_jax/shipped/)
     out_dir: str | None = None
     # sweep indices of the seeds to ship (None: all of the run's seeds)
@@ -36,8 +39,6 @@ class MakeConfig:
 
 def make(cfg: MakeConfig) -> str:
     """Write the shipped file; returns its path."""
-    from ebt_jax.results.experiments import load_run
-
     run = load_run(cfg.run)
     path = shipped.path_for(cfg.agent, cfg.out_dir)
     meta = shipped.write_shipped(

@@ -20,13 +20,13 @@ from brax.envs.base import Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 
 from ebt_jax.agents.types import Agent, AgentState, Episode
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GoalEnv
 
 
 class GoalWrapper(Wrapper):
     """Episodes towards one given goal ``[2]`` (brax's wrappers reset with a key only)."""
 
-    def __init__(self, env: PointMaze, goal: jax.Array):
+    def __init__(self, env: GoalEnv, goal: jax.Array):
         super().__init__(env)
         self.goal = goal
 
@@ -81,13 +81,13 @@ def _join_bits(parts: list[jax.Array]) -> jax.Array:
     return jax.lax.bitcast_convert_type(row, jnp.float32)
 
 
-def evaluation_env(env: PointMaze) -> PointMaze:
-    """The env of evaluation episodes: ``env``'s config, episodes end on success."""
-    return PointMaze.from_config(dataclasses.replace(env.config, terminate_on_success=True))
+def evaluation_env(env: GoalEnv) -> GoalEnv:
+    """The env of evaluation episodes: ``env``'s class and config, episodes end on success."""
+    return type(env).from_config(dataclasses.replace(env.config, terminate_on_success=True))
 
 
 def training_unroll(
-    agent: Agent, env: PointMaze, state: AgentState, key: jax.Array, num_envs: int
+    agent: Agent, env: GoalEnv, state: AgentState, key: jax.Array, num_envs: int
 ) -> Episode:
     """One training episode of ``num_envs`` lockstep envs (``T = env.episode_length`` steps)."""
     T = env.episode_length
@@ -120,7 +120,7 @@ def training_unroll(
 
 def evaluation_unroll(
     agent: Agent,
-    env: PointMaze,
+    env: GoalEnv,
     state: AgentState,
     key: jax.Array,
     goal: jax.Array,

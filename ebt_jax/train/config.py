@@ -16,9 +16,9 @@ from typing import Annotated, Union
 
 import tyro
 
-from ebt_jax.agents.config import AgentConfig, agent_config
-from ebt_jax.agents.registry import AGENTS
-from ebt_jax.envs import PointMazeConfig
+from ebt_jax.agents.config import AgentConfig
+from ebt_jax.agents.registry import AGENTS, agent_config, check_agent, default_agent
+from ebt_jax.envs import BRAX_NAME, PointMazeConfig, check_env_name, env_config
 
 # The environment config of a run is the env's own config.
 EnvConfig = PointMazeConfig
@@ -32,7 +32,9 @@ class TrainConfig:
     """One training run (or a sweep over ``num_seeds`` seeds in one compiled program)."""
 
     # the agent and its HIGL hyperparameters
-    agent: AgentConfig = AgentConfig()
+    agent: AgentConfig = agent_config(default_agent())
+    # the env, by its name in brax's registry (ebt_jax.envs.registry)
+    env_name: str = BRAX_NAME
     # the maze, physics, safety thresholds and evaluation goal (the env's own config)
     env: PointMazeConfig = TRAIN_ENV
     # base seed; seed i of a sweep uses fold_in(PRNGKey(seed), i)
@@ -70,6 +72,8 @@ class TrainConfig:
     def validate(self) -> None:
         """Fail fast, before anything is compiled, on configs that cannot run as asked."""
         a, T = self.agent, self.env.episode_length
+        check_agent(a.name)
+        check_env_name(self.env_name)
         if self.num_seeds < 1 or self.num_envs < 1:
             raise ValueError("num_seeds and num_envs must be >= 1")
         if T % a.k:
@@ -212,12 +216,17 @@ PRESETS: dict[str, Callable[[str], TrainConfig]] = {
 }
 
 
-def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
-    """Preset ``name`` for ``agent`` with TrainConfig field ``overrides``; the env's sensors follow
-    the agent (the safe agents observe the proximity readings)."""
+def preset(
+    name: str, agent: str | None = None, env_name: str | None = None, **overrides
+) -> TrainConfig:
+    """Preset ``name`` for ``agent`` (None: the registry's default agent) in env ``env_name``
+    (None: the presets' own), with TrainConfig field ``overrides``; the env's sensors follow the
+    agent (the safe agents observe the proximity readings)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {tuple(PRESETS)}")
-    cfg = PRESETS[name](agent)
+    cfg = PRESETS[name](default_agent() if agent is None else agent)
+    if env_name is not None:
+        cfg = with_env(cfg, env_name)
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sensors=cfg.agent.safe))
     host = sorted(set(overrides) & {f.name for f in dataclasses.fields(HostConfig)})
     if host:
@@ -228,14 +237,26 @@ def preset(name: str, agent: str = "higl", **overrides) -> TrainConfig:
 def with_agent(cfg: TrainConfig, name: str) -> TrainConfig:
     """``cfg`` for agent ``name``: the hyperparameters stay, the fields any agent sets (e.g.
     ``safe``) take ``name``'s values, and the env's sensors follow the agent."""
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
-    base = AgentConfig()
+    entry = check_agent(name)
+    base = entry.config(name=name)
     agent_fields = {f for entry in AGENTS.values() for f in entry.defaults}
     changes = {f: getattr(base, f) for f in agent_fields}
-    agent = dataclasses.replace(cfg.agent, name=name, **{**changes, **AGENTS[name].defaults})
+    agent = dataclasses.replace(cfg.agent, name=name, **{**changes, **entry.defaults})
     env = dataclasses.replace(cfg.env, sensors=agent.safe)
     return dataclasses.replace(cfg, agent=agent, env=env)
+
+
+def with_env(cfg: TrainConfig, name: str) -> TrainConfig:
+    """``cfg`` in env ``name``: that env's default config, with every field ``cfg``'s env sets
+    away from the env defaults (the trainer's :data:`TRAIN_ENV` and the preset's: backend,
+    episode length, ...) set alike."""
+    plain = PointMazeConfig()
+    changed = {
+        f.name: getattr(cfg.env, f.name)
+        for f in dataclasses.fields(plain)
+        if getattr(cfg.env, f.name) != getattr(plain, f.name)
+    }
+    return dataclasses.replace(cfg, env_name=name, env=env_config(name, **changed))
 
 
 # A TrainConfig on the command line: every preset for every agent as a tyro subcommand named
@@ -285,7 +306,11 @@ def _from_dict(cls, data: dict, where: str):
     for name, value in data.items():
         default = fields[name].default
         if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
+            sub = type(default)
+            if isinstance(default, AgentConfig) and isinstance(value, dict):
+                # an agent's config is of its registered class
+                sub = AGENTS[value["name"]].config if value.get("name") in AGENTS else sub
+            kwargs[name] = _from_dict(sub, value, f"{where}.{name}")
         elif isinstance(value, list):
             kwargs[name] = tuple(value)
         else:

@@ -25,7 +25,8 @@ from flax import struct
 
 from ebt_jax.agents import make_agent
 from ebt_jax.agents.types import AgentState
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GoalEnv
+from ebt_jax.envs import make_env as make_named_env
 from ebt_jax.train.acting import evaluation_env, evaluation_unroll, training_unroll
 from ebt_jax.train.config import TrainConfig
 
@@ -51,9 +52,9 @@ class Program(NamedTuple):
     agent: Any
 
 
-def make_env(cfg: TrainConfig) -> PointMaze:
+def make_env(cfg: TrainConfig) -> GoalEnv:
     """The run's environment (its config is ``cfg.env``)."""
-    return PointMaze.from_config(cfg.env)
+    return make_named_env(cfg.env_name, cfg.env)
 
 
 def _chunk_metrics(ep_metrics: dict, ev: dict, nonfinite: jax.Array) -> dict:
@@ -67,7 +68,7 @@ def _chunk_metrics(ep_metrics: dict, ev: dict, nonfinite: jax.Array) -> dict:
     return metrics
 
 
-def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
+def make_train(cfg: TrainConfig, env: GoalEnv | None = None) -> Program:
     """Build the pure per-seed training functions for ``cfg`` (validated before anything compiles)."""
     cfg.validate()
     env = env if env is not None else make_env(cfg)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax.checkpoint import Checkpoints
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GoalEnv
 from ebt_jax.train.config import HostConfig, TrainConfig, config_json, normalize_config
 from ebt_jax.train.program import TrainState, make_env, make_train
 
@@ -88,7 +88,7 @@ class Trainer:
         self,
         cfg: TrainConfig,
         host: HostConfig | None = None,
-        env: PointMaze | None = None,
+        env: GoalEnv | None = None,
         log: Callable[[str], None] = print,
         progress: Callable[[Progress], None] | None = None,
         devices: Sequence[jax.Device] | None = None,

@@ -68,7 +68,7 @@ def test_shipped_agent_executes_like_the_checkpoint(made, tiny_table1):
     """float32 shipped leaves + fresh init elsewhere = the same episodes as the full checkpoint."""
     goals = np.asarray(tiny_table1["cfg"].goals, np.float32)
     run = ex.load_run(made["runs"]["higl"]["run_dir"])
-    ship = shipped.load_shipped_run("higl", made["d32"])
+    ship = ex.load_shipped_run("higl", made["d32"])
     a = ex.policy_executor(run.trainer, run.state, goals, 3, 7)
     b = ex.policy_executor(ship.trainer, ship.state, goals, 3, 7)
     for k in ("success", "violations", "steps"):
@@ -124,9 +124,7 @@ def test_maker_refuses_a_run_of_another_agent(made, tmp_path):
 
 def test_a_loaded_run_executes_on_another_backend(made):
     """`--backend`: the same learned state, a trainer whose env differs only in its backend."""
-    from ebt_jax.shipped import load_shipped_run
-
-    run = load_shipped_run("ebt", made["d16"])
+    run = ex.load_shipped_run("ebt", made["d16"])
     assert run.trainer.cfg.env.backend == "kinematic"
     assert ex.on_backend(run, None) is run and ex.on_backend(run, "kinematic") is run
     moved = ex.on_backend(run, "mjx")

@@ -4,13 +4,12 @@ import csv
 import json
 import os
 import shutil
-import sys
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from ebt_jax import evaluate
+from ebt_jax.agents.registry import table_order
 from ebt_jax.results import experiments as ex
 from ebt_jax.results import table1 as t1
 
@@ -144,8 +143,7 @@ def test_loading_the_runs_gives_the_same_records(tiny_table1, tmp_path):
     again = ex.run_table1(
         ex.Table1Config(
             agents=("higl", "higl_safe"),
-            higl_run=runs["higl"]["run_dir"],
-            higl_safe_run=runs["higl_safe"]["run_dir"],
+            run=(f"higl={runs['higl']['run_dir']}", f"higl_safe={runs['higl_safe']['run_dir']}"),
             episodes_per_goal=cfg.episodes_per_goal,
             goals=cfg.goals,
             out_dir=str(tmp_path),
@@ -162,21 +160,15 @@ def test_loading_the_runs_gives_the_same_records(tiny_table1, tmp_path):
 
 def test_ebt_row_refuses_an_unsafe_checkpoint(tiny_table1, tmp_path):
     runs = tiny_table1["table"]["runs"]
-    cfg = ex.Table1Config(agents=("ebt",), ebt_run=runs["higl"]["run_dir"], out_dir=str(tmp_path))
+    cfg = ex.Table1Config(
+        agents=("ebt",), run=f"ebt={runs['higl']['run_dir']}", out_dir=str(tmp_path)
+    )
     with pytest.raises(ValueError, match="the ebt row executes a higl_safe or ebt checkpoint"):
         ex.run_table1(cfg, executors={"tree": ex.policy_executor}, log=lambda s: None)
     assert not (tmp_path / "table1.json").exists()
-    swapped = ex.Table1Config(higl_run=runs["higl_safe"]["run_dir"], out_dir=str(tmp_path))
+    swapped = ex.Table1Config(run=f"higl={runs['higl_safe']['run_dir']}", out_dir=str(tmp_path))
     with pytest.raises(ValueError, match="the higl row executes a higl checkpoint"):
         swapped.validate()
-
-
-def test_missing_tree_executor_is_a_clear_error_before_training(tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "ebt_jax.agents.ebt", None)  # import fails
-    cfg = ex.Table1Config(preset="tiny", runs_dir=str(tmp_path / "runs"), out_dir=str(tmp_path))
-    with pytest.raises(RuntimeError, match="evaluate_tree"):
-        ex.run_table1(cfg, log=lambda s: None)
-    assert not (tmp_path / "runs").exists()
 
 
 def test_goal_in_a_wall_is_refused_before_training(tmp_path):
@@ -194,20 +186,15 @@ def test_goal_in_a_wall_is_refused_before_training(tmp_path):
     [
         (dict(agents=("higl", "higl")), "distinct"),
         (dict(episodes_per_goal=0), ">= 1"),
-        (dict(higl_run="/nonexistent/run"), "not a run directory"),
+        (dict(run="higl=/nonexistent/run"), "not a run directory"),
+        (dict(run="/some/run"), "AGENT=RUN_DIR"),
+        (dict(agents=("higl",), run="ebt=/some/run"), "not rows of the table"),
         (dict(goals=((1.0, 2.0, 3.0),)), "pairs"),
     ],
 )
 def test_table1_config_errors(over, match):
     with pytest.raises((ValueError, FileNotFoundError), match=match):
         ex.Table1Config(**over).validate()
-
-
-def test_paper_goals_and_preset_names_restated_exactly():
-    from ebt_jax.train import PRESETS
-
-    assert ex.PAPER_GOALS == evaluate.PAPER_GOALS
-    assert ex.PRESETS == tuple(PRESETS)
 
 
 # ---- pure statistics on hand-made records ---------------------------------------------------
@@ -229,8 +216,10 @@ def test_compute_table1_by_hand():
         "ebt": _records([0, 0, 1, 0], [50, 500, 70, 90], [1, 0, 1, 1], [0, 0, 1, 1]),
         "higl": _records([4, 6, 8, 2], [30, 40, 500, 60], [1, 1, 0, 1], [0, 1, 0, 1]),
     }
+    assert table_order(recs) == ["higl", "ebt"]  # the registry's (table) order
+    recs = {a: recs[a] for a in table_order(recs)}
     table = t1.compute_table1(recs, [[0, 8], [3, 6.5]], meta={"device": "cpu"})
-    assert list(table["agents"]) == ["higl", "ebt"]  # the paper's row order
+    assert list(table["agents"]) == ["higl", "ebt"]  # the order given
     h = table["agents"]["higl"]
     assert h["violations"] == {"mean": 5.0, "median": 5.0, "std": pytest.approx(np.sqrt(5.0))}
     assert h["timesteps"] == {"mean": pytest.approx(130 / 3), "median": 40.0,
@@ -311,7 +300,7 @@ def test_runs_of_one_row_pool_their_seeds(tiny_table1, tmp_path, monkeypatch):
     monkeypatch.setattr(ex, "load_run", load)
     out = ex.run_table1(
         ex.Table1Config(
-            agents=("higl",), higl_run=(first_dir, other_dir), goals=cfg.goals,
+            agents=("higl",), run=(f"higl={first_dir}", f"higl={other_dir}"), goals=cfg.goals,
             episodes_per_goal=cfg.episodes_per_goal, out_dir=str(tmp_path),
         ),
         log=lambda s: None,
@@ -349,8 +338,8 @@ def test_pooled_runs_must_be_one_experiment():
 def test_a_run_directory_given_twice_is_refused(tiny_table1):
     d = tiny_table1["table"]["runs"]["higl"]["run_dir"]
     with pytest.raises(ValueError, match="twice"):
-        ex.Table1Config(higl_run=(d, d + "@best")).validate()
-    assert ex.Table1Config(higl_run=d).higl_run == (d,)
+        ex.Table1Config(run=(f"higl={d}", f"higl={d}@best")).validate()
+    assert ex.Table1Config(run=f"higl={d}").row_runs("higl") == (d,)
 
 
 def test_preset_labels_ignore_fields_an_agent_cannot_use():

@@ -20,7 +20,6 @@ from ebt_jax.agents.ebt.components import (
     replay_states,
 )
 from ebt_jax.agents.ebt.evaluate import (
-    TREE_AGENTS,
     check_tree_agent,
     evaluate_tree,
     explain_trained,
@@ -56,7 +55,6 @@ __all__ = [
     "ExecConfig",
     "Execution",
     "StepRecords",
-    "TREE_AGENTS",
     "check_tree_agent",
     "coverage_landmarks",
     "display_program",

@@ -21,24 +21,15 @@ from typing import Any
 import jax
 import numpy as np
 
+from ebt_jax import explain
 from ebt_jax.agents.ebt.components import Components, from_higl_replay
 from ebt_jax.agents.ebt.execute import run
 from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.higl import HIGLAgent
+from ebt_jax.agents.registry import check_tree_agent
 
-# Agents whose checkpoints the Fig. 3 tree executes (SPEC §E: higl_safe's learned components).
-TREE_AGENTS = ("higl_safe", "ebt")
 # fold_in constant of the landmark keys (kept apart from the episodes' keys)
 LANDMARK_STREAM = 0x4C4D4B
-
-
-def check_tree_agent(agent_name: str) -> None:
-    """ValueError unless a run of ``agent_name`` can be executed by the Fig. 3 tree."""
-    if agent_name not in TREE_AGENTS:
-        raise ValueError(
-            f"the Fig. 3 tree executes {' or '.join(TREE_AGENTS)} checkpoints (the safe agents' "
-            f"learned components); this run trained {agent_name!r}: use the policy executor"
-        )
 
 
 def _check_source(trainer: Any, num_landmarks: int | None) -> None:
@@ -146,8 +137,6 @@ def explain_trained(
     and landmarks (split). Returns ``{"summary": text, "paths": {name: path}}``. A bad goal,
     executor or seed index raises ``ValueError`` before anything is compiled.
     """
-    from ebt_jax import explain
-
     if executor not in ("tree", "policy"):
         raise ValueError(f"unknown executor {executor!r}; choose tree or policy")
     goal = check_goals(trainer, [goal])[0]

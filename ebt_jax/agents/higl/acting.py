@@ -11,20 +11,15 @@ Execution-level functions another agent (the EBT's leaves) calls directly:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import jax
 import jax.numpy as jnp
 
-from ebt_jax.agents.higl.types import HIGLActor, HIGLState
+from ebt_jax.agents.higl.types import HIGLActor, HIGLParts, HIGLState
 from ebt_jax.hrl import landmarks, losses, planner
 from ebt_jax.rl import replay, td3
 
-if TYPE_CHECKING:
-    from ebt_jax.agents.higl.agent import HIGLAgent
 
-
-def low_action(agent: HIGLAgent, state: HIGLState, obs: jax.Array, subgoal: jax.Array) -> jax.Array:
+def low_action(agent: HIGLParts, state: HIGLState, obs: jax.Array, subgoal: jax.Array) -> jax.Array:
     """Deterministic controller action ``[..., 2]``: raw obs ``[..., O]``, relative subgoal ``[..., 2]``.
 
     The controller's TD3 config masks the absolute position (HIGL ``no_xy``).
@@ -32,14 +27,14 @@ def low_action(agent: HIGLAgent, state: HIGLState, obs: jax.Array, subgoal: jax.
     return td3.act(agent.configs.low, state.low.actor_params, obs, subgoal)
 
 
-def subgoal(agent: HIGLAgent, state: HIGLState, obs: jax.Array, goal: jax.Array) -> jax.Array:
+def subgoal(agent: HIGLParts, state: HIGLState, obs: jax.Array, goal: jax.Array) -> jax.Array:
     """Deterministic relative subgoal ``[..., 2]`` in ±subgoal_scale for obs ``[..., O]`` and a
     goal or landmark ``[..., 2]``."""
     return td3.act(agent.configs.high, state.high.actor_params, obs, goal)
 
 
 def pair_value(
-    agent: HIGLAgent, state: HIGLState, src_obs: jax.Array, src_xy: jax.Array, dst_xy: jax.Array
+    agent: HIGLParts, state: HIGLState, src_obs: jax.Array, src_xy: jax.Array, dst_xy: jax.Array
 ) -> jax.Array:
     """Controller value of reaching ``dst_xy [P, 2]`` from ``src_obs [P, O]`` at ``src_xy [P, 2]``:
     min twin Q ``[P]`` (HIGL ``Controller.pairwise_value``: relative goal ``dst - src``)."""
@@ -51,7 +46,7 @@ def pair_value(
 
 
 def coverage_landmarks(
-    agent: HIGLAgent, state: HIGLState, key: jax.Array
+    agent: HIGLParts, state: HIGLState, key: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
     """Coverage landmarks: FPS of ``n_landmark_coverage`` among ``initial_sample`` replay states
     that keep ``landmark_clearance`` from walls: ``(obs [L, O], xy [L, 2])``."""
@@ -67,7 +62,7 @@ def coverage_landmarks(
 
 
 def training_landmarks(
-    agent: HIGLAgent, state: HIGLState, key: jax.Array
+    agent: HIGLParts, state: HIGLState, key: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
     """HIGL's landmarks: coverage + the novelty store: ``(obs [L, O], xy [L, 2])``."""
     lm_obs, lm_xy = coverage_landmarks(agent, state, key)
@@ -82,7 +77,7 @@ def training_landmarks(
     return lm_obs, lm_xy
 
 
-def plan(agent: HIGLAgent, state: HIGLState, lm_obs, lm_xy, cur_obs, goals) -> jax.Array:
+def plan(agent: HIGLParts, state: HIGLState, lm_obs, lm_xy, cur_obs, goals) -> jax.Array:
     """HIGL's planner: the landmark ``[B, 2]`` each of ``B`` states ``cur_obs [B, O]`` should head
     for towards ``goals [B, 2]``, over landmarks ``lm_obs [L, O]`` at ``lm_xy [L, 2]``."""
 
@@ -101,7 +96,7 @@ def plan(agent: HIGLAgent, state: HIGLState, lm_obs, lm_xy, cur_obs, goals) -> j
     return selected
 
 
-def init_actor(agent: HIGLAgent, obs: jax.Array) -> HIGLActor:
+def init_actor(agent: HIGLParts, obs: jax.Array) -> HIGLActor:
     """Acting carry at an episode start (the first step always draws a subgoal)."""
     ag = agent.env.achieved_goal(obs)
     return HIGLActor(subgoal=jnp.zeros_like(ag), origin=ag)
@@ -114,7 +109,7 @@ def _subgoal_in_force(agent, actor: HIGLActor, obs, t, new_subgoal) -> jax.Array
     return jax.lax.cond(t % agent.config.k == 0, lambda: new_subgoal(), lambda: carried)
 
 
-def episode_keys(agent: HIGLAgent, key: jax.Array, num_steps: int):
+def episode_keys(agent: HIGLParts, key: jax.Array, num_steps: int):
     """Per-step keys ``(subgoal [T, 2], action [T, 2])``: one subgoal key per k-step segment
     (shared by its steps) and one key per step for the action noise."""
     k = agent.config.k
@@ -125,7 +120,7 @@ def episode_keys(agent: HIGLAgent, key: jax.Array, num_steps: int):
     return sg.reshape(num_steps, -1), act.reshape(num_steps, -1)
 
 
-def train_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, goal, t, keys):
+def train_action(agent: HIGLParts, state: HIGLState, actor: HIGLActor, obs, goal, t, keys):
     """HIGL's behaviour step: Gaussian exploration (td3.explore) at both levels; the episode's
     first subgoal is taken without noise (HIGL). Returns ``(action [N, 2], actor, subgoal [N, 2])``."""
     cfg = agent.config
@@ -140,7 +135,7 @@ def train_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, goal
     return act, HIGLActor(subgoal=sg, origin=agent.env.achieved_goal(obs)), sg
 
 
-def execution_action(agent: HIGLAgent, state: HIGLState, actor: HIGLActor, obs, goal, t):
+def execution_action(agent: HIGLParts, state: HIGLState, actor: HIGLActor, obs, goal, t):
     """HIGL's evaluation step: the subgoal policy on the final goal every k steps, no landmarks,
     no noise. Returns ``(action [E, 2], actor, {"subgoal": absolute subgoal [E, 2]})``."""
     sg = _subgoal_in_force(agent, actor, obs, t, lambda: subgoal(agent, state, obs, goal))

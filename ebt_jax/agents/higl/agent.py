@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from ebt_jax.agents.config import AgentConfig
 from ebt_jax.agents.higl import acting, learner
 from ebt_jax.agents.higl.types import GOAL_DIM, HIGLConfigs, HIGLState, Schedule
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GoalEnv
 from ebt_jax.hrl import adjacency, novelty
 from ebt_jax.rl import replay, td3
 
@@ -25,7 +25,7 @@ class HIGLAgent:
     # the agent's hyperparameters (HIGL's, plus HIGL Safe's penalties)
     config: AgentConfig
     # the environment: clearance, violations and unsafe subgoals are its verdicts
-    env: PointMaze
+    env: GoalEnv
     # TD3 / RND / adjacency / planner configs converted from ``config``
     configs: HIGLConfigs
     # updates per lockstep episode
@@ -83,7 +83,7 @@ class HIGLAgent:
         return sum(jnp.sum(~jnp.isfinite(x)) for x in jax.tree.leaves(params)).astype(jnp.float32)
 
 
-def make_higl(cfg, env: PointMaze) -> HIGLAgent:
+def make_higl(cfg, env: GoalEnv) -> HIGLAgent:
     """The HIGL / HIGL Safe agent of a run config (``ebt_jax.train.TrainConfig``) in ``env``."""
     a, per_episode = cfg.agent, cfg.steps_per_episode
     schedule = Schedule(

@@ -9,19 +9,14 @@ and HIGL's episode-end schedule (``higl/train.py``), as pure per-seed functions.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import jax
 import jax.numpy as jnp
 
 from ebt_jax.agents.higl import acting
-from ebt_jax.agents.higl.types import HIGLState
+from ebt_jax.agents.higl.types import HIGLParts, HIGLState
 from ebt_jax.agents.types import Episode
 from ebt_jax.hrl import adjacency, losses, novelty, relabel
 from ebt_jax.rl import networks, replay, td3
-
-if TYPE_CHECKING:
-    from ebt_jax.agents.higl.agent import HIGLAgent
 
 
 def _flat(tree):
@@ -29,7 +24,7 @@ def _flat(tree):
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
 
 
-def store_episode(agent: HIGLAgent, state: HIGLState, ep: Episode):
+def store_episode(agent: HIGLParts, state: HIGLState, ep: Episode):
     """Write an episode's low-level transitions and k-step segments to the replay buffers.
 
     Returns ``(state, stats)`` with the episode's mean low-level reward and unsafe-subgoal rate.
@@ -123,7 +118,7 @@ def _step_keys(key, n: int, per_step: int):
     return jax.vmap(lambda k: jax.random.split(k, per_step))(jax.random.split(key, n))
 
 
-def update_low(agent: HIGLAgent, state: HIGLState, low: td3.FlatTD3State, keys):
+def update_low(agent: HIGLParts, state: HIGLState, low: td3.FlatTD3State, keys):
     """One controller TD3 step (flat form) on a uniform batch of ``state.low_buf`` (the config
     masks xy); ``keys [2, 2]``: sampling, update. Returns ``(low, metrics)``."""
     k_s, k_u = keys
@@ -131,7 +126,7 @@ def update_low(agent: HIGLAgent, state: HIGLState, low: td3.FlatTD3State, keys):
     return td3.update_flat(agent.configs.low, low, batch, k_u)
 
 
-def update_high(agent: HIGLAgent, state: HIGLState, high: td3.FlatTD3State, keys, planner_on):
+def update_high(agent: HIGLParts, state: HIGLState, high: td3.FlatTD3State, keys, planner_on):
     """One manager TD3 step (flat form ``high``; ``state`` gives the buffers, the controller, the
     landmarks and the adjacency net): HIRO relabelling, planner landmark (once ``planner_on``),
     landmark loss; ``keys [4, 2]``: sampling, relabelling, landmarks, update. Returns
@@ -179,7 +174,7 @@ def update_high(agent: HIGLAgent, state: HIGLState, high: td3.FlatTD3State, keys
     return td3.update_flat(agent.configs.high, high, batch, k_u, actor_extra_loss=extra)
 
 
-def update_rnd(agent: HIGLAgent, state: HIGLState, rnd: novelty.FlatRNDState, key):
+def update_rnd(agent: HIGLParts, state: HIGLState, rnd: novelty.FlatRNDState, key):
     """One RND predictor step (flat form) on replay observations (HIGL trains RND on the
     controller buffer). Returns ``(rnd, loss)``."""
     b = replay.sample(state.low_buf, key, agent.config.batch_size)
@@ -187,7 +182,7 @@ def update_rnd(agent: HIGLAgent, state: HIGLState, rnd: novelty.FlatRNDState, ke
     return rnd, metrics["rnd/loss"]
 
 
-def update_novel_store(agent: HIGLAgent, state: HIGLState, ep_obs):
+def update_novel_store(agent: HIGLParts, state: HIGLState, ep_obs):
     """Score an episode's states ``[M, O]`` by RND novelty and merge them into the top-N store."""
     scores = novelty.rnd_novelty(agent.configs.rnd, state.rnd, ep_obs)
     novel = novelty.novel_store_update(
@@ -205,18 +200,18 @@ def learn_keys(key):
     return tuple(jax.random.split(key, 4))
 
 
-def uses_novelty(agent: HIGLAgent) -> bool:
+def uses_novelty(agent: HIGLParts) -> bool:
     """Whether RND novelty (its store and predictor updates) is part of the schedule."""
     return agent.config.n_landmark_novelty > 0
 
 
-def fuses_rnd(agent: HIGLAgent) -> bool:
+def fuses_rnd(agent: HIGLParts) -> bool:
     """RND reads the same replay but shares no parameters with the controller, so when both run
     equally often (HIGL: once per env step each) one loop does both: half the sequential steps."""
     return uses_novelty(agent) and agent.schedule.rnd == agent.schedule.low
 
 
-def update_low_and_rnd(agent: HIGLAgent, state: HIGLState, k_low, k_rnd):
+def update_low_and_rnd(agent: HIGLParts, state: HIGLState, k_low, k_rnd):
     """The controller's ``schedule.low`` TD3 steps (and the RND steps when fused, see
     :func:`fuses_rnd`), carried in flat form. Returns ``(state, low metrics, rnd loss or None)``,
     each metric the mean over the steps."""
@@ -242,12 +237,12 @@ def update_low_and_rnd(agent: HIGLAgent, state: HIGLState, k_low, k_rnd):
     return state, low_m, low_m.pop("rnd_loss", None)
 
 
-def planner_on(agent: HIGLAgent, global_step):
+def planner_on(agent: HIGLParts, global_step):
     """Whether the manager's updates use the planner's landmark at ``global_step``."""
     return global_step >= agent.config.planner_start_step
 
 
-def update_high_steps(agent: HIGLAgent, state: HIGLState, k_high, planner_on):
+def update_high_steps(agent: HIGLParts, state: HIGLState, k_high, planner_on):
     """The manager's ``schedule.high`` TD3 steps, carried in flat form. Returns
     ``(state, metrics)``, each metric the mean over the steps."""
     with jax.named_scope("high_update"):
@@ -259,7 +254,7 @@ def update_high_steps(agent: HIGLAgent, state: HIGLState, k_high, planner_on):
     return state.replace(high=td3.unflatten(high)), metrics
 
 
-def add_trajectories(agent: HIGLAgent, state: HIGLState, ep: Episode):
+def add_trajectories(agent: HIGLParts, state: HIGLState, ep: Episode):
     """Accumulate the episode's achieved-goal trajectories into the adjacency labels."""
     with jax.named_scope("adjacency"):
         ag_traj = jnp.concatenate(
@@ -269,20 +264,20 @@ def add_trajectories(agent: HIGLAgent, state: HIGLState, ep: Episode):
         return state.replace(adj=adj)
 
 
-def adjacency_due(agent: HIGLAgent, global_step):
+def adjacency_due(agent: HIGLParts, global_step):
     """Whether the episode ending at ``global_step`` crossed an ``adj_every_steps`` boundary."""
     every = agent.config.adj_every_steps
     return (global_step // every) > ((global_step - agent.schedule.steps_per_episode) // every)
 
 
-def retrain_adjacency(agent: HIGLAgent, state: HIGLState, k_adj):
+def retrain_adjacency(agent: HIGLParts, state: HIGLState, k_adj):
     """HRAC retraining of the adjacency net. Returns ``(state, last epoch's loss)``."""
     with jax.named_scope("adjacency"):
         adj, loss = _retrain_adjacency(agent, state.adj, k_adj)
         return state.replace(adj=adj), loss
 
 
-def update_rnd_steps(agent: HIGLAgent, state: HIGLState, k_rnd):
+def update_rnd_steps(agent: HIGLParts, state: HIGLState, k_rnd):
     """The RND predictor's ``schedule.rnd`` steps (when not fused), carried in flat form.
     Returns ``(state, mean loss)``."""
     with jax.named_scope("rnd"):
@@ -306,7 +301,7 @@ def learn_metrics(stats, low_m, high_m, adj_loss, rnd_loss) -> dict:
     }
 
 
-def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
+def learn(agent: HIGLParts, state: HIGLState, ep: Episode, key, global_step):
     """HIGL's episode-end schedule: store, novelty store, controller, manager, adjacency, RND."""
     state, stats = store_episode(agent, state, ep)
     k_low, k_high, k_adj, k_rnd = learn_keys(key)
@@ -330,7 +325,7 @@ def learn(agent: HIGLAgent, state: HIGLState, ep: Episode, key, global_step):
     return state, learn_metrics(stats, low_m, high_m, adj_loss, rnd_loss)
 
 
-def _retrain_adjacency(agent: HIGLAgent, adj, key):
+def _retrain_adjacency(agent: HIGLParts, adj, key):
     """HRAC retraining: ``adj_epochs`` passes over all visited cell pairs; the last epoch's loss."""
     adj, m = adjacency.adjacency_train_epochs(agent.configs.adjacency, adj, key)
     return adj, m["adjacency/loss"]

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol
 
 import jax
 from flax import struct
 
 from ebt_jax.agents.config import AgentConfig
-from ebt_jax.envs import GOAL_DIM, PointMaze
+from ebt_jax.envs import GOAL_DIM, GoalEnv
 from ebt_jax.hrl import adjacency, novelty, planner
 from ebt_jax.rl import replay, td3
 
@@ -69,7 +70,7 @@ class HIGLConfigs:
     planner: planner.PlannerConfig
 
     @classmethod
-    def from_agent_config(cls, cfg: AgentConfig, env: PointMaze) -> HIGLConfigs:
+    def from_agent_config(cls, cfg: AgentConfig, env: GoalEnv) -> HIGLConfigs:
         """HIGL's controller and manager TD3 (no actor delay), RND, HRAC adjacency over the
         integer cells covering the maze, and the soft max-plus planner."""
         common = dict(
@@ -110,3 +111,16 @@ class HIGLConfigs:
                 value_pass_rows=cfg.network_pass_rows,
             ),
         )
+
+
+class HIGLParts(Protocol):
+    """What HIGL's acting and learning functions read of the agent (``HIGLAgent`` has them)."""
+
+    # the agent's hyperparameters
+    config: AgentConfig
+    # the environment it acts in
+    env: GoalEnv
+    # TD3 / RND / adjacency / planner configs converted from ``config``
+    configs: HIGLConfigs
+    # updates per lockstep episode
+    schedule: Schedule
