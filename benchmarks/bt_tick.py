@@ -7,7 +7,7 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
 `lax`, optionally `tree_traced` (program passed as data: one compilation for any structure,
 slow by design) and `tree_stack` / `tree_pack` (the specialised path with each way of
-rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODE). Ratio `tree_vs_lax` = tree
+rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES). Ratio `tree_vs_lax` = tree
 time / lax time at the largest batch. Both versions are checked to give the same root statuses
 and blackboards first. Writes benchmarks/results/bt_tick.json.
 """
@@ -26,7 +26,7 @@ from jax import lax
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax import bt
 from ebt_jax.agents.ebt.demo import StubNav, fig3_tree, stub_blackboard, stub_leaves
-from ebt_jax.bt import runtime
+from ebt_jax.bt.runtime import JOIN_MODES
 
 R, S, F = (int(bt.Status.RUNNING), int(bt.Status.SUCCESS), int(bt.Status.FAILURE))
 
@@ -78,7 +78,7 @@ def lax_tick(mem: jax.Array, b: StubNav, leaves) -> tuple[jax.Array, jax.Array, 
     return root, mem, b
 
 
-def make_runs(batch: int, ticks: int):
+def make_runs(batch: int, ticks: int, join: str = "auto"):
     leaves = stub_leaves()
     example = stub_blackboard()
     program = bt.compile(fig3_tree(leaves), example_blackboard=example)
@@ -88,7 +88,7 @@ def make_runs(batch: int, ticks: int):
 
     @jax.jit
     def run_tree(states, bbs):
-        step = jax.vmap(lambda s, b: bt.tick(program, s, b)[:3])
+        step = jax.vmap(lambda s, b: bt.tick(program, s, b, join=join)[:3])
 
         def body(carry, _):
             root, s, b = step(*carry)
@@ -139,7 +139,7 @@ class BtTickConfig:
     # add tree_traced rows
     traced: bool = False
     # how the tree's tick rebuilds per-node vectors (ebt_jax.bt.runtime.JOIN_MODES)
-    join: Literal["auto", "stack", "pack"] = "auto"
+    join: Literal[JOIN_MODES] = "auto"
     # add tree_stack and tree_pack rows
     compare_join: bool = False
 
@@ -151,8 +151,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")
     rows, seconds = [], {}
     for batch in batches:
-        runtime.JOIN_MODE = args.join
-        tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks)
+        tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks, args.join)
         # Same root statuses and final blackboards, or the comparison means nothing.
         (r_tree, b_tree), (r_lax, b_lax) = tree_fn(), lax_fn()
         np.testing.assert_array_equal(np.asarray(r_tree), np.asarray(r_lax))
@@ -162,11 +161,9 @@ def main(argv: list[str] | None = None) -> dict:
             timed.append(("tree_traced", traced_fn))
         if args.compare_join:
             for mode in ("stack", "pack"):
-                runtime.JOIN_MODE = mode
-                fn = make_runs(batch, args.ticks)[0]
+                fn = make_runs(batch, args.ticks, mode)[0]
                 jax.block_until_ready(fn())  # compile under this mode
                 timed.append((f"tree_{mode}", fn))
-            runtime.JOIN_MODE = args.join
         for name, fn in timed:
             t = time_fn(fn, repeats=args.repeats)
             seconds[(name, batch)] = t

@@ -87,15 +87,18 @@ def cursor_dtype(max_nodes: int) -> Any:
     return jnp.int32
 
 
-# Rebuilding per-node vectors in the specialised path: "stack" (one fused row per node) or
-# "pack" (rows packed into uint32 words: fewer, larger fusions). "auto": pack on accelerators,
-# stack on CPU, where it measured faster.
-JOIN_MODE = "auto"
+# How the specialised path rebuilds per-node vectors (`tick(..., join=)`): "stack" (one fused
+# row per node) or "pack" (rows packed into uint32 words: fewer, larger fusions); "auto": pack
+# on accelerators, stack on CPU, where it is the faster of the two.
+JOIN_MODES = ("auto", "stack", "pack")
 
 
-def _join_mode() -> str:
-    if JOIN_MODE != "auto":
-        return JOIN_MODE
+def resolve_join(join: str) -> str:
+    """``join`` with "auto" resolved for the default backend; ValueError for an unknown mode."""
+    if join not in JOIN_MODES:
+        raise ValueError(f"join must be one of {JOIN_MODES}, got {join!r}")
+    if join != "auto":
+        return join
     return "stack" if jax.default_backend() == "cpu" else "pack"
 
 
@@ -148,7 +151,9 @@ def _eq(a: Any, b: Any) -> Any:
 class _Static:
     """Concrete program: node indices are ints, vectors are lists of per-node scalars."""
 
-    def __init__(self, program: Program):
+    def __init__(self, program: Program, join: str = "auto"):
+        # how join() rebuilds vectors (JOIN_MODES, resolved)
+        self.join_mode = resolve_join(join)
         self.kind = [int(x) for x in np.asarray(program.kind)]
         self.parent = [int(x) for x in np.asarray(program.parent)]
         self.parent_kind = [int(x) for x in np.asarray(program.parent_kind)]
@@ -165,15 +170,14 @@ class _Static:
     def split(x: jax.Array) -> list[jax.Array]:
         return [x[i] for i in range(x.shape[0])]
 
-    @classmethod
     def join(
-        cls, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
+        self, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
     ) -> jax.Array:
         """Rebuild an array; entries never written are taken from `base` untouched."""
         changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
         if not changed:
             return base.astype(dtype)
-        if bits and _join_mode() == "pack":
+        if bits and self.join_mode == "pack":
             return _pack_unpack(xs, bits, dtype)
         return jnp.stack([jnp.asarray(x, dtype) for x in xs])
 
@@ -664,12 +668,13 @@ def _concrete(program: Program) -> bool:
 
 
 def tick(
-    program: Program, state: TreeState, blackboard: Any
+    program: Program, state: TreeState, blackboard: Any, join: str = "auto"
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
     """Tick the tree once: `(root_status int8[], state, blackboard, trace)`.
 
     Pure and jit/vmap/scan-able. Arrays of `state` are [max_nodes]; vmap over leading axes of
-    any of (program, state, blackboard).
+    any of (program, state, blackboard). `join` (JOIN_MODES): how a concrete program's tick
+    rebuilds its per-node vectors; performance only, the results are the same.
     """
     if _concrete(program):
         if np.ndim(program.kind) != 1:
@@ -677,7 +682,7 @@ def tick(
                 "tick: this program is stacked (shape "
                 f"{np.shape(program.kind)}); jax.vmap over its leading axis"
             )
-        store: _Static | _Traced = _Static(program)
+        store: _Static | _Traced = _Static(program, join)
     else:
         store = _Traced(program)
     if state.status.shape != (store.size,):

@@ -25,7 +25,6 @@ from _bt_reference import (
 from jax import lax
 
 from ebt_jax import bt
-from ebt_jax.bt import runtime
 
 NUM_C, NUM_A, MAX_NODES, TICKS = 6, 6, 20, 8
 NUM_TREES = 1000
@@ -56,14 +55,14 @@ def cases(table):
     return out
 
 
-def _run(program, cond, act):
+def _run(program, cond, act, join="auto"):
     """Tick one program TICKS times; statuses [T, N], calls [T, La], trail [T]."""
     bb = make_blackboard(cond, act)
 
     def body(carry, t):
         state, b = carry
         b = dict(b, t=t)
-        _, state, b, trace = bt.tick(program, state, b)
+        _, state, b, trace = bt.tick(program, state, b, join=join)
         return (state, b), (trace.status, b["calls"], b["trail"])
 
     _, out = lax.scan(body, (bt.init(program), bb), jnp.arange(TICKS))
@@ -101,13 +100,12 @@ def test_batched_random_trees_match_py_trees(cases):
 
 @pytest.mark.parametrize("join", ["stack", "pack"])
 @pytest.mark.parametrize("k", range(3))
-def test_specialised_path_matches_py_trees(cases, k, join, monkeypatch):
-    monkeypatch.setattr(runtime, "JOIN_MODE", join)
+def test_specialised_path_matches_py_trees(cases, k, join):
     # The largest trees: more than 16 nodes packs statuses into two words.
     largest = sorted(range(len(cases)), key=lambda i: -cases[i][3].num_nodes)
     spec, cond, act, program, ref = cases[largest[k]]
     assert program.num_nodes > 16
-    status, calls, trail = jax.jit(lambda c, a: _run(program, c, a))(cond, act)
+    status, calls, trail = jax.jit(lambda c, a: _run(program, c, a, join))(cond, act)
     n = program.num_nodes
     np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))
     np.testing.assert_array_equal(np.asarray(calls), ref["calls"])
