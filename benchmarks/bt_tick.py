@@ -25,6 +25,7 @@ from jax import lax
 
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax import bt
+from ebt_jax.agents.config import PerfConfig
 from ebt_jax.agents.ebt.demo import StubNav, fig3_tree, stub_blackboard, stub_leaves
 from ebt_jax.bt.runtime import JOIN_MODES
 
@@ -138,8 +139,8 @@ class BtTickConfig:
     repeats: int = 5
     # add tree_traced rows
     traced: bool = False
-    # how the tree's tick rebuilds per-node vectors (ebt_jax.bt.runtime.JOIN_MODES)
-    join: Literal[JOIN_MODES] = "auto"
+    # how the tree's tick rebuilds per-node vectors (PerfConfig.tick_join)
+    join: Literal[JOIN_MODES] = PerfConfig().tick_join
     # add tree_stack and tree_pack rows
     compare_join: bool = False
 

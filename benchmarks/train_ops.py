@@ -470,8 +470,11 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
     # network pass per row batch, each online network paired with its frozen partner
     gpu_form = {"network_pass_rows": None, "paired_passes": True}
     fields = {f.name for f in dataclasses.fields(cfg.agent)}
-    gpu_form = {k: v for k, v in gpu_form.items() if k in fields}
-    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **gpu_form))
+    if "perf" in fields:  # the options grouped in one config
+        agent = dataclasses.replace(cfg.agent, perf=dataclasses.replace(cfg.agent.perf, **gpu_form))
+    else:  # an older tree: the options it has, as agent fields
+        agent = dataclasses.replace(cfg.agent, **{k: v for k, v in gpu_form.items() if k in fields})
+    cfg = dataclasses.replace(cfg, agent=agent)
     trainer = train_mod.Trainer(cfg, log=lambda s: None)
     keys = jax.ShapeDtypeStruct((cfg.num_seeds, 2), jnp.uint32)
     state = jax.eval_shape(trainer._init, keys)

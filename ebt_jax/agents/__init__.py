@@ -4,7 +4,7 @@ HIGL and HIGL Safe live in ``agents/higl``; EBT (the training EBT and the Fig. 3
 in ``agents/ebt``. Every per-agent fact is an entry of ``registry.AGENTS``.
 """
 
-from ebt_jax.agents.config import AgentConfig
+from ebt_jax.agents.config import AgentConfig, PerfConfig
 from ebt_jax.agents.registry import AGENTS, AgentEntry, agent_config, make_agent, register
 from ebt_jax.agents.types import Agent, Episode
 
@@ -15,6 +15,7 @@ __all__ = [
     "AgentEntry",
     "Episode",
     "agent_config",
+    "PerfConfig",
     "make_agent",
     "register",
 ]

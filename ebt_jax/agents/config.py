@@ -5,7 +5,33 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from ebt_jax.bt.runtime import JOIN_MODES
 from ebt_jax.rl.networks import check_paired, check_pass_rows
+
+
+@dataclasses.dataclass(frozen=True)
+class PerfConfig:
+    """How the computation is laid out, never what it computes: every option leaves results
+    unchanged (up to the last bits of a batched matmul); "auto" picks per backend."""
+
+    # rows per network pass over the manager update's large row batches (the planner's pair
+    # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
+    # passes on CPU; ebt_jax.rl.networks.resolve_pass_rows)
+    network_pass_rows: int | None | Literal["auto"] = "auto"
+    # each online network and its frozen partner (TD3 target actor / critics, RND target) as one
+    # batched pass in the updates: True, False or "auto" (on GPU, off on CPU;
+    # ebt_jax.rl.networks.resolve_paired)
+    paired_passes: bool | Literal["auto"] = "auto"
+    # how bt.tick rebuilds a concrete tree's per-node vectors (ebt_jax.bt.runtime.JOIN_MODES);
+    # read where trees tick one at a time (run_demo, benchmarks/bt_tick.py): the agents' trees
+    # tick batched (bt.tick_batch), which has no such choice
+    tick_join: Literal[JOIN_MODES] = "auto"
+
+    def __post_init__(self):
+        check_pass_rows(self.network_pass_rows, "network_pass_rows")
+        check_paired(self.paired_passes)
+        if self.tick_join not in JOIN_MODES:
+            raise ValueError(f"tick_join must be one of {JOIN_MODES}, got {self.tick_join!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,14 +98,8 @@ class AgentConfig:
     planner_heat: float = 0.9
     # max-plus iterations of HIGL's value iteration
     planner_iterations: int = 20
-    # rows per network pass over the manager update's large row batches (the planner's pair
-    # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
-    # passes on CPU); performance only (ebt_jax.rl.networks.resolve_pass_rows)
-    network_pass_rows: int | None | Literal["auto"] = "auto"
-    # each online network and its frozen partner (TD3 target actor / critics, RND target) as one
-    # batched pass in the updates: True, False or "auto" (on GPU, off on CPU); performance only
-    # (ebt_jax.rl.networks.resolve_paired)
-    paired_passes: bool | Literal["auto"] = "auto"
+    # the performance options (network passes, paired passes, tick join mode)
+    perf: PerfConfig = PerfConfig()
     # env steps before the planner (and landmark loss) starts
     planner_start_step: int = 60_000
     # novelty store: drop stored states within this distance of new ones
@@ -129,8 +149,6 @@ class AgentConfig:
                 f"initial_sample ({self.initial_sample}) must be >= n_landmark_coverage "
                 f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
             )
-        check_pass_rows(self.network_pass_rows, "network_pass_rows")
-        check_paired(self.paired_passes)
         if int(self.k * self.adj_factor) < 2:
             raise ValueError(
                 f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"

@@ -289,11 +289,31 @@ LEGACY_VALUES: dict[str, object] = {
 }
 
 
+# Fields that moved into a nested config: old path -> the group they belong to now.
+MOVED_FIELDS: dict[str, str] = {
+    "config.agent.network_pass_rows": "perf",
+    "config.agent.paired_passes": "perf",
+}
+
+
+def _moved_in(data: dict, where: str) -> dict:
+    """``data`` (the fields at ``where``) with fields of :data:`MOVED_FIELDS` put in their group."""
+    moved = {k: v for k, v in data.items() if MOVED_FIELDS.get(f"{where}.{k}")}
+    if not moved:
+        return data
+    out = {k: v for k, v in data.items() if k not in moved}
+    for name, value in moved.items():
+        group = MOVED_FIELDS[f"{where}.{name}"]
+        out[group] = {**out.get(group, {}), name: value}
+    return out
+
+
 def _from_dict(cls, data: dict, where: str):
     """Rebuild a (nested) frozen config dataclass from its ``dataclasses.asdict`` form; a field
     the data lacks takes its :data:`LEGACY_VALUES` entry, else its default."""
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    data = _moved_in(data, where)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

@@ -45,7 +45,8 @@ def run_cases(out_dir: str | None = None) -> dict:
     for case, (agent, seeds, options) in cases.items():
         d = out_dir or tempfile.mkdtemp(prefix=f"fixture_{case}_")
         cfg = preset("tiny", agent, num_seeds=seeds)
-        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **options))
+        perf = dataclasses.replace(cfg.agent.perf, **options)
+        cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, perf=perf))
         host = HostConfig(out_dir=os.path.join(d, case), checkpoint=False)
         _, history = Trainer(cfg, host, log=lambda s: None).fit()
         out[case] = [{n: v for n, v in h.items() if n not in SKIP} for h in history]

@@ -16,6 +16,7 @@ from flax import struct
 from jax import lax
 
 from ebt_jax import bt
+from ebt_jax.agents.config import PerfConfig
 from ebt_jax.agents.ebt.tree import ACTIONS, CONDITIONS, fig3_tree
 from ebt_jax.bt import Status
 
@@ -90,16 +91,18 @@ def stub_leaves() -> dict[str, Callable[[StubNav], Any]]:
     }
 
 
-def run_demo(batch: int = 8, ticks: int = 12) -> str:
+def run_demo(batch: int = 8, ticks: int = 12, perf: PerfConfig | None = None) -> str:
     """Tick the Fig. 3 tree for `batch` stub environments; the unicode tree of env 0 at a few
-    ticks (and the position it reached) as one string, also printed."""
+    ticks (and the position it reached) as one string, also printed. `perf.tick_join`: how the
+    tick rebuilds its per-node vectors (the same statuses either way; None: the default)."""
+    perf = PerfConfig() if perf is None else perf
     if batch < 1 or ticks < 1:
         raise ValueError(f"run_demo: batch and ticks must be >= 1, got {batch}, {ticks}")
     example = stub_blackboard()
     program = bt.compile(fig3_tree(stub_leaves()), example_blackboard=example)
     bbs = jax.vmap(stub_blackboard)(jnp.linspace(0.0, 0.5, batch))
     states = jax.vmap(lambda _: bt.init(program))(jnp.arange(batch))
-    step = jax.jit(jax.vmap(lambda s, b: bt.tick(program, s, b)))
+    step = jax.jit(jax.vmap(lambda s, b: bt.tick(program, s, b, join=perf.tick_join)))
 
     def body(carry, _):
         s, b = carry

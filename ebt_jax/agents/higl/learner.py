@@ -143,7 +143,7 @@ def update_high(agent: HIGLParts, state: HIGLState, high: td3.FlatTD3State, keys
         b.subgoal,
         n_candidates=cfg.candidate_goals,
         subgoal_scale=cfg.subgoal_scale,
-        pass_rows=networks.resolve_pass_rows(cfg.network_pass_rows),
+        pass_rows=networks.resolve_pass_rows(cfg.perf.network_pass_rows),
     )
     ag = b.ag
 

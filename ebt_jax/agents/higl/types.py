@@ -79,7 +79,7 @@ class HIGLConfigs:
             critic_lr=cfg.critic_lr,
             policy_freq=1,
             torch_init=cfg.td3_init == "torch",
-            paired_passes=cfg.paired_passes,
+            paired_passes=cfg.perf.paired_passes,
         )
         (x0, y0), (x1, y1) = env.maze.bounds
         return cls(
@@ -90,7 +90,7 @@ class HIGLConfigs:
             high=td3.TD3Config(
                 discount=cfg.high_discount, action_scale=cfg.subgoal_scale, **common
             ),
-            rnd=novelty.RNDConfig(paired_passes=cfg.paired_passes),
+            rnd=novelty.RNDConfig(paired_passes=cfg.perf.paired_passes),
             adjacency=adjacency.AdjacencyConfig(
                 margin_pos=cfg.r_margin_pos,
                 margin_neg=cfg.r_margin_neg,
@@ -108,7 +108,7 @@ class HIGLConfigs:
                 method="soft",
                 heat=cfg.planner_heat,
                 iterations=cfg.planner_iterations,
-                value_pass_rows=cfg.network_pass_rows,
+                value_pass_rows=cfg.perf.network_pass_rows,
             ),
         )
 
