@@ -1,1 +1,1 @@
-"""Benchmarks (SPEC §I): each writes benchmarks/results/<name>.json and prints a table."""
+"""Benchmarks (docs/design.md#benchmarks): each writes benchmarks/results/<name>.json and prints a table."""

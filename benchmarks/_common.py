@@ -1,4 +1,4 @@
-"""Shared benchmark helpers: device name, versions, timing, SPEC §I result files and tables.
+"""Shared benchmark helpers: device name, versions, timing, docs/design.md#benchmarks result files and tables.
 
 Result file format (read by outside tooling, keep the keys):
 `{"device": str, "versions": {...}, "rows": [{"name", "batch", "value", "unit"}, ...],
@@ -118,7 +118,7 @@ def write_results(
     results_dir: str | Path | None = None,
     print_it: bool = True,
 ) -> Path:
-    """Write benchmarks/results/<name>.json in the SPEC §I format (and print the table)."""
+    """Write benchmarks/results/<name>.json in the docs/design.md#benchmarks format (and print the table)."""
     rows = [row(r["name"], r["batch"], r["value"], r["unit"]) for r in rows]
     ratios = {k: float(v) for k, v in (ratios or {}).items()}
     out_dir = Path(results_dir) if results_dir is not None else RESULTS_DIR

@@ -1,4 +1,4 @@
-"""Tree-tick overhead (SPEC §I): the paper's Fig. 3 tree ticked by `ebt_jax.bt` vs the same logic
+"""Tree-tick overhead (docs/design.md#benchmarks): the paper's Fig. 3 tree ticked by `ebt_jax.bt` vs the same logic
 written as plain `lax` code, with the same cheap stub leaves, batched with vmap inside a scan.
 
     python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]

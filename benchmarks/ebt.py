@@ -1,4 +1,4 @@
-"""Cost of the EBT's trees (SPEC §I, issue 12), two sections:
+"""Cost of the EBT's trees (docs/design.md#benchmarks), two sections:
 
 - execution: tree-executed env steps/s over policy-executed env steps/s (the Fig. 3 tree), same
   components, same batch, same env;
@@ -273,7 +273,7 @@ def main(argv=None) -> dict:
                 "repeats": args.train_repeats,
             }
     path = write_results(BENCHMARK, rows, ratios, results_dir=args.results_dir)
-    # The workloads beside the SPEC §I keys (rows carry only the batch size).
+    # The workloads beside the docs/design.md#benchmarks keys (rows carry only the batch size).
     payload = json.loads(path.read_text())
     payload["sections_measured"] = sections
     payload["workload"] = workload

@@ -1,4 +1,4 @@
-"""Point Maze environment steps/s (SPEC §I): MJX and the kinematic twin by batch, MuJoCo C.
+"""Point Maze environment steps/s (docs/design.md#benchmarks): MJX and the kinematic twin by batch, MuJoCo C.
 
     python -m benchmarks.env_sps [--batches 1,1024,16384] [--steps 200] [--c-steps 20000]
 

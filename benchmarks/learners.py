@@ -9,7 +9,7 @@ novelty) and 128 current states / goals, with edge values from the low-level TD3
     python benchmarks/learners.py                              # defaults (GPU)
     python benchmarks/learners.py --updates 50 --seeds 1 4     # quick CPU run
 
-Writes ``benchmarks/results/learners.json`` (SPEC §I). Ratio ``td3_vmap_speedup``: updates/s
+Writes ``benchmarks/results/learners.json`` (docs/design.md#benchmarks). Ratio ``td3_vmap_speedup``: updates/s
 over all vmapped seeds divided by updates/s of one seed (largest seed count);
 ``td3_paired_vs_separate``: updates/s with ``paired_passes=True`` over separate passes (largest
 seed count).

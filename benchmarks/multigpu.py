@@ -7,7 +7,7 @@ scaling: the one-device run carries ``seeds_per_device`` seeds, and
 
     scaling_efficiency_{G}gpu = throughput(G devices) / (G × throughput(1 device))
 
-with throughput in seed·env-steps/s. Results go to ``benchmarks/results/multigpu.json`` (SPEC §I).
+with throughput in seed·env-steps/s. Results go to ``benchmarks/results/multigpu.json`` (docs/design.md#benchmarks).
 
     python -m benchmarks.multigpu                          # every visible GPU, paper preset
     XLA_FLAGS=--xla_force_host_platform_device_count=4 JAX_PLATFORMS=cpu \\

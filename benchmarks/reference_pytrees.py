@@ -1,4 +1,4 @@
-"""The paper-style reference stack (SPEC §I): py_trees ticking the Fig. 3 tree, MuJoCo C stepping
+"""The paper-style reference stack (docs/design.md#benchmarks): py_trees ticking the Fig. 3 tree, MuJoCo C stepping
 the same MJCF in the same wall model, the same policies in numpy, one episode at a time in Python.
 
     python -m benchmarks.reference_pytrees [--episodes 2] [--episode-length 500]

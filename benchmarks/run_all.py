@@ -1,4 +1,4 @@
-"""Every SPEC §I throughput number in ONE process, one table, `benchmarks/results/<device>.json`.
+"""Every docs/design.md#benchmarks throughput number in ONE process, one table, `benchmarks/results/<device>.json`.
 
     python benchmarks/run_all.py                      # defaults: the full workloads
     python benchmarks/run_all.py --goals 5 --episodes-per-goal 100 --episode-length 500 \\

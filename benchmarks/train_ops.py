@@ -1,4 +1,4 @@
-"""Operations of the optimised compiled training program per environment step, by part (SPEC §I).
+"""Operations of the optimised compiled training program per environment step, by part (docs/design.md#benchmarks).
 
 On a GPU a HIGL training step costs roughly its number of sequential kernels, not its FLOPs, so
 the tracked number is the count of *top-level operations* of the optimised XLA program of one
@@ -50,10 +50,10 @@ baseline. The same run times short steady chunks of each tree on CPU (``time_ste
 kinematic, ``--timing-chunk-steps``, the fastest of ``--timing-repeats`` consecutive chunks: a
 shared or throttled CPU only slows a chunk down) and reports ``train_sps_vs_baseline_kinematic``.
 
-    python benchmarks/train_ops.py --baseline-commit 7844073           # paper preset, both backends
+    python benchmarks/train_ops.py --baseline-commit REV           # paper preset, both backends
     python benchmarks/train_ops.py --preset tiny --backends kinematic --no-timing   # seconds
 
-Writes ``benchmarks/results/train_ops.json`` (SPEC §I format; rows ``train_ops/<tree>/<backend>/
+Writes ``benchmarks/results/train_ops.json`` (docs/design.md#benchmarks format; rows ``train_ops/<tree>/<backend>/
 <part>`` in ops per env step, ``train_ops/<tree>/<backend>/chunk_ops`` in ops per chunk).
 """
 
@@ -748,7 +748,7 @@ def main(argv=None) -> dict:
     path = common.write_results(
         args.name, rows, ratios, extra_versions=sorted(extra), results_dir=args.results_dir
     )
-    # Method details next to the SPEC file: which functions were scoped, how conditionals counted.
+    # Method details beside the result keys: which functions were scoped, how conditionals counted.
     detail = {
         t: {
             "ebt_jax": r["ebt_jax"],

@@ -5,7 +5,7 @@ physics by default; ``--backend`` overrides the preset's backend):
 ``chunk_steps`` env steps per seed with all episode-end updates and one evaluation, at a point of
 the schedule where the planner is on (so each manager update plans over 40 landmarks + 128 goals).
 Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
-``benchmarks/results/train_sps.json`` (SPEC §I format).
+``benchmarks/results/train_sps.json`` (docs/design.md#benchmarks format).
 
     python benchmarks/train_sps.py                                   # GPU defaults
     python benchmarks/train_sps.py --seeds 1 2 --envs 1 --chunk-steps 1000 --backend kinematic  # CPU

@@ -1,4 +1,4 @@
-"""Orbax checkpoints of training state (no pickle), checked against the run on load (SPEC §F).
+"""Orbax checkpoints of training state (no pickle), checked against the run on load (docs/design.md#training).
 
 One ``ocp.CheckpointManager`` per run directory (``<out_dir>/checkpoints/<step>/``), keeping the
 newest ``max_to_keep``. Each checkpoint holds three items: ``state`` (the PyTree), ``config``

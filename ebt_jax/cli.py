@@ -1,4 +1,4 @@
-"""``ebt-jax`` command line (SPEC §J): one tyro CLI, every subcommand from :data:`COMMANDS`.
+"""``ebt-jax`` command line (docs/design.md#commands): one tyro CLI, every subcommand from :data:`COMMANDS`.
 
     ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
     ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy]
@@ -117,7 +117,7 @@ def explain(
     key: int = 0,
     backend: Literal["mjx", "kinematic"] | None = None,
 ) -> None:
-    """Explain one episode of a trained agent (SPEC §G): per-step records (JSONL), the tree with
+    """Explain one episode of a trained agent: per-step records (JSONL), the tree with
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
 
     Args:
@@ -174,7 +174,7 @@ DEFAULT_SWEEP = SweepConfig()
 
 
 def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TABLE1) -> None:
-    """Table I (SPEC §H): train (or load, or take the shipped) HIGL, HIGL Safe and EBT, execute
+    """Table I: train (or load, or take the shipped) HIGL, HIGL Safe and EBT, execute
     each on the five goals, write the table (Markdown, CSV, JSON) beside the paper's values."""
     from ebt_jax.results.experiments import run_table1
 
@@ -185,7 +185,7 @@ def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TAB
 
 
 def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_FIGURE5) -> None:
-    """Fig. 5 (SPEC §H): training curves (eval success on (0, 8), violations) of each agent,
+    """Fig. 5: training curves (eval success on (0, 8), violations) of each agent,
     mean ± std over seeds, JSON and PNG."""
     from ebt_jax.results.experiments import run_figure5
 

@@ -1,4 +1,4 @@
-"""Batched evaluation of trained agents on the paper's goals (SPEC §G), with Table I statistics."""
+"""Batched evaluation of trained agents on the paper's goals (docs/design.md#evaluation), with Table I statistics."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Explanations of an executed episode (SPEC §G): per-step records, trees, segments, a picture.
+"""Explanations of an executed episode (docs/design.md#evaluation): per-step records, trees, segments, a picture.
 
 `explain(components, env, goal, key, out_dir)` executes one episode (by the Fig. 3 tree, or by
 the policies alone for HIGL / HIGL Safe) and writes to `out_dir`:

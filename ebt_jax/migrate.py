@@ -1,5 +1,5 @@
-"""Carry a run directory written before the op-count cuts (commit 500fcd5 and earlier, after the
-agent-interface refactor) over to the current checkpoint layout, values unchanged.
+"""Carry a run directory written in the checkpoint layout before the op-count cuts (after the
+agent interface, before the three changes below) over to the current layout, values unchanged.
 
 Three layouts changed (benchmarks/README.md): TD3's twin critics are one network with stacked
 heads (``networks.stack_twin``); Adam states of TD3, RND and the adjacency net are flat vectors

@@ -2,7 +2,7 @@
 
 Trains each agent with a preset (``paper``: HIGL's budget, 500k env steps per seed, evaluation every
 5000 steps), all seeds of an agent in one compiled program, then writes
-``experiments/results/figure5.json`` (SPEC §H keys, merged with agents already in the file) and
+``experiments/results/figure5.json`` (docs/design.md#results keys, merged with agents already in the file) and
 ``figure5.png``: every curve smoothed alike (moving average, --smoothing-window), the dashed red
 line at the most violations an episode can have (its length, 500 in the paper). The logic is
 ``ebt_jax.results.experiments.run_figure5`` (also ``ebt-jax figure5``).

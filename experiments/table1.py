@@ -1,4 +1,4 @@
-"""Table I: HIGL, HIGL Safe and EBT executed on the paper's five goals (SPEC §H).
+"""Table I: HIGL, HIGL Safe and EBT executed on the paper's five goals (docs/design.md#results).
 
 Trains (or loads, with --higl-run / --higl-safe-run / --ebt-run) each agent for several seeds,
 executes each seed on the five goals (500 episodes per goal by default, batched), and writes

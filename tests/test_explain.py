@@ -1,4 +1,4 @@
-"""Explanations (SPEC §G): records agree with the env, segments cover every step once, files."""
+"""Explanations (docs/design.md#evaluation): records agree with the env, segments cover every step once, files."""
 
 import json
 import re

@@ -1,4 +1,4 @@
-"""Agent configuration: the paper's three agents differ only by these fields (SPEC §E)."""
+"""Agent configuration: the paper's three agents differ only by these fields (docs/design.md#agents)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ class AgentConfig:
     """HIGL hyperparameters (HIGL's PointMaze-v1 script values) and the safety terms of HIGL Safe / EBT.
 
     The safety thresholds (eps, eps_sg) are the environment's (``PointMazeConfig``): the
-    environment alone decides what a violation and an unsafe subgoal are (SPEC §B).
+    environment alone decides what a violation and an unsafe subgoal are (docs/design.md#envs).
     """
 
     # the agent: a name registered in ebt_jax.agents.registry.AGENTS (its entry gives the rest)

@@ -1,4 +1,4 @@
-"""The agent interface every agent implements (SPEC §E); the trainer, evaluation and explanations
+"""The agent interface every agent implements (docs/design.md#agents); the trainer, evaluation and explanations
 are written against it, never against one agent.
 
 Shapes: ``N`` parallel environments of one seed (training) or ``E`` evaluation episodes, ``O``

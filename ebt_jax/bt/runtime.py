@@ -736,9 +736,10 @@ def tick_batch(
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
     """Tick B copies of one tree in lockstep, computing a leaf only when some copy ticks it.
 
-    Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (SPEC §A "leaves cost only
-    when ticked"): under plain vmap every leaf runs for every element on every tick, here each
-    leaf is one `lax.cond` on "any element ticks it" around the leaf vmapped over the batch.
+    Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (docs/design.md#trees: "a
+    leaf costs only when ticked"): under plain vmap every leaf runs for every element on every
+    tick, here each leaf is one `lax.cond` on "any element ticks it" around the leaf vmapped over
+    the batch.
     `compact` (an int < B): an Action leaf that at most `compact` copies tick runs on those
     copies alone, gathered into a batch of `compact` and scattered back, so that an expensive
     leaf few copies need (a policy when the episodes are out of step) costs a fraction of the

@@ -1,4 +1,4 @@
-"""Point Maze environments: HIGL's PointMaze-v1 as a batched MuJoCo MJX brax env (SPEC §B).
+"""Point Maze environments: HIGL's PointMaze-v1 as a batched MuJoCo MJX brax env (docs/design.md#envs).
 
 ``from ebt_jax.envs import PointMaze``; ``env = PointMaze(layout="u_maze", backend="mjx",
 walls="higl")``. Modules: ``maze`` (grid → wall boxes, clearance, rays, MJCF), ``point_maze``

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# HIGL's PointMaze-v1 U-maze (SPEC §B); rows are y, columns x.
+# HIGL's PointMaze-v1 U-maze (docs/design.md#envs); rows are y, columns x.
 U_MAZE = (
     "11111",
     "1r001",
@@ -48,7 +48,7 @@ AGENT_RADIUS = 0.5  # HIGL's point: a sphere of radius 0.5
 SENSOR_RANGE_CELLS = 3.0  # proximity range = 3 × scale (12 for the U-maze)
 # Ray directions relative to the heading, counter-clockwise: π/8, 3π/8, …, 15π/8 (= −π/8).
 SENSOR_ANGLES = tuple((2 * k + 1) * math.pi / 8 for k in range(8))
-# Wall models (SPEC §B): "higl" = HIGL's PointMaze-v1 step (teleport, centre-in-wall revert);
+# Wall models (docs/design.md#envs): "higl" = HIGL's PointMaze-v1 step (teleport, centre-in-wall revert);
 # "contact" = frictionless push-out, the body slides along walls.
 WALL_MODES = ("higl", "contact")
 # the wall model of HIGL's PointMaze-v1 (and of the paper)
@@ -280,7 +280,7 @@ class Maze:
     def clearance(self, xy: jax.Array) -> jax.Array:
         """Distance from the point xy [..., 2] to the nearest obstacle boundary → [...] ≥ 0.
 
-        Exact (the wall boxes' union); 0 inside a wall or outside the maze bounds (SPEC §B).
+        Exact (the wall boxes' union); 0 inside a wall or outside the maze bounds (docs/design.md#envs).
         """
         d = self.sdf(xy)
         return jnp.where(self.in_bounds(xy), jnp.maximum(d, 0.0), 0.0)
@@ -412,7 +412,7 @@ class Maze:
         ``ls_iterations`` cap that solver's Newton and line-search iterations (MuJoCo's defaults
         100 and 50; :class:`~ebt_jax.envs.PointMazeConfig` sets them).
 
-        ``walls="contact"`` (SPEC §B): frictionless (condim 1) sphere–wall contacts only, a direct
+        ``walls="contact"`` (docs/design.md#envs): frictionless (condim 1) sphere–wall contacts only, a direct
         ``solref`` (stiffness 1/h², damping 1/h) with impedance 0.9999 so one step of the Newton
         solver (1 iteration, 4 line-search steps) pushes a penetrating body out exactly to the
         wall surface; eulerdamp and warm start disabled.

@@ -8,7 +8,7 @@ and is registered as ``"ebt_point_maze"``, so brax's wrappers (``VmapWrapper``,
 
 Control law (one control step, dt = 0.02, as HIGL's ``PointEnv.step``): heading
 ``θ ← θ + rot_scale·a1``, target ``xy + 0.2·a0·(cos θ, sin θ)`` along the new heading. Two wall
-models (``walls=``, SPEC §B):
+models (``walls=``, docs/design.md#envs):
 
 - ``"higl"`` (default): HIGL's PointMaze-v1 step. qpos is set to the target *keeping qvel*, one
   physics step runs (``mjx.step`` on HIGL's MJCF: RK4, soft contacts, floor friction; the
@@ -83,7 +83,7 @@ class PointState:
 
 @dataclasses.dataclass(frozen=True)
 class PointMazeConfig:
-    """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (SPEC §B)."""
+    """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (docs/design.md#envs)."""
 
     # layout name in maze.LAYOUTS or grid rows; paper: U-maze
     layout: str | tuple[str, ...] = "u_maze"
@@ -127,9 +127,10 @@ class PointMazeConfig:
     # "displacement" (realised move / dt) or "zero"
     obs_velocity: str = "displacement"
     # walls="higl" physics: caps on the Newton solver's iterations and line-search iterations.
-    # MuJoCo's defaults are 100 / 50; the solver converges well before 10 / 10 here (a 256 × 300
-    # wall-pressing rollout differs from 100 / 50 by ≤ 1e-4 in qpos) at about 3× the speed of
-    # the batched MJX step, whose while loops run until the slowest element stops.
+    # MuJoCo's defaults are 100 / 50; the solver converges well before 10 / 10 here (a
+    # wall-pressing rollout stays within 1e-4 in qpos of 100 / 50: benchmarks/solver_caps.py) at
+    # a fraction of the cost of the batched MJX step, whose while loops run until the slowest
+    # element stops.
     solver_iterations: int = 10
     solver_ls_iterations: int = 10
 
@@ -247,7 +248,7 @@ class PointMaze(brax_envs.Env):
     def episode_length(self) -> int:
         return self.config.episode_length
 
-    # ----- geometry and safety (jit/vmap-able; the one definition of each, SPEC §B) ------------
+    # ----- geometry and safety (jit/vmap-able; the one definition of each, docs/design.md#envs) ------------
     def clearance(self, xy: jax.Array) -> jax.Array:
         """The point's distance to the nearest obstacle boundary, xy [..., 2] → [...] ≥ 0.
 

@@ -1,6 +1,6 @@
 """HIGL's learning components as pure JAX: landmarks, novelty, planner, adjacency, relabelling, losses.
 
-Builds on :mod:`ebt_jax.rl` only (SPEC §D). Reference behaviour: the public HIGL code
+Builds on :mod:`ebt_jax.rl` only (docs/design.md#learners). Reference behaviour: the public HIGL code
 (junsu-kim97/HIGL) and HRAC (trzhang0116/HRAC), PointMaze settings.
 """
 

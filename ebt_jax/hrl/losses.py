@@ -1,4 +1,4 @@
-"""Hierarchy rewards and the HIGL landmark loss (SPEC §D, paper eqs. for r^low and r^sg).
+"""Hierarchy rewards and the HIGL landmark loss (docs/design.md#learners, paper eqs. for r^low and r^sg).
 
 * ``low_level_reward``: HIGL ``controller_reward`` (dense, relative subgoal, scale 1):
   ``-||ag + sg - ag'||``; HIGL Safe adds ``-C_low`` on a step the environment calls a violation.

@@ -222,8 +222,8 @@ def _shortest_paths_with_goal_columns(
         # (k = goal: m[i, b] + 0); other goals carry ~-1e6 outgoing values and get zero weight,
         # as in HIGL's joint graph. For landmark columns the extra candidate is -inf (weight 0).
         # The candidates k run along the last (contiguous) axis: reduced there, the product
-        # stays as fast under the trainer's vmap over seeds as unbatched (reduced along the
-        # middle axis it ran ~5x slower vmapped on CPU).
+        # stays as fast under the trainer's vmap over seeds as unbatched (a reduction along the
+        # middle axis is much slower vmapped on CPU).
         through = m[:, None, :n] + m[:n, :].T[None, :, :]  # [L(i), L+B(j), L(k)]
         direct = jnp.where(goal_col, m, never)[:, :, None]  # [L(i), L+B, 1]
         a = jnp.concatenate([through, direct], axis=-1)

@@ -399,7 +399,7 @@ def pool_histories(histories: Sequence[list[dict]], names: Sequence[str]) -> lis
 
 
 def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
-    """Train (or read) each agent's runs, write ``<out>/<name>.json`` (SPEC §H keys) and ``.png``.
+    """Train (or read) each agent's runs, write ``<out>/<name>.json`` (docs/design.md#results keys) and ``.png``.
 
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """

@@ -1,6 +1,6 @@
 """Fig. 5 of the paper: eval success and violations vs training steps, mean ± std over seeds.
 
-Numpy, and matplotlib to draw. The JSON entry of an agent (SPEC §H keys ``steps``,
+Numpy, and matplotlib to draw. The JSON entry of an agent (docs/design.md#results keys ``steps``,
 ``success_mean``, ``success_std``, ``violations_mean``, ``violations_std``) holds the *raw*
 statistics over seeds (std with ``ddof=0``) of the per-seed curves, which are stored beside them
 (``success_seeds`` / ``violations_seeds``, ``[C][S]``) so every number can be recomputed.
@@ -26,7 +26,7 @@ SMOOTHING_WINDOW = 5
 
 
 def entry(curves: Mapping[str, np.ndarray], **info) -> dict:
-    """One agent's JSON entry: SPEC §H keys, per-seed curves and ``info`` (labels)."""
+    """One agent's JSON entry: docs/design.md#results keys, per-seed curves and ``info`` (labels)."""
     return {
         "steps": np.asarray(curves["steps"]).tolist(),
         "success_mean": curves["success"].mean(1).tolist(),

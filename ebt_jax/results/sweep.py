@@ -68,7 +68,7 @@ from ebt_jax.train import (
 from ebt_jax.train.config import normalize_config
 from ebt_jax.train.trainer import EXTENDABLE
 
-# an evaluation "solves" the maze at this seed-mean success (SPEC §H: >= 90% on (0, 8))
+# an evaluation "solves" the maze at this seed-mean success (docs/design.md#results: >= 90% on (0, 8))
 SOLVED_SUCCESS = 0.9
 # fields the grid sets through its own options
 _OWN_OPTIONS = {"num_seeds": "--seeds", "agent.name": "--agents"}
@@ -273,7 +273,9 @@ def tyro_value(text: str, tp):
     if typing.get_origin(tp) is Literal:
         raise ValueError(f"{text!r} is not one of {typing.get_args(tp)}")
     name = _type_name(tp)
-    what = "a bool (true or false)" if tp is bool else f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+    what = (
+        "a bool (true or false)" if tp is bool else f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+    )
     raise ValueError(f"{text!r} is not {what}")
 
 

@@ -18,7 +18,7 @@ samples) are ``None`` in JSON, empty in CSV and ``n/a`` in Markdown.
 
 t-tests (``scipy.stats.ttest_ind``) for every pair of agents, on violations and on timesteps:
 ``student`` (two-sample, equal variances, the paper's "two-sample t-test") and ``welch``
-(``equal_var=False``). The SPEC §H key ``p_values`` holds the **Welch** p-values on violations.
+(``equal_var=False``). The docs/design.md#results key ``p_values`` holds the **Welch** p-values on violations.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def compute_table1(
     meta: Mapping | None = None,
     paper: Mapping | None = None,
 ) -> dict:
-    """Table I as a JSON-ready dict (SPEC §H keys plus ``per_goal``, ``p_values_detail``, ``paper``).
+    """Table I as a JSON-ready dict (docs/design.md#results keys plus ``per_goal``, ``p_values_detail``, ``paper``).
 
     ``records``: per agent in table order, the record dict of the module docstring (pairs are
     named ``"<a>_vs_<b>"`` with ``a`` before ``b`` in that order). ``goals``: ``[G, 2]``.

@@ -164,11 +164,8 @@ def twin_q(stacked: dict, x: jnp.ndarray) -> jnp.ndarray:
 
 
 # --- network passes over many rows ------------------------------------------------------------
-# Rows per pass under pass_rows="auto" on CPU. Timed on the 2-core CPU (2026-12-17), vmapped over
-# one seed as the trainer runs them, 300-300 nets: a whole plan (11,968 pair values) 173 ms in
-# one pass, 111 ms in passes of <= 4096 rows, 99 ms of <= 2048 (benchmarks/learners.py, rows
-# planner_soft_vmap_*); HIRO relabelling (15,360 candidate actions) 70 ms in one pass, 46 ms
-# in passes of <= 4096 rows, 44 ms of <= 2048.
+# Rows per pass under pass_rows="auto" on CPU: the fastest of the pass sizes timed for the
+# planner's pair values and HIRO relabelling (benchmarks/README.md, "Network passes").
 CPU_PASS_ROWS = 2048
 
 
@@ -201,9 +198,8 @@ def resolve_paired(paired: bool | str) -> bool:
     target critics, RND's target) as one batched pass: True / False, or "auto" = True on GPU /
     TPU, False on CPU (the backend being traced for). A pair is one kernel per layer instead of
     two, the fewer kernels a GPU step is bound by; its backward runs over both halves (the
-    frozen half's gradient is zero and dropped), which on a CPU costs time (a low-level TD3
-    update, 4 vmapped seeds, 1.4x: ``benchmarks/learners.py``, ratio ``td3_paired_vs_separate``
-    0.71 on the 2-core CPU). Performance only: the values are the same up to the last bits of a
+    frozen half's gradient is zero and dropped), which on a CPU costs time (``benchmarks/
+    learners.py``, ratio ``td3_paired_vs_separate``). Performance only: the values are the same up to the last bits of a
     batched matmul (tests/rl/test_td3_equivalence.py)."""
     check_paired(paired)
     if paired != "auto":

@@ -1,4 +1,4 @@
-"""Shipped agents (SPEC §H): small trained checkpoints inside the package, for execution on a
+"""Shipped agents (docs/design.md#results): small trained checkpoints inside the package, for execution on a
 fresh install without training.
 
 One file per agent, ``ebt_jax/shipped/<agent>.npz``, made from a real run directory by::

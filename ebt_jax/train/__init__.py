@@ -1,4 +1,4 @@
-"""End-to-end compiled training (SPEC §F), split by concern:
+"""End-to-end compiled training (docs/design.md#training), split by concern:
 
 - ``config``: ``TrainConfig`` (compiled), ``HostConfig`` (host-only), presets, config.json;
 - ``acting``: the training unroll and the evaluation unroll, written once against the agent

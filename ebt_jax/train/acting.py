@@ -1,5 +1,5 @@
-"""The two unrolls every agent is driven by, written once against the agent interface (SPEC §E),
-on brax's own wrappers (the env is a ``brax.envs.Env``, SPEC §B).
+"""The two unrolls every agent is driven by, written once against the agent interface (docs/design.md#agents),
+on brax's own wrappers (the env is a ``brax.envs.Env``, docs/design.md#envs).
 
 - :func:`training_unroll`: one lockstep training episode of ``N`` environments with the agent's
   exploration actions -> :class:`~ebt_jax.agents.types.Episode` (time-major records).

@@ -1,4 +1,4 @@
-"""Run configuration (SPEC §F): the compiled ``TrainConfig``, the host-only ``HostConfig``, presets.
+"""Run configuration (docs/design.md#training): the compiled ``TrainConfig``, the host-only ``HostConfig``, presets.
 
 The environment config *is* the env's own :class:`~ebt_jax.envs.PointMazeConfig` (every env
 field is a run field, recorded in ``config.json`` and checked on resume); the trainer only

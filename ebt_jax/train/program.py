@@ -1,4 +1,4 @@
-"""The compiled training program (SPEC §F): pure per-seed functions over a ``TrainState``.
+"""The compiled training program (docs/design.md#training): pure per-seed functions over a ``TrainState``.
 
 ``make_train(cfg)`` returns ``Program(init, run_chunk, train, evaluate, agent)``:
 

@@ -1,4 +1,4 @@
-"""The host runner (SPEC §F): compiles the vmapped, sharded sweep; runs chunks; reports progress
+"""The host runner (docs/design.md#training): compiles the vmapped, sharded sweep; runs chunks; reports progress
 through a callback; writes metrics and orbax checkpoints; resumes."""
 
 from __future__ import annotations

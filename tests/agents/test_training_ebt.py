@@ -1,4 +1,4 @@
-"""The training EBT (SPEC §E, issue 12 must-hold 2): training through the tree equals the plain
+"""The training EBT (docs/design.md#agents): training through the tree equals the plain
 higl_safe loop, and its learning leaves are real conditionals under the trainer's seed vmap."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Smoke test of benchmarks/learners.py at a tiny size: rows, ratios and the SPEC §I JSON."""
+"""Smoke test of benchmarks/learners.py at a tiny size: rows, ratios and the docs/design.md#benchmarks JSON."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """benchmarks/run_all.py at a tiny size: every part runs in one process and writes a well-formed
-SPEC §I file `<device>.json` with the names issues read (no timing asserts)."""
+docs/design.md#benchmarks file `<device>.json` with the names issues read (no timing asserts)."""
 
 from __future__ import annotations
 

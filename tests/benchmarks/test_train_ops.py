@@ -1,5 +1,5 @@
 """benchmarks/train_ops.py: the HLO op counter weights loops and branches as documented, and the
-benchmark runs at the tiny preset and writes a well-formed SPEC §I file (no timing asserts)."""
+benchmark runs at the tiny preset and writes a well-formed docs/design.md#benchmarks file (no timing asserts)."""
 
 from __future__ import annotations
 

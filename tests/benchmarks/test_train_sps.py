@@ -1,4 +1,4 @@
-"""benchmarks/train_sps.py at the tiny preset: a well-formed SPEC §I file named by --name, rows
+"""benchmarks/train_sps.py at the tiny preset: a well-formed docs/design.md#benchmarks file named by --name, rows
 named by agent, preset and the preset's backend (no timing asserts)."""
 
 from __future__ import annotations

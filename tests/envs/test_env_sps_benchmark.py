@@ -1,4 +1,4 @@
-"""Smoke test of benchmarks/env_sps.py: rows, ratios and the SPEC §I JSON layout."""
+"""Smoke test of benchmarks/env_sps.py: rows, ratios and the docs/design.md#benchmarks JSON layout."""
 
 import json
 

@@ -12,7 +12,7 @@ from ebt_jax.results import experiments as ex
 from ebt_jax.results import figure5 as f5
 from ebt_jax.train import read_history
 
-SPEC_KEYS = {"steps", "success_mean", "success_std", "violations_mean", "violations_std"}
+RESULT_KEYS = {"steps", "success_mean", "success_std", "violations_mean", "violations_std"}
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_figure5_json_recomputed_from_the_metrics(figure):
             agent = json.load(f)["agent"]["name"]
         hist = read_history(run_dir, 2)
         e = result["agents"][agent]
-        assert SPEC_KEYS <= set(e)
+        assert RESULT_KEYS <= set(e)
         assert e["steps"] == [200, 400]
         for key in ("success", "violations"):
             per_seed = np.asarray([h[f"eval/{key}"] for h in hist], float)  # [C, S]

@@ -13,7 +13,7 @@ from ebt_jax.agents.registry import table_order
 from ebt_jax.results import experiments as ex
 from ebt_jax.results import table1 as t1
 
-SPEC_KEYS = {"device", "seeds", "episodes_per_goal", "agents", "p_values"}
+RESULT_KEYS = {"device", "seeds", "episodes_per_goal", "agents", "p_values"}
 PAIRS = ("higl_vs_ebt", "higl_vs_higl_safe", "higl_safe_vs_ebt")
 
 
@@ -105,7 +105,7 @@ def test_table1_every_number_recomputed_from_the_records(tiny_table1):
 def test_table1_json_keys_and_labels(tiny_table1):
     with open(tiny_table1["paths"]["json"]) as f:
         table = json.load(f)
-    assert SPEC_KEYS <= set(table)
+    assert RESULT_KEYS <= set(table)
     assert set(table["p_values"]) == set(PAIRS)
     assert set(table["agents"]) == {"higl", "higl_safe", "ebt"}
     for r in table["agents"].values():
@@ -119,7 +119,7 @@ def test_table1_json_keys_and_labels(tiny_table1):
     runs = table["runs"]
     assert runs["ebt"]["executor"] == "tree" and runs["higl"]["executor"] == "policy"
     assert runs["ebt"]["executor_fn"] == "ebt_jax.agents.ebt.evaluate.evaluate_tree"
-    # the EBT row executes the higl_safe checkpoint (SPEC §E)
+    # the EBT row executes the higl_safe checkpoint (docs/design.md#agents)
     assert runs["ebt"]["run_dir"] == runs["higl_safe"]["run_dir"]
     assert runs["ebt"]["agent_trained"] == "higl_safe"
 

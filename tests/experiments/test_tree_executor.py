@@ -38,7 +38,7 @@ def test_report_has_the_policy_executors_contract(safe_run):
 
 def test_the_goal_alone_as_landmark_path_is_the_policy_row(safe_run):
     """With no coverage landmarks the tree's landmark path is the goal alone: it then executes
-    HIGL's evaluation, episode for episode (the same start states: SPEC §E)."""
+    HIGL's evaluation, episode for episode (the same start states: docs/design.md#agents)."""
     trainer = safe_run.trainer
     tree = ebt.evaluate_tree(trainer, safe_run.state, GOALS, episodes=4, seed=9, num_landmarks=0)
     policy = evaluate.evaluate_trainer(trainer, safe_run.state, GOALS, episodes=4, seed=9)

@@ -1,4 +1,4 @@
-"""The EBT agent (SPEC §E): the paper's Fig. 3 execution tree with learned leaves.
+"""The EBT agent (docs/design.md#agents): the paper's Fig. 3 execution tree with learned leaves.
 
 - `components`: the adapter over trained policies (`Components`, `from_higl`,
   `from_higl_replay`, `coverage_landmarks`, `replay_states`);

@@ -1,4 +1,4 @@
-"""Evaluation of a trained run by the Fig. 3 execution tree (SPEC §E, §G): the EBT row of Table I.
+"""Evaluation of a trained run by the Fig. 3 execution tree (docs/design.md#agents, #evaluation): the EBT row of Table I.
 
 `evaluate_tree(trainer, state, goals, episodes, seed)` has the contract of
 `ebt_jax.evaluate.evaluate_trainer` (the policy executor), so Table I and `ebt-jax eval` treat the

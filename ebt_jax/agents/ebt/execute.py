@@ -1,4 +1,4 @@
-"""Batched execution of trained components: by the Fig. 3 tree, or by the policies alone (SPEC §E).
+"""Batched execution of trained components: by the Fig. 3 tree, or by the policies alone (docs/design.md#agents).
 
 Both executors run `num_episodes` episodes of one goal in lockstep under jit and return the
 trainer's per-episode statistics (`success`, `violations`, `steps`, float32 [E]) and, when

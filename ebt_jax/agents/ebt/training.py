@@ -1,4 +1,4 @@
-"""The training EBT (SPEC §E): higl_safe's episode-end learning process as a behavior tree of
+"""The training EBT (docs/design.md#agents): higl_safe's episode-end learning process as a behavior tree of
 ``ebt_jax.bt`` nodes whose leaves are HIGL's learning steps, ticked once per episode end inside
 the compiled training loop.
 

@@ -1,4 +1,4 @@
-"""The paper's Fig. 3 execution EBT (SPEC §E): its shape, its blackboard and its real leaves.
+"""The paper's Fig. 3 execution EBT (docs/design.md#agents): its shape, its blackboard and its real leaves.
 
 ```
 Sequence(memory=True) root
@@ -50,7 +50,7 @@ MOVE = "SafeMoveTo"
 
 
 def fig3_tree(leaf_fns: Mapping[str, Callable[[Any], Any]]) -> bt.Node:
-    """The Fig. 3 execution EBT over the given leaf functions (by node name; SPEC §E)."""
+    """The Fig. 3 execution EBT over the given leaf functions (by node name; docs/design.md#agents)."""
     missing = sorted(set(CONDITIONS + ACTIONS) - set(leaf_fns))
     if missing:
         raise ValueError(f"fig3_tree: missing leaf functions {missing}")
@@ -94,7 +94,7 @@ def fig3_tree(leaf_fns: Mapping[str, Callable[[Any], Any]]) -> bt.Node:
 
 @dataclasses.dataclass(frozen=True)
 class ExecConfig:
-    """Execution settings of the Fig. 3 tree (SPEC §E)."""
+    """Execution settings of the Fig. 3 tree (docs/design.md#agents)."""
 
     # LkClose? radius: GetLk moves on when the agent is this close to its landmark (paper 1.0)
     lk_close: float = 1.0
@@ -261,6 +261,6 @@ def execution_tree(
     config: ExecConfig = ExecConfig(),
     shared_goal: jax.Array | None = None,
 ) -> bt.Node:
-    """The Fig. 3 execution EBT with the real leaves over `components` in `env` (SPEC §E);
+    """The Fig. 3 execution EBT with the real leaves over `components` in `env` (docs/design.md#agents);
     shared_goal: see `fig3_leaves`."""
     return fig3_tree(fig3_leaves(components, env, config, shared_goal))

@@ -1,4 +1,4 @@
-"""HIGL and HIGL Safe (SPEC §E), split by role: ``types`` (state pytrees, converted configs),
+"""HIGL and HIGL Safe (docs/design.md#agents), split by role: ``types`` (state pytrees, converted configs),
 ``acting`` (execution-level functions and HIGL's acting step), ``learner`` (updates and HIGL's
 episode-end schedule), ``agent`` (the agent interface over them)."""
 
