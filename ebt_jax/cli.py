@@ -3,7 +3,7 @@
     ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
     ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy]
     ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR]
-    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --higl-run DIR ...]
+    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --run higl=DIR higl_safe=DIR ...]
     ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
     ebt-jax sweep [--presets quick tiny --agents higl ebt --seeds 2 --set agent.critic_lr=1e-3,3e-3 ...]
     ebt-jax demo [--batch 8 --ticks 12]

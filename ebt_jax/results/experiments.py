@@ -487,6 +487,9 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
     }
     with open(json_path, "w") as f:
         json.dump(result, f, indent=1)
-    png = fig5.plot(result, os.path.join(cfg.out, f"{cfg.name}.png"), cfg.smoothing_window)
+    labels = {name: entry.label for name, entry in AGENTS.items()}
+    png = fig5.plot(
+        result, os.path.join(cfg.out, f"{cfg.name}.png"), cfg.smoothing_window, None, labels
+    )
     log(f"wrote {json_path} and {png}")
     return {"result": result, "paths": {"json": json_path, "png": png}}

@@ -51,10 +51,14 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def plot(
-    result: Mapping, path: str, window: int = SMOOTHING_WINDOW, max_violations: float | None = None
+    result: Mapping,
+    path: str,
+    window: int = SMOOTHING_WINDOW,
+    max_violations: float | None = None,
+    labels: Mapping[str, str] | None = None,
 ) -> str:
     """Write :func:`draw`'s figure as a PNG; returns the path."""
-    fig = draw(result, window, max_violations)
+    fig = draw(result, window, max_violations, labels)
     import matplotlib.pyplot as plt
 
     fig.savefig(path, dpi=120)
@@ -62,12 +66,18 @@ def plot(
     return path
 
 
-def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float | None = None):
+def draw(
+    result: Mapping,
+    window: int = SMOOTHING_WINDOW,
+    max_violations: float | None = None,
+    labels: Mapping[str, str] | None = None,
+):
     """Two-panel matplotlib figure from a figure5 JSON dict: success and violations, smoothed mean ± std.
 
     ``max_violations``: where to draw the dashed red line on the violations panel, the most
     violations an evaluation episode can have (its length: 500 in the paper). Default: the
-    ``episode_length`` recorded in the entries (those that record it must agree).
+    ``episode_length`` recorded in the entries (those that record it must agree). ``labels``:
+    the legend's name of each agent (default: the agent's key).
     """
     import matplotlib
 
@@ -88,7 +98,7 @@ def draw(result: Mapping, window: int = SMOOTHING_WINDOW, max_violations: float 
         for ax, key in ((a1, "success"), (a2, "violations")):
             mean = smooth(np.asarray(e[f"{key}_mean"]), window)
             std = smooth(np.asarray(e[f"{key}_std"]), window)
-            (line,) = ax.plot(steps, mean, label=name)
+            (line,) = ax.plot(steps, mean, label=(labels or {}).get(name, name))
             ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     a2.axhline(
         max_violations, color="red", linestyle="--", label=f"max per episode ({max_violations:g})"

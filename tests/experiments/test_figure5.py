@@ -60,6 +60,10 @@ def test_every_curve_is_smoothed_alike_and_the_max_line_is_dashed(figure):
         for ln, e in zip(solid, result["agents"].values(), strict=True):
             raw = np.asarray(e[f"{key}_mean"])
             np.testing.assert_allclose(ln.get_ydata(), f5.smooth(raw, 2))
+    labels = {name: name.upper() for name in result["agents"]}
+    named = f5.draw(result, window=2, labels=labels)
+    solid = [ln for ln in named.axes[0].get_lines() if ln.get_linestyle() == "-"]
+    assert [ln.get_label() for ln in solid] == list(labels.values())
 
 
 def test_smooth_is_a_trailing_moving_average():
