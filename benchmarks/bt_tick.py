@@ -1,4 +1,4 @@
-"""Tree-tick overhead (SPEC §I): the paper's Fig. 3 tree ticked by `ebt_jax.bt` vs the same logic
+"""Tree-tick overhead (docs/design.md#benchmarks): the paper's Fig. 3 tree ticked by `ebt_jax.bt` vs the same logic
 written as plain `lax` code, with the same cheap stub leaves, batched with vmap inside a scan.
 
     python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]
@@ -7,24 +7,27 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
 `lax`, optionally `tree_traced` (program passed as data: one compilation for any structure,
 slow by design) and `tree_stack` / `tree_pack` (the specialised path with each way of
-rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODE). Ratio `tree_vs_lax` = tree
+rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES). Ratio `tree_vs_lax` = tree
 time / lax time at the largest batch. Both versions are checked to give the same root statuses
 and blackboards first. Writes benchmarks/results/bt_tick.json.
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 from jax import lax
 
 from benchmarks._common import device_name, time_fn, write_results
 from ebt_jax import bt
+from ebt_jax.agents.config import PerfConfig
 from ebt_jax.agents.ebt.demo import StubNav, fig3_tree, stub_blackboard, stub_leaves
-from ebt_jax.bt import runtime
+from ebt_jax.bt.runtime import JOIN_MODES
 
 R, S, F = (int(bt.Status.RUNNING), int(bt.Status.SUCCESS), int(bt.Status.FAILURE))
 
@@ -76,7 +79,7 @@ def lax_tick(mem: jax.Array, b: StubNav, leaves) -> tuple[jax.Array, jax.Array, 
     return root, mem, b
 
 
-def make_runs(batch: int, ticks: int):
+def make_runs(batch: int, ticks: int, join: str = "auto"):
     leaves = stub_leaves()
     example = stub_blackboard()
     program = bt.compile(fig3_tree(leaves), example_blackboard=example)
@@ -86,7 +89,7 @@ def make_runs(batch: int, ticks: int):
 
     @jax.jit
     def run_tree(states, bbs):
-        step = jax.vmap(lambda s, b: bt.tick(program, s, b)[:3])
+        step = jax.vmap(lambda s, b: bt.tick(program, s, b, join=join)[:3])
 
         def body(carry, _):
             root, s, b = step(*carry)
@@ -124,26 +127,32 @@ def make_runs(batch: int, ticks: int):
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class BtTickConfig:
+    """Ticks per second of the compiled tree against a hand-written lax tick."""
+
+    # comma-separated batch sizes (trees ticked in lockstep)
+    batches: str = "1,1024,65536"
+    # ticks per timed scan
+    ticks: int = 100
+    # timed repeats (median)
+    repeats: int = 5
+    # add tree_traced rows
+    traced: bool = False
+    # how the tree's tick rebuilds per-node vectors (PerfConfig.tick_join)
+    join: Literal[JOIN_MODES] = PerfConfig().tick_join
+    # add tree_stack and tree_pack rows
+    compare_join: bool = False
+
+
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batches", default="1,1024,65536", help="comma-separated batch sizes")
-    parser.add_argument("--ticks", type=int, default=100, help="ticks per timed scan")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median)")
-    parser.add_argument("--traced", action="store_true", help="add tree_traced rows")
-    parser.add_argument(
-        "--join", default="auto", choices=("auto", "stack", "pack"), help="JOIN_MODE for `tree`"
-    )
-    parser.add_argument(
-        "--compare-join", action="store_true", help="add tree_stack and tree_pack rows"
-    )
-    args = parser.parse_args(argv)
+    args = tyro.cli(BtTickConfig, args=argv, description=__doc__.splitlines()[0])
     batches = [int(x) for x in args.batches.split(",") if x]
     if not batches or min(batches) < 1 or args.ticks < 1:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")
     rows, seconds = [], {}
     for batch in batches:
-        runtime.JOIN_MODE = args.join
-        tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks)
+        tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks, args.join)
         # Same root statuses and final blackboards, or the comparison means nothing.
         (r_tree, b_tree), (r_lax, b_lax) = tree_fn(), lax_fn()
         np.testing.assert_array_equal(np.asarray(r_tree), np.asarray(r_lax))
@@ -153,11 +162,9 @@ def main(argv: list[str] | None = None) -> dict:
             timed.append(("tree_traced", traced_fn))
         if args.compare_join:
             for mode in ("stack", "pack"):
-                runtime.JOIN_MODE = mode
-                fn = make_runs(batch, args.ticks)[0]
+                fn = make_runs(batch, args.ticks, mode)[0]
                 jax.block_until_ready(fn())  # compile under this mode
                 timed.append((f"tree_{mode}", fn))
-            runtime.JOIN_MODE = args.join
         for name, fn in timed:
             t = time_fn(fn, repeats=args.repeats)
             seconds[(name, batch)] = t

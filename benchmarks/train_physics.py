@@ -56,7 +56,9 @@ def main(args: Args) -> dict:
     for backend in ("kinematic", "mjx"):
         rate, first, label = steady_sps(args, backend)
         sps[backend] = rate
-        print(f"{backend} ({label}): {rate:,.1f} env-steps/s (first call {first:.0f} s)", flush=True)
+        print(
+            f"{backend} ({label}): {rate:,.1f} env-steps/s (first call {first:.0f} s)", flush=True
+        )
         tag = f"train_physics/{args.preset}-{args.agent}/{backend}"
         rows += [
             row(f"{tag}/env_steps_per_s", 1, rate, f"env steps/s (steady chunk, {label})"),

@@ -1,9 +1,9 @@
-"""``ebt-jax`` command line (SPEC §J): one tyro CLI, every subcommand from :data:`COMMANDS`.
+"""``ebt-jax`` command line (docs/design.md#commands): one tyro CLI, every subcommand from :data:`COMMANDS`.
 
     ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
     ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy]
     ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR]
-    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --higl-run DIR ...]
+    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --run higl=DIR higl_safe=DIR ...]
     ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
     ebt-jax sweep [--presets quick tiny --agents higl ebt --seeds 2 --set agent.critic_lr=1e-3,3e-3 ...]
     ebt-jax demo [--batch 8 --ticks 12]
@@ -34,8 +34,8 @@ from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E40
 from ebt_jax.results.sweep import SweepConfig  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
 
-# `ebt-jax train` without a preset runs the quick preset of higl.
-DEFAULT_TRAIN = preset("quick", "higl")
+# `ebt-jax train` without a preset runs the quick preset of the registry's default agent.
+DEFAULT_TRAIN = preset("quick")
 
 
 def train(
@@ -117,7 +117,7 @@ def explain(
     key: int = 0,
     backend: Literal["mjx", "kinematic"] | None = None,
 ) -> None:
-    """Explain one episode of a trained agent (SPEC §G): per-step records (JSONL), the tree with
+    """Explain one episode of a trained agent: per-step records (JSONL), the tree with
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
 
     Args:
@@ -132,6 +132,7 @@ def explain(
         backend: execute on this physics backend instead of the one the agent trained on.
     """
     from ebt_jax.agents import ebt
+    from ebt_jax.agents.registry import tree_agents
     from ebt_jax.results import experiments
     from ebt_jax.shipped import ShippedAgentError
     from ebt_jax.train import make_env, split_source
@@ -140,7 +141,7 @@ def explain(
         # every check on the config alone, before any checkpoint is read or anything compiles
         cfg = experiments.run_config(run)
         if executor is None:
-            executor = "tree" if cfg.agent.name in ebt.TREE_AGENTS else "policy"
+            executor = "tree" if cfg.agent.name in tree_agents() else "policy"
         if executor == "tree":
             ebt.check_tree_agent(cfg.agent.name)
         make_env(cfg).check_goals(np.asarray([goal], np.float32))
@@ -173,7 +174,7 @@ DEFAULT_SWEEP = SweepConfig()
 
 
 def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TABLE1) -> None:
-    """Table I (SPEC §H): train (or load, or take the shipped) HIGL, HIGL Safe and EBT, execute
+    """Table I: train (or load, or take the shipped) HIGL, HIGL Safe and EBT, execute
     each on the five goals, write the table (Markdown, CSV, JSON) beside the paper's values."""
     from ebt_jax.results.experiments import run_table1
 
@@ -184,7 +185,7 @@ def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TAB
 
 
 def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_FIGURE5) -> None:
-    """Fig. 5 (SPEC §H): training curves (eval success on (0, 8), violations) of each agent,
+    """Fig. 5: training curves (eval success on (0, 8), violations) of each agent,
     mean ± std over seeds, JSON and PNG."""
     from ebt_jax.results.experiments import run_figure5
 

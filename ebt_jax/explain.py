@@ -1,4 +1,4 @@
-"""Explanations of an executed episode (SPEC §G): per-step records, trees, segments, a picture.
+"""Explanations of an executed episode (docs/design.md#evaluation): per-step records, trees, segments, a picture.
 
 `explain(components, env, goal, key, out_dir)` executes one episode (by the Fig. 3 tree, or by
 the policies alone for HIGL / HIGL Safe) and writes to `out_dir`:
@@ -30,6 +30,7 @@ from ebt_jax import bt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.ebt.components import Components
 from ebt_jax.agents.ebt.tree import ExecConfig
+from ebt_jax.envs.render import plot_maze
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,8 +177,6 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ebt_jax.envs.render import plot_maze
 
     xy = np.array([records[0]["xy"]] + [r["next_xy"] for r in records]) if records else None
     if executor == "tree":

@@ -1,11 +1,37 @@
-"""Agent configuration: the paper's three agents differ only by these fields (SPEC §E)."""
+"""Agent configuration: the paper's three agents differ only by these fields (docs/design.md#agents)."""
 
 from __future__ import annotations
 
 import dataclasses
 from typing import Literal
 
+from ebt_jax.bt.runtime import JOIN_MODES
 from ebt_jax.rl.networks import check_paired, check_pass_rows
+
+
+@dataclasses.dataclass(frozen=True)
+class PerfConfig:
+    """How the computation is laid out, never what it computes: every option leaves results
+    unchanged (up to the last bits of a batched matmul); "auto" picks per backend."""
+
+    # rows per network pass over the manager update's large row batches (the planner's pair
+    # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
+    # passes on CPU; ebt_jax.rl.networks.resolve_pass_rows)
+    network_pass_rows: int | None | Literal["auto"] = "auto"
+    # each online network and its frozen partner (TD3 target actor / critics, RND target) as one
+    # batched pass in the updates: True, False or "auto" (on GPU, off on CPU;
+    # ebt_jax.rl.networks.resolve_paired)
+    paired_passes: bool | Literal["auto"] = "auto"
+    # how bt.tick rebuilds a concrete tree's per-node vectors (ebt_jax.bt.runtime.JOIN_MODES);
+    # read where trees tick one at a time (run_demo, benchmarks/bt_tick.py): the agents' trees
+    # tick batched (bt.tick_batch), which has no such choice
+    tick_join: Literal[JOIN_MODES] = "auto"
+
+    def __post_init__(self):
+        check_pass_rows(self.network_pass_rows, "network_pass_rows")
+        check_paired(self.paired_passes)
+        if self.tick_join not in JOIN_MODES:
+            raise ValueError(f"tick_join must be one of {JOIN_MODES}, got {self.tick_join!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -13,11 +39,11 @@ class AgentConfig:
     """HIGL hyperparameters (HIGL's PointMaze-v1 script values) and the safety terms of HIGL Safe / EBT.
 
     The safety thresholds (eps, eps_sg) are the environment's (``PointMazeConfig``): the
-    environment alone decides what a violation and an unsafe subgoal are (SPEC §B).
+    environment alone decides what a violation and an unsafe subgoal are (docs/design.md#envs).
     """
 
-    # one of ebt_jax.agents.AGENTS: "higl", "higl_safe", "ebt"
-    name: str = "higl"
+    # the agent: a name registered in ebt_jax.agents.registry.AGENTS (its entry gives the rest)
+    name: str
     # subgoal period: the subgoal policy acts every k env steps (HIGL manager_propose_freq)
     k: int = 10
     # subgoal range ±10 (HIGL man_scale for PointMaze)
@@ -72,14 +98,8 @@ class AgentConfig:
     planner_heat: float = 0.9
     # max-plus iterations of HIGL's value iteration
     planner_iterations: int = 20
-    # rows per network pass over the manager update's large row batches (the planner's pair
-    # values, HIRO relabelling's candidate actions): None, an int, or "auto" (one pass on GPU,
-    # passes on CPU); performance only (ebt_jax.rl.networks.resolve_pass_rows)
-    network_pass_rows: int | None | Literal["auto"] = "auto"
-    # each online network and its frozen partner (TD3 target actor / critics, RND target) as one
-    # batched pass in the updates: True, False or "auto" (on GPU, off on CPU); performance only
-    # (ebt_jax.rl.networks.resolve_paired)
-    paired_passes: bool | Literal["auto"] = "auto"
+    # the performance options (network passes, paired passes, tick join mode)
+    perf: PerfConfig = PerfConfig()
     # env steps before the planner (and landmark loss) starts
     planner_start_step: int = 60_000
     # novelty store: drop stored states within this distance of new ones
@@ -110,10 +130,8 @@ class AgentConfig:
         return () if self.safe else ("subgoal_penalty",)
 
     def __post_init__(self):
-        from ebt_jax.agents.registry import AGENTS
-
-        if self.name not in AGENTS:
-            raise ValueError(f"unknown agent {self.name!r}; choose one of {tuple(AGENTS)}")
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"the agent's name must be a non-empty string, got {self.name!r}")
         if self.subgoal_penalty not in ("relabelled", "stored"):
             raise ValueError(
                 f"subgoal_penalty must be 'relabelled' or 'stored', got {self.subgoal_penalty!r}"
@@ -131,18 +149,7 @@ class AgentConfig:
                 f"initial_sample ({self.initial_sample}) must be >= n_landmark_coverage "
                 f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
             )
-        check_pass_rows(self.network_pass_rows, "network_pass_rows")
-        check_paired(self.paired_passes)
         if int(self.k * self.adj_factor) < 2:
             raise ValueError(
                 f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"
             )
-
-
-def agent_config(name: str, **overrides) -> AgentConfig:
-    """The paper's agent presets (``AGENTS[name].defaults`` + ``overrides``)."""
-    from ebt_jax.agents.registry import AGENTS
-
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
-    return AgentConfig(**{"name": name, **AGENTS[name].defaults, **overrides})

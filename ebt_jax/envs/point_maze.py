@@ -8,7 +8,7 @@ and is registered as ``"ebt_point_maze"``, so brax's wrappers (``VmapWrapper``,
 
 Control law (one control step, dt = 0.02, as HIGL's ``PointEnv.step``): heading
 ``θ ← θ + rot_scale·a1``, target ``xy + 0.2·a0·(cos θ, sin θ)`` along the new heading. Two wall
-models (``walls=``, SPEC §B):
+models (``walls=``, docs/design.md#envs):
 
 - ``"higl"`` (default): HIGL's PointMaze-v1 step. qpos is set to the target *keeping qvel*, one
   physics step runs (``mjx.step`` on HIGL's MJCF: RK4, soft contacts, floor friction; the
@@ -49,6 +49,7 @@ from ebt_jax.envs.maze import (
     SENSOR_ANGLES,
     WALL_MODES,
     Maze,
+    _np_sdf,
     readings_from_distance,
 )
 from ebt_jax.envs.point_physics import SharedContactRK4
@@ -84,7 +85,7 @@ class PointState:
 
 @dataclasses.dataclass(frozen=True)
 class PointMazeConfig:
-    """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (SPEC §B)."""
+    """Point Maze settings; defaults are HIGL's PointMaze-v1 / the paper's (docs/design.md#envs)."""
 
     # layout name in maze.LAYOUTS or grid rows; paper: U-maze
     layout: str | tuple[str, ...] = "u_maze"
@@ -223,6 +224,11 @@ class PointMaze(brax_envs.Env):
         """The env of a PointMazeConfig."""
         return cls(**dataclasses.asdict(config))
 
+    @classmethod
+    def default_config(cls) -> PointMazeConfig:
+        """The config of this env class when nothing is overridden."""
+        return PointMazeConfig()
+
     # ----- sizes and metadata ----------------------------------------------------------------
     @property
     def observation_size(self) -> int:
@@ -252,7 +258,7 @@ class PointMaze(brax_envs.Env):
     def episode_length(self) -> int:
         return self.config.episode_length
 
-    # ----- geometry and safety (jit/vmap-able; the one definition of each, SPEC §B) ------------
+    # ----- geometry and safety (jit/vmap-able; the one definition of each, docs/design.md#envs) ------------
     def clearance(self, xy: jax.Array) -> jax.Array:
         """The point's distance to the nearest obstacle boundary, xy [..., 2] → [...] ≥ 0.
 
@@ -440,9 +446,6 @@ class PointMaze(brax_envs.Env):
         return State(ps, obs, jnp.asarray(reward, jnp.float32), done, metrics, info)
 
 
-brax_envs.register_environment(BRAX_NAME, PointMaze)
-
-
 def _check_action(action) -> jax.Array:
     action = jnp.asarray(action)
     if action.shape != (2,):
@@ -466,8 +469,6 @@ def _concrete_or_none(x) -> np.ndarray | None:
 
 
 def _host_body_clearance(maze: Maze, xy) -> np.ndarray:
-    from ebt_jax.envs.maze import _np_sdf
-
     return _np_sdf(maze, np.asarray(xy, np.float64).reshape(-1, 2)) - maze.radius
 
 

@@ -1,4 +1,4 @@
-"""The host runner (SPEC §F): compiles the vmapped, sharded sweep; runs chunks; reports progress
+"""The host runner (docs/design.md#training): compiles the vmapped, sharded sweep; runs chunks; reports progress
 through a callback; writes metrics and orbax checkpoints; resumes."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax.checkpoint import Checkpoints
-from ebt_jax.envs import PointMaze
+from ebt_jax.envs import GoalEnv
 from ebt_jax.train.config import HostConfig, TrainConfig, config_json, normalize_config
 from ebt_jax.train.program import TrainState, make_env, make_train
 
@@ -88,7 +88,7 @@ class Trainer:
         self,
         cfg: TrainConfig,
         host: HostConfig | None = None,
-        env: PointMaze | None = None,
+        env: GoalEnv | None = None,
         log: Callable[[str], None] = print,
         progress: Callable[[Progress], None] | None = None,
         devices: Sequence[jax.Device] | None = None,

@@ -12,7 +12,7 @@ from ebt_jax.results import experiments as ex
 from ebt_jax.results import figure5 as f5
 from ebt_jax.train import read_history
 
-SPEC_KEYS = {"steps", "success_mean", "success_std", "violations_mean", "violations_std"}
+RESULT_KEYS = {"steps", "success_mean", "success_std", "violations_mean", "violations_std"}
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_figure5_json_recomputed_from_the_metrics(figure):
             agent = json.load(f)["agent"]["name"]
         hist = read_history(run_dir, 2)
         e = result["agents"][agent]
-        assert SPEC_KEYS <= set(e)
+        assert RESULT_KEYS <= set(e)
         assert e["steps"] == [200, 400]
         for key in ("success", "violations"):
             per_seed = np.asarray([h[f"eval/{key}"] for h in hist], float)  # [C, S]
@@ -60,6 +60,10 @@ def test_every_curve_is_smoothed_alike_and_the_max_line_is_dashed(figure):
         for ln, e in zip(solid, result["agents"].values(), strict=True):
             raw = np.asarray(e[f"{key}_mean"])
             np.testing.assert_allclose(ln.get_ydata(), f5.smooth(raw, 2))
+    labels = {name: name.upper() for name in result["agents"]}
+    named = f5.draw(result, window=2, labels=labels)
+    solid = [ln for ln in named.axes[0].get_lines() if ln.get_linestyle() == "-"]
+    assert [ln.get_label() for ln in solid] == list(labels.values())
 
 
 def test_smooth_is_a_trailing_moving_average():

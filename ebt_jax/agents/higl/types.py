@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol
 
 import jax
 from flax import struct
 
 from ebt_jax.agents.config import AgentConfig
-from ebt_jax.envs import GOAL_DIM, PointMaze
+from ebt_jax.envs import GOAL_DIM, GoalEnv
 from ebt_jax.hrl import adjacency, novelty, planner
 from ebt_jax.rl import replay, td3
 
@@ -69,7 +70,7 @@ class HIGLConfigs:
     planner: planner.PlannerConfig
 
     @classmethod
-    def from_agent_config(cls, cfg: AgentConfig, env: PointMaze) -> HIGLConfigs:
+    def from_agent_config(cls, cfg: AgentConfig, env: GoalEnv) -> HIGLConfigs:
         """HIGL's controller and manager TD3 (no actor delay), RND, HRAC adjacency over the
         integer cells covering the maze, and the soft max-plus planner."""
         common = dict(
@@ -78,7 +79,7 @@ class HIGLConfigs:
             critic_lr=cfg.critic_lr,
             policy_freq=1,
             torch_init=cfg.td3_init == "torch",
-            paired_passes=cfg.paired_passes,
+            paired_passes=cfg.perf.paired_passes,
         )
         (x0, y0), (x1, y1) = env.maze.bounds
         return cls(
@@ -89,7 +90,7 @@ class HIGLConfigs:
             high=td3.TD3Config(
                 discount=cfg.high_discount, action_scale=cfg.subgoal_scale, **common
             ),
-            rnd=novelty.RNDConfig(paired_passes=cfg.paired_passes),
+            rnd=novelty.RNDConfig(paired_passes=cfg.perf.paired_passes),
             adjacency=adjacency.AdjacencyConfig(
                 margin_pos=cfg.r_margin_pos,
                 margin_neg=cfg.r_margin_neg,
@@ -107,6 +108,19 @@ class HIGLConfigs:
                 method="soft",
                 heat=cfg.planner_heat,
                 iterations=cfg.planner_iterations,
-                value_pass_rows=cfg.network_pass_rows,
+                value_pass_rows=cfg.perf.network_pass_rows,
             ),
         )
+
+
+class HIGLParts(Protocol):
+    """What HIGL's acting and learning functions read of the agent (``HIGLAgent`` has them)."""
+
+    # the agent's hyperparameters
+    config: AgentConfig
+    # the environment it acts in
+    env: GoalEnv
+    # TD3 / RND / adjacency / planner configs converted from ``config``
+    configs: HIGLConfigs
+    # updates per lockstep episode
+    schedule: Schedule
