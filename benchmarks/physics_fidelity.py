@@ -76,8 +76,9 @@ class Args:
     policy_steps: int = 10_000
     # episode length of both workloads
     episode_length: int = 500
-    # variants of envs.maze.PHYSICS to score (plus the kinematic twin)
-    variants: tuple[str, ...] = tuple(PHYSICS)
+    # variants of envs.maze.PHYSICS to score (plus the kinematic twin); "exact" itself is
+    # scored in MuJoCo C (c_exact_replay)
+    variants: tuple[str, ...] = ("merged", "newton1", "euler_newton1", "rk4_shared_contacts")
     # shipped agents whose policies drive the second workload
     policy_agents: tuple[str, ...] = ("higl", "higl_safe")
     # batch of the speed measurement
@@ -459,14 +460,15 @@ def main(args: Args) -> dict:
     )
     report["chosen"] = chosen
     ratios = {}
-    if chosen is not None and "exact" in report["variants"]:
-        ratios["chosen_ops_vs_exact"] = (
-            report["variants"][chosen]["ops_per_step_measured"]
-            / report["variants"]["exact"]["ops_per_step_measured"]
-        )
-        ratios["chosen_speed_vs_exact"] = (
-            report["variants"][chosen]["steps_per_s"] / report["variants"]["exact"]["steps_per_s"]
-        )
+    for base in ("exact", "merged"):
+        if chosen is not None and base in report["variants"]:
+            ratios[f"chosen_ops_vs_{base}"] = (
+                report["variants"][chosen]["ops_per_step_measured"]
+                / report["variants"][base]["ops_per_step_measured"]
+            )
+            ratios[f"chosen_speed_vs_{base}"] = (
+                report["variants"][chosen]["steps_per_s"] / report["variants"][base]["steps_per_s"]
+            )
     print(f"chosen: {chosen}")
     write_results(
         "physics_fidelity",
