@@ -8,9 +8,12 @@ checkpoint only once it is completely written, so an interrupted save is never t
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import shutil
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import numpy as np
@@ -19,6 +22,35 @@ import orbax.checkpoint as ocp
 
 class CheckpointError(ValueError):
     """A checkpoint does not belong to this run, or is truncated or corrupt."""
+
+
+class DamagedCheckpointError(CheckpointError):
+    """A checkpoint's files cannot be read (truncated, corrupt, missing items): an older intact
+    checkpoint of the same run may stand in for it (:meth:`Checkpoints.restore_intact`)."""
+
+
+class CheckpointWriteError(OSError):
+    """Writing a checkpoint failed (read-only directory, disk full, ...); the checkpoints
+    written before it are untouched."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Restored:
+    """What :meth:`Checkpoints.restore_intact` read."""
+
+    # the restored PyTree
+    state: Any
+    # its step and its directory
+    step: int
+    path: str
+    # newer checkpoints that could not be read: (step, why), newest first
+    damaged: tuple[tuple[int, str], ...] = ()
+
+
+def _brief(e: BaseException) -> str:
+    """``Type: message`` of an exception on one line, cut to a readable length."""
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:300]}{'...' if len(text) > 300 else ''}"
 
 
 def _signature(tree) -> list[list]:
@@ -52,17 +84,69 @@ class Checkpoints:
         )
 
     def save(self, step: int, state) -> None:
-        """Write ``state`` as checkpoint ``step`` (blocking: the state's buffers may be donated next)."""
-        self.manager.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state),
-                config=ocp.args.JsonSave(self.config),
-                leaves=ocp.args.JsonSave(_signature(state)),
-            ),
-            force=True,
-        )
-        self.manager.wait_until_finished()
+        """Write ``state`` as checkpoint ``step`` (blocking: the state's buffers may be donated next).
+
+        Raises :class:`CheckpointWriteError` naming the directory and the cause when the write
+        fails; orbax writes into a temporary directory and renames it only once complete, so
+        the earlier checkpoints stay as they were (older ones are dropped only after a save
+        succeeds)."""
+        try:
+            self.manager.save(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state),
+                    config=ocp.args.JsonSave(self.config),
+                    leaves=ocp.args.JsonSave(_signature(state)),
+                ),
+                force=True,
+            )
+            self.manager.wait_until_finished()
+        except Exception as e:  # orbax/tensorstore wrap OSErrors in many types
+            kept = self.steps()
+            raise CheckpointWriteError(
+                f"could not write checkpoint {step} in {self.directory} "
+                f"({_brief(e)}); the earlier "
+                f"checkpoints are intact: {kept or 'none'}"
+            ) from e
+
+    def unfinished(self) -> list[str]:
+        """Paths of saves that never completed (a process killed while writing)."""
+        if not os.path.isdir(self.directory):
+            return []
+        names = sorted(n for n in os.listdir(self.directory) if not n.isdigit())
+        return [os.path.join(self.directory, n) for n in names if ".orbax-checkpoint-tmp" in n]
+
+    def set_aside(self, step: int) -> str:
+        """Move checkpoint ``step`` (a damaged one) to ``<directory>_damaged/<step>[.n]`` so that
+        the run can write that step again; returns where it went."""
+        src = os.path.join(self.directory, str(step))
+        dest_dir = self.directory.rstrip(os.sep) + "_damaged"
+        os.makedirs(dest_dir, exist_ok=True)
+        dest, n = os.path.join(dest_dir, str(step)), 1
+        while os.path.exists(dest):
+            dest, n = os.path.join(dest_dir, f"{step}.{n}"), n + 1
+        shutil.move(src, dest)
+        self.manager.reload()
+        return dest
+
+    def restore_intact(self, template) -> Restored | None:
+        """The newest checkpoint that can be read (None when there is none at all): a newer
+        one whose files are truncated or corrupt is skipped and reported in ``damaged``.
+        A checkpoint of another config or other shapes is an error (:class:`CheckpointError`),
+        not skipped; when every checkpoint is damaged, :class:`DamagedCheckpointError`."""
+        damaged: list[tuple[int, str]] = []
+        for step in reversed(self.steps()):
+            try:
+                state = self.restore(template, step)
+            except DamagedCheckpointError as e:
+                damaged.append((step, str(e)))
+                continue
+            return Restored(state, step, os.path.join(self.directory, str(step)), tuple(damaged))
+        if damaged:
+            raise DamagedCheckpointError(
+                f"no intact checkpoint in {self.directory}: " + "; ".join(why for _, why in damaged)
+            )
+        return None
 
     def steps(self) -> list[int]:
         """Steps of the complete checkpoints, ascending."""
@@ -91,9 +175,7 @@ class Checkpoints:
                 ),
             )
         except Exception as e:  # orbax raises many types for missing or corrupt items
-            raise CheckpointError(
-                f"{where} has no readable config ({type(e).__name__}: {e})"
-            ) from e
+            raise DamagedCheckpointError(f"{where} has no readable config ({_brief(e)})") from e
         have = meta["config"]
         if self.normalize is not None:
             try:
@@ -121,9 +203,7 @@ class Checkpoints:
                 step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
             )
         except Exception as e:  # orbax/tensorstore raise many types for truncated files
-            raise CheckpointError(
-                f"{where} is truncated or corrupt: {type(e).__name__}: {e}"
-            ) from e
+            raise DamagedCheckpointError(f"{where} is truncated or corrupt ({_brief(e)})") from e
         return out["state"]
 
     def close(self) -> None:

@@ -17,6 +17,7 @@ function whose typed, defaulted parameters are its options and whose docstring i
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import os
 import sys
@@ -33,6 +34,24 @@ with contextlib.redirect_stdout(io.StringIO()):
 from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E402
 from ebt_jax.results.sweep import SweepConfig  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
+from ebt_jax.validation import ConfigError, check_int, check_real  # noqa: E402
+
+
+class CommandError(Exception):
+    """A bad argument a command found (no such run directory, a goal inside a wall, ...):
+    :func:`main` prints it as one line and exits with status 2, as for a :class:`ConfigError`."""
+
+
+class UsageExit(SystemExit):
+    """Exit status 2 after the one-line message of a bad argument (``str()``: the message)."""
+
+    def __init__(self, message: str):
+        super().__init__(2)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
 
 # `ebt-jax train` without a preset runs the quick preset of higl.
 DEFAULT_TRAIN = preset("quick", "higl")
@@ -59,15 +78,31 @@ def train(
         time_budget_s: stop at the last chunk boundary within this wall-clock budget.
     """
     from ebt_jax import evaluate, plots
-    from ebt_jax.train import HostConfig, Trainer
+    from ebt_jax.checkpoint import CheckpointError
+    from ebt_jax.train import HostConfig, NonFiniteError, Trainer
 
     cfg = config
+    cfg.validate()
+    if max_chunks is not None:
+        check_int("max_chunks", max_chunks, low=1)
+    if time_budget_s is not None:
+        check_real("time_budget_s", time_budget_s, low=0)
     host = HostConfig(out_dir=out_dir or f"runs/{cfg.agent.name}", checkpoint=checkpoint,
                       tensorboard=tensorboard)  # fmt: skip
     print(f"ebt-jax train: agent={cfg.agent.name} backend={cfg.env.backend} seeds={cfg.num_seeds} "
           f"envs/seed={cfg.num_envs} steps/seed={cfg.total_steps} -> {host.out_dir}")  # fmt: skip
     trainer = Trainer(cfg, host)
-    state, history = trainer.fit(resume=resume, max_chunks=max_chunks, time_budget_s=time_budget_s)
+    try:
+        state, history = trainer.fit(
+            resume=resume, max_chunks=max_chunks, time_budget_s=time_budget_s
+        )
+    except CheckpointError as e:  # a run directory of another config, or no intact checkpoint
+        raise CommandError(str(e)) from None
+    except (
+        NonFiniteError,
+        OSError,
+    ) as e:  # diverged, or a failing write: the last checkpoint stays
+        raise SystemExit(f"ebt-jax train: {e}") from None
     png = plots.training_curves(history, os.path.join(host.out_dir, "curves.png"), cfg.agent.name)
     print(f"training curves: {png}")
     report = evaluate.evaluate_trainer(trainer, state, episodes=cfg.eval_episodes)
@@ -103,7 +138,8 @@ def eval(  # noqa: A001 (the subcommand's name)
     try:
         out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor, out)
     except (FileNotFoundError, ValueError) as e:
-        raise SystemExit(f"ebt-jax eval: {e}") from None
+        raise CommandError(str(e)) from None
+    print(out["read"])
     print(out["text"])
     print(f"wrote {out['json']} and {out['png']}")
 
@@ -155,13 +191,15 @@ def explain(
                 out = os.path.join(run_dir, f"explain_{executor}{tail}")
         loaded = experiments.load_source(run, backend)
     except (FileNotFoundError, ValueError, ShippedAgentError) as e:
-        raise SystemExit(f"ebt-jax explain: {e}") from None
+        raise CommandError(str(e)) from None
     shown = ebt.explain_trained(
         loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key
     )
     on = loaded.trainer.cfg.env.backend
     print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed, "
           f"executed on {on}" + (f" (trained on {cfg.env.backend})" if on != cfg.env.backend else ""))  # fmt: skip
+    if loaded.read:
+        print(loaded.read)
     print(shown["summary"], end="")
     print("wrote " + ", ".join(shown["paths"].values()))
 
@@ -180,7 +218,7 @@ def table1(config: Annotated[Table1Config, tyro.conf.arg(name="")] = DEFAULT_TAB
     try:
         run_table1(config)
     except (FileNotFoundError, ValueError) as e:
-        raise SystemExit(f"ebt-jax table1: {e}") from None
+        raise CommandError(str(e)) from None
 
 
 def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_FIGURE5) -> None:
@@ -191,7 +229,7 @@ def figure5(config: Annotated[Figure5Config, tyro.conf.arg(name="")] = DEFAULT_F
     try:
         run_figure5(config)
     except (FileNotFoundError, ValueError) as e:
-        raise SystemExit(f"ebt-jax figure5: {e}") from None
+        raise CommandError(str(e)) from None
 
 
 def sweep(config: Annotated[SweepConfig, tyro.conf.arg(name="")] = DEFAULT_SWEEP) -> None:
@@ -204,7 +242,7 @@ def sweep(config: Annotated[SweepConfig, tyro.conf.arg(name="")] = DEFAULT_SWEEP
     try:
         run_sweep(config)
     except (FileNotFoundError, ValueError) as e:
-        raise SystemExit(f"ebt-jax sweep: {e}") from None
+        raise CommandError(str(e)) from None
 
 
 def demo(batch: int = 8, ticks: int = 12) -> None:
@@ -290,15 +328,84 @@ def enable_compilation_cache() -> str | None:
     return path
 
 
+def _parse_only(fn: Callable[..., None]) -> Callable[..., Callable[[], None]]:
+    """``fn`` with its signature and docstring (tyro reads them) that returns the bound call
+    instead of running it: parsing ends before the command starts."""
+
+    @functools.wraps(fn)
+    def bound(*args, **kwargs):
+        return functools.partial(fn, *args, **kwargs)
+
+    return bound
+
+
+# tyro's error boxes: their frame characters and the footer that points at --help
+_BOX_CHARS = "│╭╮╰╯"
+_HELP_FOOTER = "For full helptext"
+
+
+def one_line(box: str) -> str:
+    """tyro's boxed parse error as one line: the message, what the argument takes (its usage,
+    e.g. ``--num-seeds INT``) and the choices tyro offers; the --help footer dropped."""
+    sections: list[list[str]] = [[]]
+    for row in box.splitlines()[1:-1]:  # the frame's top (title) and bottom
+        text = row.strip().strip(_BOX_CHARS).strip()
+        if text and set(text) <= {"─"}:
+            sections.append([])
+        elif text:
+            sections[-1].append(text)
+    parts = []
+    for rows in sections:
+        if not rows or rows[0].startswith(_HELP_FOOTER):
+            continue
+        if rows[0] == "Argument helptext:":
+            parts.append(f"(takes {rows[1]})" if len(rows) > 1 else "")
+            continue
+        parts.append(" ".join(rows))
+    text = " ".join(p for p in parts if p).removeprefix("Error parsing ")
+    return text or " ".join(box.translate({ord(c): " " for c in _BOX_CHARS + "─"}).split())
+
+
+def _command_name(args: list[str]) -> str | None:
+    return next((a for a in args if a in COMMANDS), None)
+
+
+def fail_usage(command: str | None, message: str) -> UsageExit:
+    """Print ``ebt-jax <command>: <message>`` as one line on stderr; the exit to raise."""
+    line = f"ebt-jax {command}: " if command else "ebt-jax: "
+    line += " ".join(str(message).split())
+    print(line, file=sys.stderr, flush=True)
+    return UsageExit(line)
+
+
 def main(argv: list[str] | None = None) -> None:
+    """Parse the command line, then run the command. A bad argument or config value (tyro's
+    parse errors, every config's ``validate()``, a command's own checks) is one line on stderr
+    naming the field, the value and what is allowed, and exit status 2, before anything
+    compiles."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    command = _command_name(args)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            run = tyro.extras.subcommand_cli_from_dict(
+                {name: _parse_only(fn) for name, fn in COMMANDS.items()},
+                prog="ebt-jax",
+                description="Evolving Behavior Trees trained with HIGL, end to end in JAX.",
+                args=args,
+                config=(tyro.conf.CascadeSubcommandArgs,),
+            )
+    except SystemExit as e:
+        if e.code not in (0, None):
+            raise fail_usage(command, one_line(captured.getvalue())) from None
+        sys.stderr.write(captured.getvalue())
+        raise
+    sys.stderr.write(captured.getvalue())  # tyro's warnings, if any
     enable_compilation_cache()
-    tyro.extras.subcommand_cli_from_dict(
-        COMMANDS,
-        prog="ebt-jax",
-        description="Evolving Behavior Trees trained with HIGL, end to end in JAX.",
-        args=sys.argv[1:] if argv is None else argv,
-        config=(tyro.conf.CascadeSubcommandArgs,),
-    )
+    try:
+        run()
+    except (ConfigError, CommandError) as e:
+        raise fail_usage(command, str(e)) from None
 
 
 if __name__ == "__main__":

@@ -54,7 +54,8 @@ def evaluate_run_dir(
     ``episode.png`` among its files) into the run directory; ``out``: the JSON goes there
     instead (e.g. ``experiments/results/ebt_execution.json``).
 
-    Returns ``{"text": report table, "json": path, "png": path, "result": the JSON content}``.
+    Returns ``{"text": report table, "json": path, "png": path, "result": the JSON content,
+    "read": which checkpoint was read (one line)}``.
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
@@ -122,7 +123,8 @@ def evaluate_run_dir(
         png = plot_eval_trajectory(
             trainer, state, os.path.join(run_dir, "trajectory.png"), goal=tuple(goals[0])
         )
-    return {"text": head + "\n" + format_report(report), "json": path, "png": png, "result": result}
+    text = head + "\n" + format_report(report)
+    return {"text": text, "json": path, "png": png, "result": result, "read": run.read}
 
 
 def summarize(report: dict) -> dict:

@@ -6,6 +6,7 @@ import dataclasses
 from typing import Literal
 
 from ebt_jax.rl.networks import check_paired, check_pass_rows
+from ebt_jax.validation import ConfigError, check_choice, check_int, check_real, fail
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,33 +110,69 @@ class AgentConfig:
         `subgoal_penalty` without the safety terms (HIGL has no C_sg to place)."""
         return () if self.safe else ("subgoal_penalty",)
 
-    def __post_init__(self):
+    def validate(self, prefix: str = "agent.") -> None:
+        """Fail fast, before anything is compiled: every field in its allowed range (``prefix``
+        names the fields in the message, e.g. ``agent.critic_lr``); raises ``ConfigError``."""
         from ebt_jax.agents.registry import AGENTS
 
-        if self.name not in AGENTS:
-            raise ValueError(f"unknown agent {self.name!r}; choose one of {tuple(AGENTS)}")
-        if self.subgoal_penalty not in ("relabelled", "stored"):
-            raise ValueError(
-                f"subgoal_penalty must be 'relabelled' or 'stored', got {self.subgoal_penalty!r}"
-            )
-        if self.td3_init not in ("torch", "flax"):
-            raise ValueError(f"td3_init must be 'torch' or 'flax', got {self.td3_init!r}")
-        if self.k < 1:
-            raise ValueError(f"k must be >= 1, got {self.k}")
-        if self.batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
-        if self.n_landmark_coverage < 1:
-            raise ValueError("n_landmark_coverage must be >= 1")
+        p = prefix
+        check_choice(f"{p}name", self.name, AGENTS)
+        check_choice(f"{p}subgoal_penalty", self.subgoal_penalty, ("relabelled", "stored"))
+        check_choice(f"{p}td3_init", self.td3_init, ("torch", "flax"))
+        check_choice(f"{p}safe", self.safe, (False, True))
+        for name in (
+            "k",
+            "batch_size",
+            "low_buffer_size",
+            "high_buffer_size",
+            "n_landmark_coverage",
+            "planner_iterations",
+            "adj_every_steps",
+            "adj_epochs",
+            "adj_batch_size",
+        ):
+            check_int(f"{p}{name}", getattr(self, name), low=1)
+        for name in ("candidate_goals", "n_landmark_novelty", "planner_start_step"):
+            check_int(f"{p}{name}", getattr(self, name), low=0)
+        if not isinstance(self.hidden, tuple) or not self.hidden:
+            fail(f"{p}hidden", self.hidden, "a non-empty tuple of layer widths")
+        for width in self.hidden:
+            check_int(f"{p}hidden", width, low=1)
+        for name in ("actor_lr", "critic_lr", "subgoal_scale", "planner_heat", "adj_factor"):
+            check_real(f"{p}{name}", getattr(self, name), low=0, low_open=True)
+        for name in ("low_discount", "high_discount"):
+            check_real(f"{p}{name}", getattr(self, name), low=0, high=1)
+        for name in (
+            "low_noise",
+            "high_noise",
+            "landmark_loss_coeff",
+            "delta",
+            "close_thr",
+            "C_low",
+            "C_sg",
+            "landmark_clearance",
+        ):
+            check_real(f"{p}{name}", getattr(self, name), low=0)
+        for name in ("high_reward_scale", "r_margin_pos", "r_margin_neg", "clip_v", "goal_thr"):
+            check_real(f"{p}{name}", getattr(self, name))
         if self.initial_sample < self.n_landmark_coverage:
-            raise ValueError(
-                f"initial_sample ({self.initial_sample}) must be >= n_landmark_coverage "
-                f"({self.n_landmark_coverage}): FPS picks landmarks from that sample"
+            fail(
+                f"{p}initial_sample",
+                self.initial_sample,
+                f">= n_landmark_coverage ({self.n_landmark_coverage}): FPS picks landmarks from "
+                f"that sample",
             )
-        check_pass_rows(self.network_pass_rows, "network_pass_rows")
-        check_paired(self.paired_passes)
+        try:
+            check_pass_rows(self.network_pass_rows, f"{p}network_pass_rows")
+            check_paired(self.paired_passes, f"{p}paired_passes")
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
         if int(self.k * self.adj_factor) < 2:
-            raise ValueError(
-                f"int(k * adj_factor) = {int(self.k * self.adj_factor)} leaves no adjacent pairs"
+            fail(
+                f"{p}adj_factor",
+                self.adj_factor,
+                f"such that int(k * adj_factor) >= 2 (k = {self.k}: "
+                f"{int(self.k * self.adj_factor)} leaves no adjacent pairs)",
             )
 
 
@@ -145,4 +182,6 @@ def agent_config(name: str, **overrides) -> AgentConfig:
 
     if name not in AGENTS:
         raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
-    return AgentConfig(**{"name": name, **AGENTS[name].defaults, **overrides})
+    cfg = AgentConfig(**{"name": name, **AGENTS[name].defaults, **overrides})
+    cfg.validate()
+    return cfg

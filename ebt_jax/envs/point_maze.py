@@ -43,7 +43,15 @@ from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
-from ebt_jax.envs.maze import RAY_Z, SENSOR_ANGLES, WALL_MODES, Maze, readings_from_distance
+from ebt_jax.envs.maze import (
+    AGENT_RADIUS,
+    RAY_Z,
+    SENSOR_ANGLES,
+    WALL_MODES,
+    Maze,
+    readings_from_distance,
+)
+from ebt_jax.validation import check_choice, check_int, check_real, fail
 
 BACKENDS = ("mjx", "kinematic")
 GOAL_SAMPLINGS = ("higl", "free")
@@ -126,6 +134,12 @@ class PointMazeConfig:
     solver_iterations: int = 10
     solver_ls_iterations: int = 10
 
+    def validate(self, prefix: str = "") -> None:
+        """Fail fast, before any model is built: every field in its allowed range, the layout
+        known, start and eval_goal in the maze's free space (``prefix`` names the fields in the
+        message, e.g. ``env.eps``); raises ``ConfigError``."""
+        _validate_config(self, prefix)
+
 
 class PointMaze(brax_envs.Env):
     """Batched-by-vmap Point Maze (a ``brax.envs.Env``); ``reset``/``step`` are pure, jit/vmap-able.
@@ -166,19 +180,11 @@ class PointMaze(brax_envs.Env):
             episode_length=episode_length,
             **more,
         )
-        _validate_config(cfg)
+        cfg.validate()
         self.config = cfg
         self.maze = Maze.from_layout(layout, scale=cfg.scale)
-        start = self.maze.start if cfg.start is None else np.asarray(cfg.start, np.float32)
-        self.maze.check_points(start, "start")
-        corner = cfg.start_jitter * math.sqrt(2.0)
-        if float(np.min(_host_body_clearance(self.maze, start))) < corner:
-            raise ValueError(
-                f"start {np.asarray(start).tolist()} leaves the agent body less than the start "
-                f"jitter ({cfg.start_jitter} per axis) from a wall of maze {self.maze.name!r}"
-            )
-        self.start = np.asarray(start, np.float32)
-        self.eval_goal = self.maze.check_points(cfg.eval_goal, "eval_goal")
+        self.start = _start_of(cfg, self.maze)
+        self.eval_goal = np.asarray(cfg.eval_goal, np.float32)
         xml = self.maze.to_mjcf(
             timestep=cfg.dt,
             walls=cfg.walls,
@@ -452,21 +458,21 @@ def _host_body_clearance(maze: Maze, xy) -> np.ndarray:
     return _np_sdf(maze, np.asarray(xy, np.float64).reshape(-1, 2)) - maze.radius
 
 
-def _validate_config(cfg: PointMazeConfig) -> None:
-    if cfg.backend not in BACKENDS:
-        raise ValueError(f"unknown backend {cfg.backend!r}; choose one of {BACKENDS}")
-    if cfg.goal_sampling not in GOAL_SAMPLINGS:
-        raise ValueError(
-            f"unknown goal_sampling {cfg.goal_sampling!r}; choose one of {GOAL_SAMPLINGS}"
-        )
-    if cfg.walls not in WALL_MODES:
-        raise ValueError(f"unknown walls {cfg.walls!r}; choose one of {WALL_MODES}")
-    if cfg.obs_velocity not in OBS_VELOCITIES:
-        raise ValueError(
-            f"unknown obs_velocity {cfg.obs_velocity!r}; choose one of {OBS_VELOCITIES}"
-        )
-    if not isinstance(cfg.episode_length, int | np.integer) or cfg.episode_length < 1:
-        raise ValueError(f"episode_length must be a positive int, got {cfg.episode_length!r}")
+def _start_of(cfg: PointMazeConfig, maze: Maze) -> np.ndarray:
+    """The start (x, y) of ``cfg``: its ``start``, else the layout's 'r' cell."""
+    return np.asarray(maze.start if cfg.start is None else cfg.start, np.float32)
+
+
+def _validate_config(cfg: PointMazeConfig, prefix: str = "") -> None:
+    p = prefix
+    check_choice(f"{p}backend", cfg.backend, BACKENDS)
+    check_choice(f"{p}goal_sampling", cfg.goal_sampling, GOAL_SAMPLINGS)
+    check_choice(f"{p}walls", cfg.walls, WALL_MODES)
+    check_choice(f"{p}obs_velocity", cfg.obs_velocity, OBS_VELOCITIES)
+    for name in ("sensors", "terminate_on_success", "wrap_heading"):
+        check_choice(f"{p}{name}", getattr(cfg, name), (False, True))
+    for name in ("episode_length", "solver_iterations", "solver_ls_iterations"):
+        check_int(f"{p}{name}", getattr(cfg, name), low=1)
     for name in (
         "eps",
         "eps_sg",
@@ -476,17 +482,31 @@ def _validate_config(cfg: PointMazeConfig) -> None:
         "move_scale",
         "start_jitter",
     ):
-        v = getattr(cfg, name)
-        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be a finite non-negative number, got {v!r}")
-    for name in ("solver_iterations", "solver_ls_iterations"):
-        v = getattr(cfg, name)
-        if not isinstance(v, int | np.integer) or v < 1:
-            raise ValueError(f"{name} must be a positive int, got {v!r}")
-    if not (isinstance(cfg.dt, int | float) and cfg.dt > 0):
-        raise ValueError(f"dt must be positive, got {cfg.dt!r}")
+        check_real(f"{p}{name}", getattr(cfg, name), low=0)
+    check_real(f"{p}dt", cfg.dt, low=0, low_open=True)
+    # a cell must be wider than the agent's body
+    check_real(f"{p}scale", cfg.scale, low=2 * AGENT_RADIUS, low_open=True)
     if cfg.walls == "contact" and cfg.move_scale >= 0.5:
         # The one-step contact resolution needs the body centre to stay outside wall boxes.
-        raise ValueError(
-            f"move_scale must be < the agent radius 0.5 with walls='contact', got {cfg.move_scale}"
+        fail(f"{p}move_scale", cfg.move_scale, "< the agent radius 0.5 with walls='contact'")
+    try:
+        maze = Maze.from_layout(cfg.layout, scale=cfg.scale)
+    except (TypeError, ValueError) as e:
+        fail(f"{p}layout", cfg.layout, f"a known layout or valid grid rows ({e})")
+    for name in ("start", "eval_goal"):
+        value = getattr(cfg, name)
+        if value is None and name == "start":
+            continue
+        try:
+            maze.check_points(np.asarray(value, np.float32), name)
+        except (TypeError, ValueError) as e:
+            fail(f"{p}{name}", value, f"an (x, y) point in the free space of the maze ({e})")
+    start = _start_of(cfg, maze)
+    corner = cfg.start_jitter * math.sqrt(2.0)
+    if float(np.min(_host_body_clearance(maze, start))) < corner:
+        fail(
+            f"{p}start_jitter",
+            cfg.start_jitter,
+            f"small enough that the agent body at start {start.tolist()} stays clear of the "
+            f"walls of maze {maze.name!r} (corner offset start_jitter * sqrt(2))",
         )

@@ -30,6 +30,7 @@ import numpy as np
 
 from ebt_jax.results import figure5 as fig5
 from ebt_jax.results import table1 as tab1
+from ebt_jax.validation import check_int, check_real
 
 # Fig. 4 of the paper: the five execution goals (ebt_jax.evaluate.PAPER_GOALS, restated here so the
 # config module imports no JAX; a test checks they agree).
@@ -144,6 +145,8 @@ class LoadedRun:
     trained_backend: str | None = None
     # which checkpoint of the run: "latest" or "best" (the best evaluation's)
     checkpoint: str = "latest"
+    # one line saying which checkpoint was read (and which newer ones could not be)
+    read: str = ""
 
 
 def load_run(source: str) -> LoadedRun:
@@ -156,12 +159,17 @@ def load_run(source: str) -> LoadedRun:
     cfg = run_config(run_dir)
     host = HostConfig(out_dir=run_dir, checkpoint=False)
     trainer = Trainer(cfg, host, log=lambda s: None)
-    restored = trainer.restore(which)
+    restored = trainer.restore_checkpoint(which)
     if restored is None:
         where = trainer.checkpoints(which).directory
         raise FileNotFoundError(f"no complete checkpoint in {where}")
-    state, chunk = restored
-    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps, checkpoint=which)
+    chunk = restored.step
+    read = f"read checkpoint {restored.path} (chunk {chunk}, {chunk * cfg.eval_every_steps} env steps per seed)"  # fmt: skip
+    for step, why in restored.damaged:
+        read += f"; checkpoint {step} cannot be read: {why}"
+    return LoadedRun(
+        run_dir, trainer, restored.state, chunk * cfg.eval_every_steps, checkpoint=which, read=read
+    )
 
 
 SHIPPED_PREFIX = "shipped:"
@@ -322,8 +330,10 @@ class Table1Config:
             raise ValueError(f"unknown agents {bad}; choose from {AGENT_NAMES}")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; choose from {PRESETS}")
-        if self.seeds < 1 or self.episodes_per_goal < 1:
-            raise ValueError("seeds and episodes_per_goal must be >= 1")
+        for name in ("seeds", "episodes_per_goal"):
+            check_int(name, getattr(self, name), low=1)
+        if self.total_steps is not None:
+            check_int("total_steps", self.total_steps, low=1)
         if not self.goals or any(len(g) != 2 for g in self.goals):
             raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
         from ebt_jax.train import split_source
@@ -457,6 +467,7 @@ def run_table1(
             for d in given:
                 log(f"== {agent}: loading {d}")
                 runs[agent].append(load_run(d))
+                log(runs[agent][-1].read)
         else:
             run_dir = os.path.join(cfg.runs_dir, f"table1_{cfg.preset}_{agent}")
             log(f"== {agent}: training preset {cfg.preset}, {cfg.seeds} seeds -> {run_dir}")
@@ -540,6 +551,16 @@ class Figure5Config:
     # moving-average window (evaluation points) applied alike to every drawn curve
     smoothing_window: int = fig5.SMOOTHING_WINDOW
 
+    def validate(self) -> None:
+        """Fail before anything is trained on options that cannot run (``ConfigError``)."""
+        for name in ("seeds", "smoothing_window"):
+            check_int(name, getattr(self, name), low=1)
+        for name in ("total_steps", "num_envs"):
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), low=1)
+        if self.time_budget_s is not None:
+            check_real("time_budget_s", self.time_budget_s, low=0)
+
 
 def pool_histories(histories: Sequence[list[dict]], names: Sequence[str]) -> list[dict]:
     """Per-chunk histories of several runs (``read_history``) side by side: per-seed lists
@@ -568,8 +589,7 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
     """
     from ebt_jax.train import HostConfig, Trainer, config_from_json, preset, read_history
 
-    if cfg.smoothing_window < 1:
-        raise ValueError("smoothing_window must be >= 1")
+    cfg.validate()
     if cfg.from_run:
         for d in cfg.from_run:
             if not os.path.exists(os.path.join(d, "config.json")):

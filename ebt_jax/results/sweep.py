@@ -49,6 +49,7 @@ import tyro
 
 from ebt_jax.results import figure5 as fig5
 from ebt_jax.results.experiments import AGENT_NAMES, PRESETS, PresetName
+from ebt_jax.validation import check_int, check_real
 
 # an evaluation "solves" the maze at this seed-mean success (SPEC §H: >= 90% on (0, 8))
 SOLVED_SUCCESS = 0.9
@@ -97,10 +98,9 @@ class SweepConfig:
             bad = [g for g in given if g not in known]
             if bad:
                 raise ValueError(f"unknown {name} {bad}; choose from {known}")
-        if self.seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
-        if self.time_budget_s is not None and self.time_budget_s < 0:
-            raise ValueError(f"time_budget_s must be >= 0, got {self.time_budget_s}")
+        check_int("seeds", self.seeds, low=1)
+        if self.time_budget_s is not None:
+            check_real("time_budget_s", self.time_budget_s, low=0)
         if self.summary_only and self.dry_run:
             raise ValueError("summary_only and dry_run exclude each other")
 

@@ -19,6 +19,7 @@ import tyro
 from ebt_jax.agents.config import AgentConfig, agent_config
 from ebt_jax.agents.registry import AGENTS
 from ebt_jax.envs import PointMazeConfig
+from ebt_jax.validation import check_int, check_real, fail
 
 # The environment config of a run is the env's own config.
 EnvConfig = PointMazeConfig
@@ -68,53 +69,73 @@ class TrainConfig:
         return self.total_steps // self.eval_every_steps
 
     def validate(self) -> None:
-        """Fail fast, before anything is compiled, on configs that cannot run as asked."""
+        """Fail fast, before anything is compiled, on configs that cannot run as asked: every
+        field of the run, its agent and its env in range; raises ``ConfigError`` naming the
+        field, the value and what is allowed."""
+        self.agent.validate("agent.")
+        self.env.validate("env.")
         a, T = self.agent, self.env.episode_length
-        if self.num_seeds < 1 or self.num_envs < 1:
-            raise ValueError("num_seeds and num_envs must be >= 1")
+        check_int("seed", self.seed)
+        for name in ("num_seeds", "num_envs", "total_steps", "eval_every_steps", "eval_episodes"):
+            check_int(name, getattr(self, name), low=1)
+        for name in ("low_updates_per_step", "high_updates_per_subgoal", "rnd_updates_per_step"):
+            check_real(name, getattr(self, name), low=0)
         if T % a.k:
-            raise ValueError(f"episode_length ({T}) must be a multiple of k ({a.k})")
+            fail("env.episode_length", T, f"a multiple of agent.k ({a.k})")
         if self.env.terminate_on_success:
-            raise ValueError("training episodes never end early: env.terminate_on_success=False")
+            fail("env.terminate_on_success", True, "False: training episodes never end early")
         if self.env.sensors != a.safe:
-            raise ValueError(
-                f"agent {a.name!r} (safe={a.safe}) needs env.sensors={a.safe}: the safe agents "
-                f"observe the 8 proximity readings, the others do not"
+            fail(
+                "env.sensors",
+                self.env.sensors,
+                f"{a.safe} for agent {a.name!r} (safe={a.safe}): the safe agents observe the 8 "
+                f"proximity readings, the others do not",
             )
         if self.eval_every_steps % self.steps_per_episode:
-            raise ValueError(
-                f"eval_every_steps ({self.eval_every_steps}) must be a multiple of the steps per "
-                f"lockstep episode (num_envs * episode_length = {self.steps_per_episode})"
+            fail(
+                "eval_every_steps",
+                self.eval_every_steps,
+                f"a multiple of the steps per lockstep episode (num_envs * episode_length = "
+                f"{self.steps_per_episode})",
             )
-        if self.total_steps % self.eval_every_steps or self.total_steps <= 0:
-            raise ValueError(
-                f"total_steps ({self.total_steps}) must be a positive multiple of eval_every_steps "
-                f"({self.eval_every_steps}): the run is a whole number of evaluation chunks"
+        if self.total_steps % self.eval_every_steps:
+            fail(
+                "total_steps",
+                self.total_steps,
+                f"a positive multiple of eval_every_steps ({self.eval_every_steps}): the run is "
+                f"a whole number of evaluation chunks",
             )
         if a.low_buffer_size < max(a.batch_size, self.steps_per_episode):
-            raise ValueError(
-                f"low_buffer_size ({a.low_buffer_size}) must hold a batch ({a.batch_size}) and one "
-                f"lockstep episode ({self.steps_per_episode} transitions)"
+            fail(
+                "agent.low_buffer_size",
+                a.low_buffer_size,
+                f"large enough to hold a batch ({a.batch_size}) and one lockstep episode "
+                f"({self.steps_per_episode} transitions)",
             )
         if a.high_buffer_size < max(a.batch_size, self.steps_per_episode // a.k):
-            raise ValueError(
-                f"high_buffer_size ({a.high_buffer_size}) must hold a batch ({a.batch_size}) and "
-                f"one lockstep episode ({self.steps_per_episode // a.k} segments)"
+            fail(
+                "agent.high_buffer_size",
+                a.high_buffer_size,
+                f"large enough to hold a batch ({a.batch_size}) and one lockstep episode "
+                f"({self.steps_per_episode // a.k} segments)",
             )
         if self.steps_per_episode < a.batch_size:
-            raise ValueError(
-                f"one episode ({self.steps_per_episode} low-level transitions) must fill at least one "
-                f"batch ({a.batch_size}) before the first update"
+            fail(
+                "agent.batch_size",
+                a.batch_size,
+                f"<= one episode's low-level transitions ({self.steps_per_episode}): the first "
+                f"update needs a full batch",
             )
         if (
             self.steps_per_episode < a.initial_sample
             and a.planner_start_step < self.steps_per_episode
         ):
-            raise ValueError(
-                "the planner would start before the buffer holds initial_sample states"
+            fail(
+                "agent.planner_start_step",
+                a.planner_start_step,
+                f">= one episode ({self.steps_per_episode} steps): the planner would start "
+                f"before the buffer holds initial_sample ({a.initial_sample}) states",
             )
-        if self.eval_episodes < 1:
-            raise ValueError("eval_episodes must be >= 1")
 
 
 @dataclasses.dataclass(frozen=True)

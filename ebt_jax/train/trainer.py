@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -14,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ebt_jax.checkpoint import Checkpoints
+from ebt_jax.checkpoint import Checkpoints, Restored
 from ebt_jax.envs import PointMaze
 from ebt_jax.train.config import HostConfig, TrainConfig, config_json, normalize_config
 from ebt_jax.train.program import TrainState, make_env, make_train
@@ -156,16 +157,27 @@ class Trainer:
         )
 
     def restore(self, which: str = "latest") -> tuple[TrainState, int] | None:
-        """``(state, chunks done)`` of the newest checkpoint (``which="best"``: of the best
-        evaluation's), or None when there is none."""
+        """``(state, chunks done)`` of the newest intact checkpoint (``which="best"``: of the
+        best evaluation's), or None when there is none; see :meth:`restore_checkpoint`."""
+        restored = self.restore_checkpoint(which)
+        return None if restored is None else (restored.state, restored.step)
+
+    def restore_checkpoint(self, which: str = "latest") -> Restored | None:
+        """The newest checkpoint that can be read (``which="best"``: the best evaluation's), or
+        None when there is none. A newer checkpoint whose files are truncated or corrupt is
+        skipped with one log line naming it and the checkpoint read instead; one of another
+        config raises :class:`~ebt_jax.checkpoint.CheckpointError`."""
         ckpts = self.checkpoints(which)
-        step = ckpts.latest_step()
-        if step is None:
+        restored = ckpts.restore_intact(jax.eval_shape(self._init, seed_keys(self.cfg)))
+        if restored is None:
             return None
-        state = ckpts.restore(jax.eval_shape(self._init, seed_keys(self.cfg)), step)
+        for step, why in restored.damaged:
+            self.log(f"checkpoint {step} cannot be read ({why}): using checkpoint {restored.step}")
         if self.sharding is not None:
-            state = jax.device_put(state, self.sharding)
-        return state, step
+            restored = dataclasses.replace(
+                restored, state=jax.device_put(restored.state, self.sharding)
+            )
+        return restored
 
     # ---- the run -----------------------------------------------------------------------------
     def fit(
@@ -233,17 +245,34 @@ class Trainer:
         return state, history
 
     def _start(self, resume: bool) -> tuple[TrainState, int, list[dict]]:
-        """``(state, first chunk, history so far)``: from the newest checkpoint when resuming."""
+        """``(state, first chunk, history so far)``: from the newest intact checkpoint when
+        resuming (newer damaged ones are moved to ``checkpoints_damaged/``, unfinished saves of a
+        killed process removed; the metrics files are cut back to that chunk by the writers)."""
         os.makedirs(self.host.out_dir, exist_ok=True)
-        restored = self.restore() if resume else None
-        # written on resume too: the budget may have been extended
-        with open(os.path.join(self.host.out_dir, "config.json"), "w") as f:
+        restored = self._resume_point() if resume else None
+        # written on resume too: the budget may have been extended (atomically: a process
+        # killed here leaves the old file)
+        path = os.path.join(self.host.out_dir, "config.json")
+        with open(path + ".tmp", "w") as f:
             f.write(self.config_json())
+        os.replace(path + ".tmp", path)
         if restored is not None:
-            state, start = restored
-            self.log(f"resumed from chunk {start} of {self.cfg.num_chunks}")
-            return state, start, read_history(self.host.out_dir, self.cfg.num_seeds)[:start]
+            start = restored.step
+            self.log(f"resumed from chunk {start} of {self.cfg.num_chunks} ({restored.path})")
+            history = read_history(self.host.out_dir, self.cfg.num_seeds)
+            return restored.state, start, [r for r in history if r["chunk"] < start]
         return self.init_state(), 0, []
+
+    def _resume_point(self) -> Restored | None:
+        """:meth:`restore_checkpoint` for a resumed run, which writes on from there: damaged
+        newer checkpoints set aside, unfinished saves removed."""
+        ckpts = self.checkpoints()
+        for path in ckpts.unfinished():
+            shutil.rmtree(path, ignore_errors=True)
+        restored = self.restore_checkpoint()
+        for step, _ in restored.damaged if restored is not None else ():
+            self.log(f"moved damaged checkpoint {step} to {ckpts.set_aside(step)}")
+        return restored
 
 
 # Config fields a resumed run may change: the chunk program never reads the budget, so a run
@@ -301,18 +330,19 @@ class _Writers:
         self.files = []
         for i in range(cfg.num_seeds):
             path = os.path.join(host.out_dir, f"metrics_seed{i}.jsonl")
-            lines = []
-            if truncate_after > 0 and os.path.exists(path):
-                with open(path) as f:
-                    lines = [ln for ln in f if json.loads(ln)["chunk"] < truncate_after]
-            f = open(path, "w")
-            f.writelines(lines)
-            self.files.append(f)
+            rows = _read_jsonl(path) if truncate_after > 0 else []
+            # cut back atomically (a process killed here keeps the old file), then append
+            with open(path + ".tmp", "w") as f:
+                f.writelines(json.dumps(r) + "\n" for r in rows if r["chunk"] < truncate_after)
+            os.replace(path + ".tmp", path)
+            self.files.append(open(path, "a"))
         self.tb = None
         if host.tensorboard:
             from tensorboardX import SummaryWriter
 
-            self.tb = SummaryWriter(os.path.join(host.out_dir, "tb"))
+            # scalars logged after the resumed chunk (by a run that was cut short) are hidden
+            purge = truncate_after * cfg.eval_every_steps + 1 if truncate_after > 0 else None
+            self.tb = SummaryWriter(os.path.join(host.out_dir, "tb"), purge_step=purge)
 
     def write(self, record: dict, metrics: dict, steps: int) -> None:
         for i, f in enumerate(self.files):
@@ -335,8 +365,7 @@ def read_history(out_dir: str, num_seeds: int) -> list[dict]:
         path = os.path.join(out_dir, f"metrics_seed{i}.jsonl")
         if not os.path.exists(path):
             return []
-        with open(path) as f:
-            per_seed.append([json.loads(ln) for ln in f])
+        per_seed.append(_read_jsonl(path))
     history = []
     for rows in zip(*per_seed, strict=False):
         rec = {"chunk": rows[0]["chunk"], "steps": rows[0]["steps"]}
@@ -345,3 +374,23 @@ def read_history(out_dir: str, num_seeds: int) -> list[dict]:
                 rec[n] = [r[n] for r in rows]
         history.append(rec)
     return history
+
+
+def _read_jsonl(path: str) -> list[dict]:
+    """The rows of a metrics JSONL file (none when it does not exist); a last line cut short by
+    a killed process (no newline, not JSON) is dropped, a damaged line before it is an error."""
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        lines = f.read().split("\n")
+    rows = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError as e:
+            if i == len(lines) - 1:  # the unfinished last write
+                break
+            raise ValueError(f"{path} line {i + 1} is not JSON: {e}") from None
+    return rows
