@@ -8,9 +8,12 @@ import sys
 
 import jax
 import pytest
+from _pictures import assert_episode_drawn
 
 from ebt_jax import cli
 from ebt_jax.agents.ebt import execute
+from ebt_jax.envs import PointMaze
+from ebt_jax.results.experiments import run_config
 from ebt_jax.train import HostConfig, Trainer, config_json, preset
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -54,7 +57,9 @@ def test_explain_writes_records_and_a_summary_covering_every_step(
     assert len(records) == int(stats["steps"]) > 0
     assert sorted(_covered(summary)) == list(range(len(records)))  # every step exactly once
     assert summary.strip() in printed
-    assert (out / "episode.png").stat().st_size > 10_000
+    maze = PointMaze.from_config(run_config(safe_run).env).maze
+    k = run_config(safe_run).agent.k
+    assert_episode_drawn(out / "episode.png", maze, records, executor, k, (3.0, 6.5))
     for name in ("records.jsonl", "summary.txt", "episode.png"):
         assert str(out / name) in printed
     if executor == "tree":
@@ -110,7 +115,11 @@ def test_eval_with_the_tree_executor(safe_run, capsys):
     assert report["goals"] == [[0.0, 8.0], [3.0, 6.5]] and len(report["per_goal"]) == 2
     assert 0.0 <= report["all"]["success_rate"] <= 1.0 and report["stalls"] == 0
     png = os.path.join(safe_run, "eval_tree", "episode.png")
-    assert os.path.getsize(png) > 0 and png in printed
+    assert png in printed
+    cfg = run_config(safe_run)
+    records = _read(os.path.join(safe_run, "eval_tree", "records.jsonl"))
+    maze = PointMaze.from_config(cfg.env).maze
+    assert_episode_drawn(png, maze, records, "tree", cfg.agent.k, (0.0, 8.0))
     assert "executed by the tree" in printed
     # the default for a higl_safe run is HIGL's evaluation (policy), written beside it
     cli.main(["eval", safe_run, "--episodes", "2", "--goals", "0", "8"])

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _pictures import assert_episode_drawn
 
 from ebt_jax import explain as ex_mod
 from ebt_jax.agents.ebt import execute
@@ -59,7 +60,7 @@ def test_explanation_agrees_with_the_env_trajectory(env, tmp_path, executor):
     assert violations == stats["violations"]
     # every step in exactly one segment
     assert sorted(_covered(summary)) == list(range(len(records)))
-    assert (tmp_path / "episode.png").stat().st_size > 10_000
+    assert_episode_drawn(tmp_path / "episode.png", env.maze, records, executor, comp.k, (0.0, 8.0))
     tree_fields = {"landmark", "active_leaf", "statuses"}
     if executor == "tree":
         assert stats["success"] == 1.0

@@ -234,4 +234,11 @@ class OneShot(Decorator):
         policy: OneShotPolicy = OneShotPolicy.ON_COMPLETION,
     ):
         super().__init__(name, child)
-        object.__setattr__(self, "policy", OneShotPolicy(policy))
+        try:
+            policy = OneShotPolicy(policy)
+        except ValueError:
+            raise ValueError(
+                f"OneShot {name!r}: policy must be a bt.OneShotPolicy "
+                f"({', '.join(p.name for p in OneShotPolicy)}), got {policy!r}"
+            ) from None
+        object.__setattr__(self, "policy", policy)

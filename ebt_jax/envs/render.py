@@ -138,8 +138,9 @@ def plot_maze(
     return ax
 
 
-def save_maze_png(path: str, maze: Maze, figsize=(5, 5), dpi: int = 100, **kwargs) -> str:
-    """Render plot_maze(**kwargs) to a PNG at ``path`` (no pyplot state touched); returns path."""
+def maze_figure(maze: Maze, figsize=(5, 5), **kwargs) -> Any:
+    """A matplotlib Figure (no pyplot state touched) of plot_maze(**kwargs) with a legend of
+    the labelled artists."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -150,7 +151,12 @@ def save_maze_png(path: str, maze: Maze, figsize=(5, 5), dpi: int = 100, **kwarg
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    return fig
+
+
+def save_maze_png(path: str, maze: Maze, figsize=(5, 5), dpi: int = 100, **kwargs) -> str:
+    """Render :func:`maze_figure` to a PNG at ``path``; returns path."""
+    maze_figure(maze, figsize, **kwargs).savefig(path, dpi=dpi)
     return path
 
 

@@ -166,7 +166,7 @@ def load_run(source: str) -> LoadedRun:
     chunk = restored.step
     read = f"read checkpoint {restored.path} (chunk {chunk}, {chunk * cfg.eval_every_steps} env steps per seed)"  # fmt: skip
     for step, why in restored.damaged:
-        read += f"; checkpoint {step} cannot be read: {why}"
+        read += f" instead of checkpoint {step}: {why}"
     return LoadedRun(
         run_dir, trainer, restored.state, chunk * cfg.eval_every_steps, checkpoint=which, read=read
     )

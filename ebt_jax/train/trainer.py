@@ -171,8 +171,8 @@ class Trainer:
         restored = ckpts.restore_intact(jax.eval_shape(self._init, seed_keys(self.cfg)))
         if restored is None:
             return None
-        for step, why in restored.damaged:
-            self.log(f"checkpoint {step} cannot be read ({why}): using checkpoint {restored.step}")
+        for _, why in restored.damaged:
+            self.log(f"{why}; using checkpoint {restored.step} instead")
         if self.sharding is not None:
             restored = dataclasses.replace(
                 restored, state=jax.device_put(restored.state, self.sharding)

@@ -66,27 +66,43 @@ def _shape(n):
     return (n.name, "leaf", None, [])
 
 
-def test_py_trees_tree_is_the_compiled_fig3_program():
+def _fig3_by_hand() -> py_trees.behaviour.Behaviour:
+    """The paper's Fig. 3 written directly in py_trees (Sec. IV-B), independent of ebt-jax."""
+    leaf = py_trees.behaviours.Dummy
+    seq, sel = py_trees.composites.Sequence, py_trees.composites.Selector
+    follow = seq(
+        "FollowLk",
+        memory=True,
+        children=[
+            sel("EnsureSG", memory=False, children=[leaf("NotReadyForSG?"), leaf("SafeGetSG")]),
+            leaf("SafeMoveTo"),
+        ],
+    )
+    switch = seq("SwitchLk", memory=True, children=[leaf("LkClose?"), leaf("GetLk")])
+    navigate = sel("Navigate", memory=False, children=[switch, follow])
+    return seq(
+        "root",
+        memory=True,
+        children=[
+            sel("EnsureLkGraph", memory=False, children=[leaf("LkGraph?"), leaf("CompLkGraph")]),
+            sel("ReachGoal", memory=False, children=[leaf("Done?"), navigate]),
+        ],
+    )
+
+
+def test_py_trees_tree_is_fig3_built_by_hand():
     comp, env = _scripted_kin()
     episode = ref.ReferenceEpisode(ref.NumpyComponents.from_components(comp, env), env)
-    # node for node the structure `bt.to_py_trees` gives the compiled Fig. 3 program
-    assert _shape(episode.root) == _shape(bt.to_py_trees(ebt.execute.display_program()))
-    pre = [n.name for n in episode.root.iterate()]
-    assert sorted(pre) == sorted(ebt.node_names())
-    seq = {
-        n.name: n.memory
-        for n in episode.root.iterate()
-        if isinstance(n, py_trees.composites.Sequence)
-    }
-    sel = {
-        n.name: n.memory
-        for n in episode.root.iterate()
-        if isinstance(n, py_trees.composites.Selector)
-    }
-    assert seq == {"root": True, "SwitchLk": True, "FollowLk": True}
-    assert sel == {"EnsureLkGraph": False, "ReachGoal": False, "Navigate": False, "EnsureSG": False}
+    fig3 = _shape(_fig3_by_hand())
+    # the reference's tree, and the py_trees conversion of the compiled program, are Fig. 3
+    assert _shape(episode.root) == fig3
+    assert _shape(bt.to_py_trees(ebt.execute.display_program())) == fig3
     leaves = {n.name for n in episode.root.iterate() if isinstance(n, ref._Leaf)}
     assert leaves == set(ebt.CONDITIONS + ebt.ACTIONS)
+    # a tree that differs in one memory flag is told apart
+    wrong = _fig3_by_hand()
+    wrong.children[1].children[1].children[0].memory = False
+    assert _shape(wrong) != fig3
 
 
 @functools.cache

@@ -10,22 +10,21 @@ specialised path (program closed over).
 import jax
 import jax.numpy as jnp
 import numpy as np
-import py_trees
 import pytest
-from _bt_reference import (
-    count_nodes,
-    depth,
-    make_blackboard,
-    make_leaf_table,
-    random_script,
-    random_spec,
-    run_py_trees,
-    to_ebt,
-)
-from jax import lax
 
 from ebt_jax import bt
 from ebt_jax.bt import runtime
+from ebt_jax.bt.conformance import (
+    count_nodes,
+    depth,
+    make_leaf_table,
+    random_script,
+    random_spec,
+    run_ebt,
+    run_py_trees,
+    tick_clock,
+    to_ebt,
+)
 
 NUM_C, NUM_A, MAX_NODES, TICKS = 6, 6, 20, 8
 NUM_TREES = 1000
@@ -41,33 +40,19 @@ def cases(table):
     """(spec, cond, act, program, py_trees reference) for NUM_TREES random trees."""
     rng = np.random.default_rng(20261214)
     out = []
-    mp = pytest.MonkeyPatch()
-    try:
+    with tick_clock() as set_clock:
         for _ in range(NUM_TREES):
             spec = random_spec(rng, NUM_C, NUM_A, MAX_NODES)
             cond, act = random_script(rng, NUM_C, NUM_A, TICKS)
-            ref = run_py_trees(
-                spec, cond, act, TICKS, lambda clock: mp.setattr(py_trees.decorators, "time", clock)
-            )
+            ref = run_py_trees(spec, cond, act, TICKS, set_clock)
             program = bt.compile(to_ebt(spec, table), max_nodes=MAX_NODES, leaves=table)
             out.append((spec, cond, act, program, ref))
-    finally:
-        mp.undo()
     return out
 
 
 def _run(program, cond, act):
     """Tick one program TICKS times; statuses [T, N], calls [T, La], trail [T]."""
-    bb = make_blackboard(cond, act)
-
-    def body(carry, t):
-        state, b = carry
-        b = dict(b, t=t)
-        _, state, b, trace = bt.tick(program, state, b)
-        return (state, b), (trace.status, b["calls"], b["trail"])
-
-    _, out = lax.scan(body, (bt.init(program), bb), jnp.arange(TICKS))
-    return out
+    return run_ebt(program, cond, act, TICKS)
 
 
 def test_random_trees_cover_every_kind_and_depth(cases):

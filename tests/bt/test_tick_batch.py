@@ -6,7 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 import py_trees
 import pytest
-from _bt_reference import (
+from jax import lax
+
+from ebt_jax import bt
+from ebt_jax.bt.conformance import (
     make_blackboard,
     make_leaf_table,
     random_script,
@@ -14,9 +17,6 @@ from _bt_reference import (
     run_py_trees,
     to_ebt,
 )
-from jax import lax
-
-from ebt_jax import bt
 
 NUM_C, NUM_A, MAX_NODES, TICKS, BATCH = 6, 6, 20, 8, 5
 

@@ -110,6 +110,11 @@ def test_leaf_table_mismatches_are_rejected():
         bt.tick(bt.stack([p1, p1]), bt.init(p1), BB)
 
 
+def test_oneshot_policy_is_checked_naming_the_node():
+    with pytest.raises(ValueError, match="OneShot 'once': policy must be a bt.OneShotPolicy"):
+        bt.OneShot("once", ok_act(), 7)
+
+
 def test_parallel_policy_type_is_checked():
     with pytest.raises(TypeError, match="Parallel 'p'.*policy"):
         bt.Parallel("p", [ok_act()], policy="all")

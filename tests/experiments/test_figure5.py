@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 import tyro
+from _pictures import near, read_png
 
 from ebt_jax.results import experiments as ex
 from ebt_jax.results import figure5 as f5
@@ -27,8 +28,14 @@ def figure(tiny_table1, tmp_path_factory):
 def test_figure5_json_recomputed_from_the_metrics(figure):
     with open(figure["paths"]["json"]) as f:
         result = json.load(f)
-    assert os.path.getsize(figure["paths"]["png"]) > 0
     assert set(result["agents"]) == {"higl", "higl_safe"}
+    # the PNG is the drawn figure: its size, and each agent's curve in its colour on both panels
+    img = read_png(figure["paths"]["png"])
+    fig = f5.draw(result, window=result["smoothing"]["window"])
+    assert img.shape[:2] == (round(fig.get_figheight() * 120), round(fig.get_figwidth() * 120))
+    half = img.shape[1] // 2
+    for ln in fig.axes[0].get_lines():
+        assert near(img[:, :half], ln.get_color(), tol=10).sum() > 30, ln.get_label()
     for run_dir in figure["dirs"]:
         with open(os.path.join(run_dir, "config.json")) as f:
             agent = json.load(f)["agent"]["name"]
@@ -54,6 +61,9 @@ def test_every_curve_is_smoothed_alike_and_the_max_line_is_dashed(figure):
     ax_s, ax_v = fig.axes
     dashed = [ln for ln in ax_v.get_lines() if ln.get_linestyle() == "--"]
     assert len(dashed) == 1 and set(dashed[0].get_ydata()) == {50.0}  # tiny episodes: 50 steps
+    for ax in (ax_s, ax_v):  # the legend names every agent
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert set(result["agents"]) <= set(labels)
     for ax, key in ((ax_s, "success"), (ax_v, "violations")):
         solid = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
         assert [ln.get_label() for ln in solid] == list(result["agents"])

@@ -11,8 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _pictures import PixelMap, colour_at, read_png
 
 from ebt_jax import checkpoint
+from ebt_jax.envs.render import DEFAULT_COLORS
 from ebt_jax.train import HostConfig, NonFiniteError, Trainer, check_finite, make_train, preset
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -373,7 +375,12 @@ def test_eval_cli_reports_a_run_directory(tiny_trainer, tmp_path, capsys):
     assert report["env_steps_per_seed"] == tiny_trainer.cfg.eval_every_steps
     assert report["goals"] == [[0.0, 8.0], [8.0, 4.0]] and len(report["per_goal"]) == 2
     assert 0.0 <= report["all"]["success_rate"] <= 1.0
-    assert (out / "trajectory.png").stat().st_size > 0
+    # the episode to the first goal: the start and goal markers where they are in the maze
+    img = read_png(out / "trajectory.png")
+    at = PixelMap(img, tiny_trainer.env.maze)
+    assert colour_at(img, at(tiny_trainer.env.start), DEFAULT_COLORS["start"])
+    assert colour_at(img, at((0.0, 8.0)), DEFAULT_COLORS["goal"])
+    assert not colour_at(img, at((8.0, 4.0)), DEFAULT_COLORS["goal"])
     assert "checkpoint after chunk 1" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="wall"):
         cli.main(["eval", str(out), "--goals", "2", "4"])  # inside the U-maze's inner wall

@@ -1,17 +1,25 @@
-"""Shared test scaffolding: tree specs built both as ebt-jax trees and as py_trees 2.6.0 trees.
+"""Conformance with py_trees 2.6.0: tree specs built both as ebt-jax trees and as py_trees trees.
 
 A spec is a nested tuple: ("cond", k) | ("act", k) | ("seq", memory, [kids]) |
 ("sel", memory, [kids]) | ("par", policy, [kids]) with policy in {"all", "all_sync", "one"} |
 ("dec", kind, param, kid). Leaves are driven by a script on the blackboard: condition k reads
 `cond[k, t]` (tick t), action k reads `act[k, calls[k]]` (its own call count) and appends k to
 a running hash `trail`, so order and number of leaf ticks are checked too.
+
+:func:`random_spec` draws trees with every node kind; :func:`run_py_trees` ticks the py_trees
+twin and :func:`run_ebt` the compiled program, each returning per-tick statuses, leaf call
+counts and the trail. The tests (``tests/bt``) and the fuzzer (``experiments/fuzz.py``) share
+this module. Not imported by ``ebt_jax.bt`` itself (py_trees is needed only here).
 """
 
 from __future__ import annotations
 
+import contextlib
+
 import jax.numpy as jnp
 import numpy as np
 import py_trees
+from jax import lax
 
 from ebt_jax import bt
 
@@ -220,6 +228,31 @@ def to_py_trees(spec, script: Script, counter=None) -> py_trees.behaviour.Behavi
             else py_trees.common.OneShotPolicy.ON_SUCCESSFUL_COMPLETION,
         ),
     }[kind]()
+
+
+@contextlib.contextmanager
+def tick_clock():
+    """py_trees' decorators read a :class:`Clock` for the duration (Timeout: one tick = 1 s)."""
+    original = py_trees.decorators.time
+    try:
+        yield lambda clock: setattr(py_trees.decorators, "time", clock)
+    finally:
+        py_trees.decorators.time = original
+
+
+def run_ebt(program: bt.Program, cond, act, ticks: int):
+    """Tick ``program`` ``ticks`` times on the scripted blackboard (a ``lax.scan``; jit/vmap-able
+    over programs of one leaf table): statuses [T, max_nodes], calls [T, La], trail [T]."""
+    bb = make_blackboard(cond, act)
+
+    def body(carry, t):
+        state, b = carry
+        b = dict(b, t=t)
+        _, state, b, trace = bt.tick(program, state, b)
+        return (state, b), (trace.status, b["calls"], b["trail"])
+
+    _, out = lax.scan(body, (bt.init(program), bb), jnp.arange(ticks))
+    return out
 
 
 def preorder(node):
