@@ -339,20 +339,21 @@ def _parse_only(fn: Callable[..., None]) -> Callable[..., Callable[[], None]]:
     return bound
 
 
-# tyro's error boxes: their frame characters and the footer that points at --help
-_BOX_CHARS = "│╭╮╰╯"
+# tyro's error boxes: the frame (UTF-8 or ASCII), and the footer that points at --help
+_FRAME = "│╭╮╰╯─-"
 _HELP_FOOTER = "For full helptext"
 
 
 def one_line(box: str) -> str:
     """tyro's boxed parse error as one line: the message, what the argument takes (its usage,
-    e.g. ``--num-seeds INT``) and the choices tyro offers; the --help footer dropped."""
+    e.g. ``--num-seeds INT``) and the choices tyro offers; the title and --help footer dropped."""
     sections: list[list[str]] = [[]]
-    for row in box.splitlines()[1:-1]:  # the frame's top (title) and bottom
-        text = row.strip().strip(_BOX_CHARS).strip()
-        if text and set(text) <= {"─"}:
+    lines = [ln.strip() for ln in box.splitlines() if ln.strip()]
+    for row in lines[1:]:  # the first line is the title
+        text = row.strip("│").strip()
+        if not text or set(text) <= set(_FRAME):
             sections.append([])
-        elif text:
+        else:
             sections[-1].append(text)
     parts = []
     for rows in sections:
@@ -363,7 +364,7 @@ def one_line(box: str) -> str:
             continue
         parts.append(" ".join(rows))
     text = " ".join(p for p in parts if p).removeprefix("Error parsing ")
-    return text or " ".join(box.translate({ord(c): " " for c in _BOX_CHARS + "─"}).split())
+    return text or " ".join(box.translate({ord(c): " " for c in _FRAME}).split())
 
 
 def _command_name(args: list[str]) -> str | None:
@@ -386,6 +387,9 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else list(argv)
     command = _command_name(args)
     captured = io.StringIO()
+    columns = os.environ.get("COLUMNS")
+    if not {"-h", "--help"} & set(args):  # tyro wraps error messages to the terminal: not here
+        os.environ["COLUMNS"] = "10000"
     try:
         with contextlib.redirect_stderr(captured):
             run = tyro.extras.subcommand_cli_from_dict(
@@ -400,6 +404,11 @@ def main(argv: list[str] | None = None) -> None:
             raise fail_usage(command, one_line(captured.getvalue())) from None
         sys.stderr.write(captured.getvalue())
         raise
+    finally:
+        if columns is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = columns
     sys.stderr.write(captured.getvalue())  # tyro's warnings, if any
     enable_compilation_cache()
     try:

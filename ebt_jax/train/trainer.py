@@ -129,6 +129,10 @@ class Trainer:
         """The same compiled program with other host-side options (``out_dir``, ...)."""
         return self._sharing_program(host=dataclasses.replace(self.host, **changes))
 
+    def with_log(self, log: Callable[[str], None]) -> Trainer:
+        """The same compiled program reporting its lines (resume, fallback) through ``log``."""
+        return self._sharing_program(log=log)
+
     def with_seed(self, seed: int) -> Trainer:
         """The same compiled program for base seed ``seed``: the program never reads
         ``cfg.seed`` (the seeds' keys are its inputs), so configs that differ only in the base

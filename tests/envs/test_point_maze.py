@@ -237,10 +237,10 @@ def test_reset_and_step_are_deterministic_per_key(kin_env):
     "kwargs, err, match",
     [
         ({"layout": "nope"}, ValueError, "unknown maze layout"),
-        ({"backend": "brax"}, ValueError, "unknown backend"),
-        ({"walls": "soft"}, ValueError, "unknown walls"),
+        ({"backend": "brax"}, ValueError, "backend='brax': must be one of 'mjx', 'kinematic'"),
+        ({"walls": "soft"}, ValueError, "walls='soft': must be one of"),
         ({"walls": "contact", "move_scale": 0.6}, ValueError, "move_scale"),
-        ({"goal_sampling": "grid"}, ValueError, "unknown goal_sampling"),
+        ({"goal_sampling": "grid"}, ValueError, "goal_sampling='grid': must be one of"),
         ({"episode_length": 0}, ValueError, "episode_length"),
         ({"eps": -1.0}, ValueError, "eps"),
         ({"eval_goal": (4.0, 4.0)}, ValueError, "eval_goal .* inside a wall"),

@@ -135,5 +135,5 @@ def test_a_loaded_run_executes_on_another_backend(made):
     assert dataclasses.replace(moved.trainer.cfg.env, backend="kinematic") == run.trainer.cfg.env
     labels = ex.run_labels(moved)
     assert (labels["backend"], labels["trained_backend"]) == ("mjx", "kinematic")
-    with pytest.raises(ValueError, match="unknown backend"):
+    with pytest.raises(ValueError, match="env.backend='brax': must be one of"):
         ex.on_backend(run, "brax")

@@ -170,10 +170,10 @@ def test_with_seed_shares_the_compiled_program_and_changes_the_keys():
         ("agent.critic_lr=", "no values"),
         ("agent.critic_lr=1e-3,,3e-3", "empty value"),
         ("agent.critic_lr=1e-3,0.001", "tiny-higl__agent.critic_lr=0.001 twice"),
-        ("total_steps=400,250", "run tiny-higl__total_steps=250: total_steps (250) must be"),
-        ("agent.initial_sample=5", "run tiny-higl__agent.initial_sample=5: initial_sample"),
+        ("total_steps=400,250", "run tiny-higl__total_steps=250: total_steps=250: must be"),
+        ("agent.initial_sample=5", "run tiny-higl__agent.initial_sample=5: agent.initial_sample=5"),
         ("env.eval_goal=2,4", "inside a wall"),
-        ("env.backend=warp", "unknown backend 'warp'"),
+        ("env.backend=warp", "env.backend='warp': must be one of"),
     ],
 )
 def test_bad_set_is_refused_before_anything_compiles(spec, message, tmp_path, monkeypatch):

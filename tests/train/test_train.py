@@ -57,7 +57,8 @@ def _assert_trees_equal(a, b):
     [
         (dict(total_steps=250), "multiple of eval_every_steps"),
         (dict(eval_every_steps=150), "multiple of the steps per"),
-        (dict(num_envs=0), "num_seeds and num_envs"),
+        (dict(num_envs=0), "num_envs=0: must be an integer >= 1"),
+        (dict(low_updates_per_step=float("nan")), "low_updates_per_step=nan: must be a finite"),
         (dict(eval_episodes=0), "eval_episodes"),
     ],
 )
@@ -97,7 +98,7 @@ def test_agent_config_rejects_bad_values():
         agent_config("higl_safe", subgoal_penalty="proposal")
     cfg = preset("tiny", "higl")
     bad = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, k=7))
-    with pytest.raises(ValueError, match="multiple of k"):
+    with pytest.raises(ValueError, match="multiple of agent.k"):
         bad.validate()
 
 
@@ -242,6 +243,73 @@ def test_checkpoint_refuses_other_config_and_corruption(tiny_trainer, tmp_path):
                     f.truncate(8)
     with pytest.raises(checkpoint.CheckpointError):
         checkpoint.Checkpoints(d, t.config_json()).restore(template)
+
+
+def _truncate_arrays(checkpoint_dir) -> None:
+    """Cut every array file of an orbax checkpoint to half its size."""
+    for root, _, files in os.walk(os.path.join(checkpoint_dir, "state")):
+        for name in files:
+            if os.path.basename(root) == "d":
+                p = os.path.join(root, name)
+                os.truncate(p, os.path.getsize(p) // 2)
+
+
+def _metric_rows(out_dir) -> list[dict]:
+    with open(os.path.join(out_dir, "metrics_seed0.jsonl")) as f:
+        return [{k: v for k, v in json.loads(ln).items() if k != "wall_s"} for ln in f]
+
+
+def test_resume_falls_back_past_a_damaged_checkpoint(tiny_trainer, tmp_path):
+    from ebt_jax.results.experiments import load_run
+
+    out = tmp_path / "run"
+    lines: list[str] = []
+    t = tiny_trainer.with_host_options(out_dir=str(out)).with_log(lines.append)
+    full, _ = t.fit()  # checkpoints 1 and 2
+    rows = _metric_rows(out)
+    _truncate_arrays(out / "checkpoints" / "2")
+    # readers fall back too, and say which checkpoint they read
+    run = load_run(str(out))
+    assert run.steps == t.cfg.eval_every_steps and "checkpoints/1 (chunk 1" in run.read
+    assert "checkpoint 2" in run.read and "truncated or corrupt" in run.read
+    resumed, history = t.fit(resume=True)
+    said = [ln for ln in lines if "truncated or corrupt" in ln]
+    assert len(said) == 1 and "checkpoint 2 in" in said[0] and "using checkpoint 1" in said[0]
+    assert any(ln.startswith("resumed from chunk 1 of 2") for ln in lines)
+    assert os.path.isdir(out / "checkpoints_damaged" / "2")
+    _assert_trees_equal(full, resumed)
+    assert [h["chunk"] for h in history] == [0, 1] and _metric_rows(out) == rows
+    # no intact checkpoint at all: a clear error, not a fresh start
+    for step in _complete_steps(out / "checkpoints"):
+        _truncate_arrays(out / "checkpoints" / str(step))
+    with pytest.raises(checkpoint.CheckpointError, match="no intact checkpoint"):
+        t.fit(resume=True)
+
+
+def test_a_failing_checkpoint_write_is_clear_and_keeps_the_previous_one(tiny_trainer, tmp_path):
+    """A write past the file-size limit fails as on a full disk: one clear error, and the
+    checkpoint before it still loads unchanged."""
+    import resource
+    import signal
+
+    t = tiny_trainer.with_host_options(out_dir=str(tmp_path / "run"))
+    t.fit(max_chunks=1)
+    before, step = t.restore()
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, limit[1]))  # above a metrics line
+    try:
+        with pytest.raises(checkpoint.CheckpointWriteError) as err:
+            t.fit(resume=True)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limit)
+        signal.signal(signal.SIGXFSZ, handler)
+    message = str(err.value)
+    assert "could not write checkpoint 2 in" in message and "intact: [1]" in message
+    assert "\n" not in message
+    after, step_after = t.restore()
+    assert step == step_after == 1
+    _assert_trees_equal(before, after)
 
 
 def test_nonfinite_metric_stops_with_name():
