@@ -98,10 +98,8 @@ def train(
         )
     except CheckpointError as e:  # a run directory of another config, or no intact checkpoint
         raise CommandError(str(e)) from None
-    except (
-        NonFiniteError,
-        OSError,
-    ) as e:  # diverged, or a failing write: the last checkpoint stays
+    # diverged, or a checkpoint write failed: one line, the last good checkpoint stays
+    except (NonFiniteError, OSError) as e:
         raise SystemExit(f"ebt-jax train: {e}") from None
     png = plots.training_curves(history, os.path.join(host.out_dir, "curves.png"), cfg.agent.name)
     print(f"training curves: {png}")

@@ -6,10 +6,11 @@ exactly where an uninterrupted run ends; make a checkpoint write fail and check 
 1. A reference run (``Trainer.fit`` in a subprocess, the code path of ``ebt-jax train``)
    trains the tiny preset uninterrupted; its duration sets the kill window.
 2. Each trial starts the same run in a fresh directory and kills it with SIGKILL: at a uniformly
-   random moment of that window, or (``during_write`` trials) the moment a checkpoint's
-   temporary directory appears (an unfinished orbax save). ``damaged`` of the random trials also
-   truncate the newest finished checkpoint's array files after the kill, so the resume must fall
-   back to the one before it. Every trial then resumes (``fit(resume=True)``) to the end and its
+   random moment of its training, or (``during_write`` trials) the moment a checkpoint's
+   temporary directory appears (an unfinished orbax save), or (``damaged`` trials) a random
+   0-1 s after a random checkpoint (the 2nd or later) is finished; the damaged trials then
+   truncate the newest finished checkpoint's array files, so the resume must fall back to the
+   one before it. Every trial then resumes (``fit(resume=True)``) to the end and its
    metrics JSONL (wall-clock column aside) and final checkpoint (every array, bit for bit) must
    equal the reference's.
 3. Failing writes: a run resumed under a file-size limit (RLIMIT_FSIZE: a write past it fails
@@ -50,7 +51,7 @@ class FaultsConfig:
     trials: int = 24
     # of them, trials killed while a checkpoint is being written
     during_write: int = 8
-    # of the other (random-moment) trials, trials whose newest checkpoint is also truncated
+    # of the others, trials whose newest checkpoint is truncated after the kill
     damaged: int = 4
     # the training: preset and agent
     preset: str = "tiny"
@@ -160,26 +161,33 @@ def _finished(out_dir: str) -> list[int]:
     return sorted(int(n) for n in os.listdir(d) if n.isdigit()) if os.path.isdir(d) else []
 
 
-def _kill_at(cmd, env, moment: float | None, rng: random.Random) -> dict:
-    """Start ``cmd``; SIGKILL it ``moment`` s after its start, or (None) as soon as a checkpoint
-    write is in progress (a write chosen at random among the run's). Returns what happened."""
+def _kill_at(cmd, env, kind: str, moment: float, rng: random.Random, chunks: int) -> dict:
+    """Start ``cmd`` and SIGKILL it: ``random``: ``moment`` s after its start;
+    ``during_write``: as soon as a checkpoint write is in progress (one of its first three,
+    chosen at random); ``damaged``: a random 0-1 s after its k-th checkpoint is finished (k
+    random in [2, chunks - 1], so that an older one is left to fall back to). Returns what
+    happened."""
     out_dir = cmd[cmd.index("--out-dir") + 1]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     t0 = time.perf_counter()
     writes_seen, target = 0, rng.randint(1, 3)
+    after_finished, delay = rng.randint(2, max(2, chunks - 1)), rng.uniform(0.0, 1.0)
     seen_tmp: set[str] = set()
     while proc.poll() is None:
         now = time.perf_counter() - t0
-        if moment is not None and now >= moment:
+        if kind == "random" and now >= moment:
             break
-        if moment is None:
+        if kind == "during_write":
             new = set(_tmp_saves(out_dir)) - seen_tmp
             if new:
                 seen_tmp |= new
                 writes_seen += 1
                 if writes_seen >= target:
                     break
-        time.sleep(0.001 if moment is None else 0.01)
+        if kind == "damaged" and (_finished(out_dir) or [0])[-1] >= after_finished:
+            time.sleep(delay)
+            break
+        time.sleep(0.001 if kind == "during_write" else 0.01)
     if proc.poll() is not None:
         proc.communicate()
         return {"killed": False}
@@ -338,11 +346,10 @@ def run(cfg: FaultsConfig) -> dict:
         d = os.path.join(work, f"trial_{i:02d}")
         for _attempt in range(5):
             shutil.rmtree(d, ignore_errors=True)
-            # uniform over the training (after start-up); late enough for two checkpoints when
-            # the newest is to be damaged
-            low = train_from + (0.5 if kind == "damaged" else 0.0) * (window - train_from)
-            moment = None if kind == "during_write" else rng.uniform(low, window)
-            killed = _kill_at(_worker_cmd(cfg, d, resume=False), env, moment, rng)
+            # random kills: uniform over the training (after start-up)
+            moment = rng.uniform(train_from, window)
+            cmd = _worker_cmd(cfg, d, resume=False)
+            killed = _kill_at(cmd, env, kind, moment, rng, len(ref_rows))
             if killed["killed"] and (kind != "damaged" or len(_finished(d)) >= 2):
                 break
         else:
@@ -381,6 +388,7 @@ def run(cfg: FaultsConfig) -> dict:
         "reference": {
             "chunks": len(ref_rows),
             "arrays": len(compare.reference[1]),
+            # the first run compiles unless the work directory's XLA cache already holds it
             "first_run_s": round(first_s, 1),
             "kill_window_s": [round(train_from, 1), round(window, 1)],
             "control_run_equal": control_equal,

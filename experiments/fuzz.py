@@ -50,6 +50,8 @@ class FuzzConfig:
     malformed: int = 1_000
     # deepest tree (root = depth 1)
     max_depth: int = 8
+    # no leaf above this depth (2: the root is a composite or decorator, never a lone leaf)
+    min_depth: int = 2
     # node budget of a tree (its compiled arrays' size)
     max_nodes: int = 48
     # scripted conditions and actions of the leaf table (each used at most once per tree)
@@ -79,7 +81,12 @@ def fuzz_valid(cfg: FuzzConfig, rng: np.random.Generator, table: bt.LeafTable) -
             cases = []
             for _ in range(min(cfg.batch, cfg.trees - start)):
                 spec = cf.random_spec(
-                    rng, cfg.num_conditions, cfg.num_actions, cfg.max_nodes, cfg.max_depth
+                    rng,
+                    cfg.num_conditions,
+                    cfg.num_actions,
+                    cfg.max_nodes,
+                    cfg.max_depth,
+                    cfg.min_depth,
                 )
                 cond, act = cf.random_script(rng, cfg.num_conditions, cfg.num_actions, cfg.ticks)
                 ref = cf.run_py_trees(spec, cond, act, cfg.ticks, set_clock)

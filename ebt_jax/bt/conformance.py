@@ -285,8 +285,11 @@ def random_spec(
     num_actions: int,
     max_nodes: int,
     max_depth: int = 5,
+    min_depth: int = 1,
 ):
-    """A random tree spec of depth <= max_depth and <= max_nodes nodes, every kind possible."""
+    """A random tree spec of depth <= max_depth and <= max_nodes nodes, every kind possible;
+    ``min_depth``: no leaf above this depth while the budget allows (2: the root is never a
+    lone leaf)."""
     pool = [("cond", k) for k in range(num_conditions)] + [("act", k) for k in range(num_actions)]
     order = rng.permutation(len(pool))
     leaves = [pool[i] for i in order]
@@ -298,7 +301,12 @@ def random_spec(
 
     def node(depth):
         # Reserve one node per needed leaf: a composite needs >= 1 child.
-        if depth >= max_depth or budget[0] <= 2 or len(leaves) <= 1 or rng.random() < 0.3:
+        if (
+            depth >= max_depth
+            or budget[0] <= 2
+            or len(leaves) <= 1
+            or (depth >= min_depth and rng.random() < 0.3)
+        ):
             return leaf()
         budget[0] -= 1
         r = rng.random()
