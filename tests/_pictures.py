@@ -67,16 +67,16 @@ def assert_episode_drawn(png, maze, records: list[dict], executor: str, k: int, 
         else [n // k for n in range(len(records))]
     )
     label = {t: i for i, t in enumerate(dict.fromkeys(task))}
-    marks = [xy[0], xy[-1], np.asarray(goal)] + [r["subgoal"] for r in records]
-    marks = np.asarray(marks, float)
+    # markers drawn over the path, and how far they reach (maze units)
+    marks = [(xy[0], 0.35), (xy[-1], 0.6), (np.asarray(goal), 0.45)]
+    marks += [(np.asarray(r["subgoal"]), 0.25) for r in records]
     checked = 0
-    for n in range(0, len(records), 3):
+    for n in range(len(records)):
         mid = (xy[n] + xy[n + 1]) / 2
-        if (
-            np.min(np.linalg.norm(marks - mid, axis=1)) < 0.8
-            or np.linalg.norm(xy[n + 1] - xy[n]) < 0.05
+        if np.linalg.norm(xy[n + 1] - xy[n]) < 0.05 or any(
+            np.linalg.norm(p - mid) < reach for p, reach in marks
         ):
-            continue  # under a marker, or the agent did not move
+            continue  # the agent did not move, or a marker covers the path here
         assert colour_at(img, at(mid), colormaps["tab10"](label[task[n]] % 10)), (
             f"step {n} at {mid}"
         )
