@@ -104,9 +104,8 @@ class Checkpoints:
         except Exception as e:  # orbax/tensorstore wrap OSErrors in many types
             kept = self.steps()
             raise CheckpointWriteError(
-                f"could not write checkpoint {step} in {self.directory} "
-                f"({_brief(e)}); the earlier "
-                f"checkpoints are intact: {kept or 'none'}"
+                f"could not write checkpoint {step} in {self.directory} ({_brief(e)}); "
+                f"the earlier checkpoints are intact: {kept or 'none'}"
             ) from e
 
     def unfinished(self) -> list[str]:

@@ -172,7 +172,10 @@ class Trainer:
         skipped with one log line naming it and the checkpoint read instead; one of another
         config raises :class:`~ebt_jax.checkpoint.CheckpointError`."""
         ckpts = self.checkpoints(which)
-        restored = ckpts.restore_intact(jax.eval_shape(self._init, seed_keys(self.cfg)))
+        try:
+            restored = ckpts.restore_intact(jax.eval_shape(self._init, seed_keys(self.cfg)))
+        finally:
+            ckpts.close()
         if restored is None:
             return None
         for _, why in restored.damaged:
@@ -276,6 +279,7 @@ class Trainer:
         restored = self.restore_checkpoint()
         for step, _ in restored.damaged if restored is not None else ():
             self.log(f"moved damaged checkpoint {step} to {ckpts.set_aside(step)}")
+        ckpts.close()
         return restored
 
 
