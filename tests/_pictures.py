@@ -67,13 +67,19 @@ def assert_episode_drawn(png, maze, records: list[dict], executor: str, k: int, 
         else [n // k for n in range(len(records))]
     )
     label = {t: i for i, t in enumerate(dict.fromkeys(task))}
-    # markers drawn over the path, and how far they reach (maze units)
+    # markers drawn over the path (the subgoals the picture shows, the landmarks, start, goal and
+    # the agent at the end), and how far they reach (maze units)
+    if executor == "tree":
+        shown = [r["subgoal"] for r in records if "SafeGetSG" in r["leaves"]]
+        shown += [r["landmark"]["xy"] for r in records]
+    else:
+        shown = [r["subgoal"] for n, r in enumerate(records) if n % k == 0]
     marks = [(xy[0], 0.35), (xy[-1], 0.6), (np.asarray(goal), 0.45)]
-    marks += [(np.asarray(r["subgoal"]), 0.25) for r in records]
+    marks += [(np.asarray(p, float), 0.3) for p in shown]
     checked = 0
     for n in range(len(records)):
         mid = (xy[n] + xy[n + 1]) / 2
-        if np.linalg.norm(xy[n + 1] - xy[n]) < 0.05 or any(
+        if np.linalg.norm(xy[n + 1] - xy[n]) < 0.01 or any(
             np.linalg.norm(p - mid) < reach for p, reach in marks
         ):
             continue  # the agent did not move, or a marker covers the path here
@@ -81,5 +87,6 @@ def assert_episode_drawn(png, maze, records: list[dict], executor: str, k: int, 
             f"step {n} at {mid}"
         )
         checked += 1
-    assert checked >= 1
+    # an episode that moved checks its path (one that stayed at its start has none to check)
+    assert checked >= 1 or np.max(np.linalg.norm(xy - xy[0], axis=1)) < 0.6
     assert colour_at(img, at(goal), DEFAULT_COLORS["goal"])
