@@ -6,7 +6,9 @@ exactly where an uninterrupted run ends; make a checkpoint write fail and check 
 1. A reference run (``Trainer.fit`` in a subprocess, the code path of ``ebt-jax train``)
    trains the tiny preset uninterrupted; its duration sets the kill window.
 2. Each trial starts the same run in a fresh directory and kills it with SIGKILL: at a uniformly
-   random moment of its training, or (``during_write`` trials) the moment a checkpoint's
+   random moment between the control run's start of training and its end (timed from the
+   process start; on a loaded machine a trial's start-up can take longer, and such a kill lands
+   before the first checkpoint), or (``during_write`` trials) the moment a checkpoint's
    temporary directory appears (an unfinished orbax save), or (``damaged`` trials) a random
    0-1 s after a random checkpoint (the 2nd or later) is finished; the damaged trials then
    truncate the newest finished checkpoint's array files, so the resume must fall back to the
