@@ -42,6 +42,8 @@ class LoadedRun:
     trained_backend: str | None = None
     # which checkpoint of the run: "latest" or "best" (the best evaluation's)
     checkpoint: str = "latest"
+    # one line saying which checkpoint was read (and which newer ones could not be)
+    read: str = ""
 
 
 def run_config(source: str):
@@ -75,12 +77,17 @@ def load_run(source: str) -> LoadedRun:
     cfg = run_config(run_dir)
     host = HostConfig(out_dir=run_dir, checkpoint=False)
     trainer = Trainer(cfg, host, log=lambda s: None)
-    restored = trainer.restore(which)
+    restored = trainer.restore_checkpoint(which)
     if restored is None:
         where = trainer.checkpoints(which).directory
         raise FileNotFoundError(f"no complete checkpoint in {where}")
-    state, chunk = restored
-    return LoadedRun(run_dir, trainer, state, chunk * cfg.eval_every_steps, checkpoint=which)
+    chunk = restored.step
+    read = f"read checkpoint {restored.path} (chunk {chunk}, {chunk * cfg.eval_every_steps} env steps per seed)"  # fmt: skip
+    for step, why in restored.damaged:
+        read += f" instead of checkpoint {step}: {why}"
+    return LoadedRun(
+        run_dir, trainer, restored.state, chunk * cfg.eval_every_steps, checkpoint=which, read=read
+    )
 
 
 def load_shipped_run(agent: str, directory: str | None = None) -> LoadedRun:

@@ -167,7 +167,9 @@ def paper_table1() -> dict:
 def agent_config(name: str, **overrides) -> AgentConfig:
     """The config of agent ``name``: its class with its defaults, then ``overrides``."""
     entry = check_agent(name)
-    return entry.config(**{"name": name, **entry.defaults, **overrides})
+    cfg = entry.config(**{"name": name, **entry.defaults, **overrides})
+    cfg.validate()
+    return cfg
 
 
 def check_tree_agent(name: str) -> None:

@@ -65,6 +65,7 @@ from ebt_jax.train import (
     split_source,
 )
 from ebt_jax.train.config import PRESETS
+from ebt_jax.validation import check_int, check_real
 
 __all__ = [  # the run loaders are re-exported: results code and its callers read runs here
     "SHIPPED_PREFIX",
@@ -175,8 +176,10 @@ class Table1Config:
             raise ValueError(f"unknown agents {bad}; choose from {agent_names()}")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; choose from {tuple(PRESETS)}")
-        if self.seeds < 1 or self.episodes_per_goal < 1:
-            raise ValueError("seeds and episodes_per_goal must be >= 1")
+        for name in ("seeds", "episodes_per_goal"):
+            check_int(name, getattr(self, name), low=1)
+        if self.total_steps is not None:
+            check_int("total_steps", self.total_steps, low=1)
         if not self.goals or any(len(g) != 2 for g in self.goals):
             raise ValueError(f"goals must be (x, y) pairs, got {self.goals}")
         rows = [split_row_run(item)[0] for item in self.run]
@@ -293,6 +296,7 @@ def run_table1(
             for d in given:
                 log(f"== {agent}: loading {d}")
                 runs[agent].append(load_run(d))
+                log(runs[agent][-1].read)
         else:
             run_dir = os.path.join(cfg.runs_dir, f"table1_{cfg.preset}_{agent}")
             log(f"== {agent}: training preset {cfg.preset}, {cfg.seeds} seeds -> {run_dir}")
@@ -377,6 +381,16 @@ class Figure5Config:
     # moving-average window (evaluation points) applied alike to every drawn curve
     smoothing_window: int = fig5.SMOOTHING_WINDOW
 
+    def validate(self) -> None:
+        """Fail before anything is trained on options that cannot run (``ConfigError``)."""
+        for name in ("seeds", "smoothing_window"):
+            check_int(name, getattr(self, name), low=1)
+        for name in ("total_steps", "num_envs"):
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), low=1)
+        if self.time_budget_s is not None:
+            check_real("time_budget_s", self.time_budget_s, low=0)
+
 
 def pool_histories(histories: Sequence[list[dict]], names: Sequence[str]) -> list[dict]:
     """Per-chunk histories of several runs (``read_history``) side by side: per-seed lists
@@ -403,8 +417,7 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
 
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """
-    if cfg.smoothing_window < 1:
-        raise ValueError("smoothing_window must be >= 1")
+    cfg.validate()
     if cfg.from_run:
         for d in cfg.from_run:
             if not os.path.exists(os.path.join(d, "config.json")):
