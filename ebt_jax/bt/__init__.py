@@ -22,7 +22,20 @@ SUCCESS or FAILURE is read as FAILURE.
 Imports nothing else of ebt_jax.
 """
 
-from ebt_jax.bt.compiler import Kind, LeafTable, Program, compile, index, stack, validate_leaves
+from ebt_jax.bt.compiler import (
+    Kind,
+    LeafTable,
+    Program,
+    assemble,
+    check_structure,
+    compile,
+    complexity,
+    encoding,
+    index,
+    stack,
+    structure_arrays,
+    validate_leaves,
+)
 from ebt_jax.bt.display import ascii_tree, dot_tree, to_btcpp_xml, to_py_trees, unicode_tree
 from ebt_jax.bt.nodes import (
     Action,
@@ -84,10 +97,15 @@ __all__ = [
     "Timeout",
     "Trace",
     "TreeState",
+    "assemble",
+    "check_structure",
     "compile",
+    "complexity",
+    "encoding",
     "index",
     "init",
     "stack",
+    "structure_arrays",
     "tick",
     "tick_batch",
     "ascii_tree",

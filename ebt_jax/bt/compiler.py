@@ -88,15 +88,12 @@ PAR_SUCCESS_ON_ONE = 0
 PAR_SUCCESS_ON_ALL = 1
 PAR_SUCCESS_ON_ALL_SYNC = 2
 
-# Schedule step phases.
-PHASE_ENTER = 0
-PHASE_CLOSE = 1
-
 
 class LeafTable:
     """Ordered, static table of leaf nodes shared by programs that must stack.
 
-    Leaves are identified by name; a program may use any subset, each at most once.
+    A tree's leaf node is the table entry of its name, or else the entry of its kind and fn
+    (the same object): an entry may be used by any number of nodes, each uniquely named.
     """
 
     def __init__(self, leaves: SequenceType[n.Condition | n.Action]):
@@ -267,7 +264,7 @@ def compile(
     """Validate `tree` and encode it as a `Program` (arrays of shape [max_nodes]).
 
     leaves: the shared leaf table (default: this tree's leaves in pre-order); every leaf of the
-    tree must be in it under its name, with the same function. example_blackboard: if given,
+    tree must be in it, under its name or by its kind and function (see `LeafTable`). example_blackboard: if given,
     every leaf fn of the table is checked with `jax.eval_shape` (see `validate_leaves`).
     """
     flat = _flatten(tree)
@@ -283,64 +280,264 @@ def compile(
         leaves = LeafTable([node for node, kind, _ in flat if kind in LEAF_KINDS])
     elif not isinstance(leaves, LeafTable):
         leaves = LeafTable(leaves)
-    size = max_nodes
-    kind = np.zeros(size, np.int32)
-    parent = np.full(size, -1, np.int32)
-    parent_kind = np.zeros(size, np.int32)
-    end = np.arange(size, dtype=np.int32) + 1
-    param = np.zeros(size, np.int32)
-    leaf = np.full(size, -1, np.int32)
+    kind = np.zeros(max_nodes, np.int32)
+    param = np.zeros(max_nodes, np.int32)
+    leaf = np.full(max_nodes, -1, np.int32)
+    arity = np.zeros(max_nodes, np.int32)
     for i, (node, k, p) in enumerate(flat):
         kind[i] = k
-        parent[i] = p
-        parent_kind[i] = kind[p] if p >= 0 else Kind.NOP
         param[i] = _param(node, k)
         if k in LEAF_KINDS:
-            j = leaves.index.get(node.name)
-            if (
-                j is None
-                or leaves.leaves[j].fn is not node.fn
-                or type(leaves.leaves[j]) is not type(node)
-            ):
-                raise ValueError(
-                    f"{type(node).__name__} {node.name!r} is not in the leaf table {leaves!r} "
-                    f"(same name, kind and fn required)"
-                )
-            leaf[i] = j
-    for i in reversed(range(count)):
-        if parent[i] >= 0:
-            end[parent[i]] = max(end[parent[i]], end[i])
-    # The schedule: enter every node in pre-order; close a non-leaf once its subtree is done,
-    # innermost first. Leaves enter and return in one step.
-    step_node = np.zeros(2 * size, np.int32)
-    step_branch = np.zeros(2 * size, np.int32)  # 0 = NOP
-    steps: list[tuple[int, int]] = []
-    open_nodes: list[int] = []
-    for i in range(count + 1):
-        while open_nodes and end[open_nodes[-1]] <= i:
-            steps.append((open_nodes.pop(), PHASE_CLOSE))
-        if i == count:
-            break
-        steps.append((i, PHASE_ENTER))
-        if kind[i] not in LEAF_KINDS:
-            open_nodes.append(i)
-    for s, (i, phase) in enumerate(steps):
-        step_node[s] = i
-        step_branch[s] = kind[i] + (NUM_KINDS if phase == PHASE_CLOSE else 0)
-    arrays = dict(
-        kind=kind,
-        parent=parent,
-        parent_kind=parent_kind,
-        end=end,
-        param=param,
-        leaf=leaf,
-        step_node=step_node,
-        step_branch=step_branch,
-    )
+            leaf[i] = _leaf_index(leaves, node)
+        if p >= 0:
+            arity[p] += 1
+    arrays = structure_arrays(kind, param, leaf, arity, xp=np)
     program = Program(arrays, leaves, max_nodes, [node.name for node, _, _ in flat])
     if example_blackboard is not None:
         validate_leaves(leaves, example_blackboard)
     return program
+
+
+def _leaf_index(leaves: LeafTable, node: n.Condition | n.Action) -> int:
+    """The table entry of a leaf node: by name, else by kind and fn (see `LeafTable`)."""
+    j = leaves.index.get(node.name)
+    if j is not None:
+        entry = leaves.leaves[j]
+        if entry.fn is node.fn and type(entry) is type(node):
+            return j
+    else:
+        for j, entry in enumerate(leaves.leaves):
+            if entry.fn is node.fn and type(entry) is type(node):
+                return j
+    raise ValueError(
+        f"{type(node).__name__} {node.name!r} is not in the leaf table {leaves!r} "
+        f"(same name, kind and fn, or same kind and fn under another name, required)"
+    )
+
+
+def structure_arrays(kind: Any, param: Any, leaf: Any, arity: Any, xp: Any = jnp) -> dict:
+    """Every `Program` array from the pre-order encoding (kind, param, leaf, arity) [..., N].
+
+    The encoding of a tree over a fixed leaf table and node budget N: per node in pre-order its
+    Kind (NOP after the last node), parameter (see `Program`), leaf-table index (-1 for
+    non-leaves) and number of children. The rest follows: with S[j] = sum_{k<j} (arity_k - 1),
+    the subtree of node i ends at the first e > i with S[e] = S[i] - 1; the parent of j is the
+    last node before j whose subtree contains j; the schedule enters every node in pre-order and
+    closes a non-leaf once its subtree is done, innermost first (sorted keys). Pure array code
+    (`xp` = numpy or jax.numpy): under jit/vmap it turns a population of encodings into a
+    population of programs on device. The encoding must be valid (`check_structure`).
+    """
+    kind, param, leaf, arity = (xp.asarray(a, xp.int32) for a in (kind, param, leaf, arity))
+    if kind.ndim > 1:  # leading batch axes: one structure at a time
+        if xp is np:
+            flat = [a.reshape((-1, kind.shape[-1])) for a in (kind, param, leaf, arity)]
+            rows = [structure_arrays(*r, xp=np) for r in zip(*flat, strict=True)]
+            lead = kind.shape[:-1]
+            return {f: np.stack([r[f] for r in rows]).reshape(lead + (-1,)) for f in _ARRAY_FIELDS}
+        return jax.vmap(lambda *r: structure_arrays(*r, xp=xp))(kind, param, leaf, arity)
+    size = kind.shape[-1]
+    idx = xp.arange(size, dtype=xp.int32)
+    real = kind != Kind.NOP
+    need = xp.where(real, arity - 1, 0)
+    s = xp.concatenate([xp.zeros(1, xp.int32), xp.cumsum(need).astype(xp.int32)])  # [N + 1]
+    pos = xp.arange(size + 1, dtype=xp.int32)
+    closes = (pos[None, :] > idx[:, None]) & (s[None, :] == s[:size, None] - 1)
+    end = xp.where(real, xp.argmax(closes, axis=1).astype(xp.int32), idx + 1)
+    contains = (idx[:, None] < idx[None, :]) & (end[:, None] > idx[None, :]) & real[:, None]
+    parent = xp.max(xp.where(contains, idx[:, None], -1), axis=0).astype(xp.int32)
+    parent = xp.where(real, parent, -1)
+    parent_kind = xp.where(parent >= 0, kind[xp.maximum(parent, 0)], Kind.NOP).astype(xp.int32)
+    is_leaf = (kind == Kind.CONDITION) | (kind == Kind.ACTION)
+    width = 2 * size + 2
+    never = (size + 2) * width
+    enter_key = xp.where(real, idx * width + size + 1, never)
+    close_key = xp.where(real & ~is_leaf, end * width + size - idx, never)
+    keys = xp.concatenate([enter_key, close_key])
+    order = xp.argsort(keys, stable=True) if xp is not np else np.argsort(keys, kind="stable")
+    used = keys[order] < never
+    nodes2 = xp.concatenate([idx, idx])
+    branch2 = xp.concatenate([kind, kind + NUM_KINDS])
+    return dict(
+        kind=kind,
+        parent=parent,
+        parent_kind=parent_kind,
+        end=end.astype(xp.int32),
+        param=param,
+        leaf=leaf,
+        step_node=xp.where(used, nodes2[order], 0).astype(xp.int32),
+        step_branch=xp.where(used, branch2[order], 0).astype(xp.int32),
+    )
+
+
+# Display names of non-leaf kinds (assembled programs name their nodes after them).
+KIND_NAMES = {
+    Kind.SEQUENCE: "Sequence",
+    Kind.SELECTOR: "Fallback",
+    Kind.PARALLEL: "Parallel",
+    Kind.INVERTER: "Inverter",
+    Kind.SUCCESS_IS_RUNNING: "SuccessIsRunning",
+    Kind.SUCCESS_IS_FAILURE: "SuccessIsFailure",
+    Kind.FAILURE_IS_SUCCESS: "FailureIsSuccess",
+    Kind.FAILURE_IS_RUNNING: "FailureIsRunning",
+    Kind.RUNNING_IS_FAILURE: "RunningIsFailure",
+    Kind.RUNNING_IS_SUCCESS: "RunningIsSuccess",
+    Kind.PASS_THROUGH: "PassThrough",
+    Kind.REPEAT: "Repeat",
+    Kind.RETRY: "Retry",
+    Kind.REPEAT_UNTIL_N: "RepeatUntilNSuccesses",
+    Kind.TIMEOUT: "Timeout",
+    Kind.ONESHOT: "OneShot",
+}
+_COUNTED_KINDS = (Kind.REPEAT, Kind.RETRY, Kind.REPEAT_UNTIL_N, Kind.TIMEOUT)
+
+
+def check_structure(kind: Any, param: Any, leaf: Any, arity: Any, leaves: LeafTable) -> int:
+    """Check one pre-order encoding (host, numpy) and return its node count.
+
+    ValueError naming the first bad node: unknown kind, a node after padding, a leaf whose
+    index is not in the table or of the wrong kind, a non-leaf with a leaf index, a decorator
+    without exactly one child, a composite without children, a bad parameter, or arities
+    that do not make one tree.
+    """
+    kind, param, leaf, arity = (np.asarray(a) for a in (kind, param, leaf, arity))
+    if kind.ndim != 1 or not (kind.shape == param.shape == leaf.shape == arity.shape):
+        raise ValueError(
+            f"structure: kind, param, leaf and arity must be 1-D of one length, got shapes "
+            f"{[a.shape for a in (kind, param, leaf, arity)]}"
+        )
+    if kind.shape[0] == 0 or kind[0] == Kind.NOP:
+        raise ValueError("structure: empty (node 0 is NOP)")
+    count = int(np.argmin(kind != Kind.NOP)) if (kind == Kind.NOP).any() else kind.shape[0]
+    if (kind[count:] != Kind.NOP).any():
+        raise ValueError(f"structure: a node after the padding that starts at {count}")
+    open_slots = 1
+    for i in range(count):
+        k, a, p, j = int(kind[i]), int(arity[i]), int(param[i]), int(leaf[i])
+        where = f"structure node {i}"
+        if not 0 < k < NUM_KINDS:
+            raise ValueError(f"{where}: unknown kind {k}")
+        k = Kind(k)
+        if k in LEAF_KINDS:
+            if not 0 <= j < len(leaves):
+                raise ValueError(f"{where}: leaf index {j} is not in the table {leaves!r}")
+            entry = leaves.leaves[j]
+            want = n.Condition if k == Kind.CONDITION else n.Action
+            if not isinstance(entry, want):
+                raise ValueError(f"{where}: {k.name} but leaf {entry.name!r} is not a {want}")
+            if a != 0:
+                raise ValueError(f"{where}: a leaf has no children, got arity {a}")
+        else:
+            if j != -1:
+                raise ValueError(f"{where}: {k.name} is not a leaf but has leaf index {j}")
+            if k in COMPOSITE_KINDS and a < 1:
+                raise ValueError(f"{where}: a composite needs at least one child, got {a}")
+            if k in DECORATOR_KINDS and a != 1:
+                raise ValueError(f"{where}: a decorator needs exactly one child, got {a}")
+        if k in _COUNTED_KINDS and p < 1:
+            raise ValueError(f"{where}: {k.name} needs a parameter >= 1, got {p}")
+        if k in (Kind.SEQUENCE, Kind.SELECTOR) and p not in (0, 1):
+            raise ValueError(f"{where}: {k.name} memory must be 0 or 1, got {p}")
+        if k == Kind.PARALLEL and p not in (PAR_SUCCESS_ON_ONE, PAR_SUCCESS_ON_ALL, 2):
+            raise ValueError(f"{where}: unknown Parallel policy {p}")
+        if k == Kind.ONESHOT and p not in tuple(int(x) for x in n.OneShotPolicy):
+            raise ValueError(f"{where}: unknown OneShot policy {p}")
+        open_slots += a - 1
+        if open_slots == 0 and i < count - 1:
+            raise ValueError(f"structure: the tree ends at node {i}, before node {count - 1}")
+    if open_slots != 0:
+        raise ValueError(f"structure: {open_slots} children missing after node {count - 1}")
+    return count
+
+
+def assemble(
+    kind: Any,
+    param: Any,
+    leaf: Any,
+    arity: Any,
+    leaves: LeafTable,
+    node_names: SequenceType[str] | None = None,
+) -> Program:
+    """The `Program` of a pre-order encoding (see `structure_arrays`) over `leaves`.
+
+    Concrete (numpy) 1-D arrays are checked (`check_structure`) and get node names (given, or
+    the leaf's table name and the kind's name, numbered when repeated); traced or stacked arrays
+    [..., N] are assembled as they are (valid by construction, e.g. genetic operators on
+    device), with names for display left out. The result ticks, stacks and displays like a
+    compiled program; `encoding(program)` gives the four arrays back.
+    """
+    if not isinstance(leaves, LeafTable):
+        raise TypeError(f"assemble: leaves must be a bt.LeafTable, got {type(leaves).__name__}")
+    try:
+        host = [np.asarray(a) for a in (kind, param, leaf, arity)]
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        host = None
+    if host is not None and host[0].ndim == 1:
+        count = check_structure(*host, leaves)
+        if node_names is None:
+            node_names = _default_names(host[0][:count], host[2][:count], leaves)
+        elif len(node_names) != count or len(set(node_names)) != count:
+            raise ValueError(f"assemble: need {count} unique node names, got {node_names!r}")
+        arrays = structure_arrays(*host, xp=np)
+        return Program(arrays, leaves, int(host[0].shape[0]), list(node_names))
+    arrays = structure_arrays(kind, param, leaf, arity, xp=jnp)
+    return Program(arrays, leaves, int(jnp.shape(kind)[-1]), ())
+
+
+def _default_names(kind: np.ndarray, leaf: np.ndarray, leaves: LeafTable) -> list[str]:
+    seen: dict[str, int] = {}
+    names = []
+    for k, j in zip(kind, leaf, strict=True):
+        base = (
+            leaves.leaves[int(j)].name if Kind(int(k)) in LEAF_KINDS else KIND_NAMES[Kind(int(k))]
+        )
+        seen[base] = seen.get(base, 0) + 1
+        names.append(base if seen[base] == 1 else f"{base} ({seen[base]})")
+    return names
+
+
+def encoding(program: Program) -> dict[str, Any]:
+    """The pre-order encoding {kind, param, leaf, arity} of a program (inverse of `assemble`);
+    arrays [..., N] like the program's (arity counts each node's children)."""
+    xp = np if _is_concrete(program.parent) else jnp
+    parent = xp.asarray(program.parent)
+    size = parent.shape[-1]
+    hits = parent[..., None, :] == xp.arange(size)[:, None]  # [..., node, child]
+    arity = xp.sum(hits, axis=-1).astype(xp.int32)
+    return dict(
+        kind=xp.asarray(program.kind),
+        param=xp.asarray(program.param),
+        leaf=xp.asarray(program.leaf),
+        arity=arity,
+    )
+
+
+def _is_concrete(x: Any) -> bool:
+    try:
+        np.asarray(x)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return False
+    return True
+
+
+def complexity(tree: n.Node | Program) -> dict[str, int]:
+    """The paper's proposed complexity metrics of a tree or an unstacked program:
+    {"nodes": node count, "depth": nodes on the longest root-to-leaf path (a lone leaf: 1)}."""
+    if isinstance(tree, Program):
+        kind, parent = np.asarray(tree.kind), np.asarray(tree.parent)
+        if kind.ndim != 1:
+            raise ValueError("complexity: this program is stacked; use bt.index(program, i)")
+        count = int((kind != Kind.NOP).sum())
+        depth = np.zeros(count, np.int32)
+        for i in range(count):
+            depth[i] = 1 if parent[i] < 0 else depth[parent[i]] + 1
+        return {"nodes": count, "depth": int(depth.max())}
+    if not isinstance(tree, n.Node):
+        raise TypeError(f"complexity: expected a bt node or Program, got {type(tree).__name__}")
+    flat = _flatten(tree)
+    depth = [0] * len(flat)
+    for i, (_, _, p) in enumerate(flat):
+        depth[i] = 1 if p < 0 else depth[p] + 1
+    return {"nodes": len(flat), "depth": max(depth)}
 
 
 def validate_leaves(leaves: LeafTable | Program, example_blackboard: Any) -> None:

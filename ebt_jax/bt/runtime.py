@@ -349,7 +349,7 @@ class _Ticker:
         cond = True
         for k, fn in conds.items():
             cond = jnp.where(pk == k, fn(), cond)
-        return jnp.where(p < 0, True, _and(base, cond))
+        return jnp.where(p < 0, self.root_mask, _and(base, cond))
 
     def halt(self, x: _Ctx, lo: Any, hi: Any, mask: Any, within: tuple[Any, Any]) -> _Ctx:
         return x.replace(status=self.m.halt(x.status, lo, hi, mask, within))
@@ -393,6 +393,23 @@ class _Ticker:
 
     def enter(self, x: _Ctx, i: Any, kind: Any, mask: Any) -> _Ctx:
         """Enter node i (a leaf is also evaluated and returns)."""
+        x, ticked = self.enter_control(x, i, kind, mask)
+        if ticked is False:
+            return x
+        m = self.m
+        if self.batch is not None:
+            s, bb = self.eval_leaf_batch(x.blackboard, m.get(m.leaf, i), ticked)
+        else:
+            is_leaf = _or(_eq(kind, Kind.CONDITION), _eq(kind, Kind.ACTION))
+            s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
+            # Fields a leaf returns untouched need no select (and a Condition returns none).
+            bb = jax.tree.map(
+                lambda new, old: old if new is old else _where(ticked, new, old), bb, x.blackboard
+            )
+        return self.leaf_return(x.replace(blackboard=bb), i, kind, s, ticked)
+
+    def enter_control(self, x: _Ctx, i: Any, kind: Any, mask: Any) -> tuple[_Ctx, Any]:
+        """Enter node i up to its leaf evaluation: (context, whether leaf i is ticked)."""
         m = self.m
         act = _and(mask, self.entry_active(x, i))
         x = x.replace(
@@ -415,23 +432,15 @@ class _Ticker:
         for k in _COUNTED:
             counted = _or(counted, _eq(kind, k))
         x = x.replace(count=m.put(x.count, i, 0, _and(fresh, counted)))
-        is_cond, is_act = _eq(kind, Kind.CONDITION), _eq(kind, Kind.ACTION)
-        is_leaf = _or(is_cond, is_act)
-        if is_leaf is False:
-            return x
-        ticked = _and(act, is_leaf)
-        if self.batch is not None:
-            s, bb = self.eval_leaf_batch(x.blackboard, m.get(m.leaf, i), ticked)
-        else:
-            s, bb = self.eval_leaf(x.blackboard, m.get(m.leaf, i), _and(is_leaf, mask))
-            # Fields a leaf returns untouched need no select (and a Condition returns none).
-            bb = jax.tree.map(
-                lambda new, old: old if new is old else _where(ticked, new, old), bb, x.blackboard
-            )
+        is_leaf = _or(_eq(kind, Kind.CONDITION), _eq(kind, Kind.ACTION))
+        return x, _and(act, is_leaf)
+
+    def leaf_return(self, x: _Ctx, i: Any, kind: Any, s: Any, ticked: Any) -> _Ctx:
+        """Leaf i, ticked (masked), returned status s: record it and return to the parent."""
+        m = self.m
         x = x.replace(
-            blackboard=bb,
             status=m.put(x.status, i, s, ticked),
-            acted=_where(_and(act, is_act), jnp.int32(i), x.acted),
+            acted=_where(_and(ticked, _eq(kind, Kind.ACTION)), jnp.int32(i), x.acted),
         )
         return self.return_to_parent(x, i, s, ticked)
 
@@ -744,14 +753,12 @@ def tick_batch(
     blackboard unchanged, trace all INVALID-untouched / not ticked / acted -1). Returns
     `(root_status int8 [B], state, blackboard, trace)` with a leading B axis on every array.
     """
-    if not _concrete(program):
+    mixed = not _concrete(program) or np.ndim(program.kind) != 1
+    if mixed and np.ndim(program.kind) not in (1, 2):
         raise ValueError(
-            "tick_batch: the program must be concrete (close over it); for a traced or stacked "
-            "program use jax.vmap(bt.tick)"
+            f"tick_batch: program arrays must be [N] or [B, N], got {np.shape(program.kind)}"
         )
-    if np.ndim(program.kind) != 1:
-        raise ValueError(f"tick_batch: program is stacked (shape {np.shape(program.kind)})")
-    size = int(np.shape(program.kind)[0])
+    size = int(np.shape(program.kind)[-1])
     if state.status.ndim != 2 or state.status.shape[1] != size:
         raise ValueError(
             f"tick_batch: state.status has shape {state.status.shape}, expected (B, {size}); "
@@ -770,9 +777,17 @@ def tick_batch(
         root = jnp.asarray(mask, bool)
         if root.shape != (batch,):
             raise ValueError(f"tick_batch: mask must have shape ({batch},), got {root.shape}")
-    store = _StaticBatch(program, batch)
     if compact is not None and (not isinstance(compact, int) or compact < 1):
         raise ValueError(f"tick_batch: compact must be a positive int or None, got {compact!r}")
+    if mixed:
+        if np.ndim(program.kind) == 1:  # one traced structure for the whole batch
+            program = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch, size)), program)
+        elif np.shape(program.kind)[0] != batch:
+            raise ValueError(
+                f"tick_batch: {np.shape(program.kind)[0]} stacked programs for a batch of {batch}"
+            )
+        return _tick_mixed(program, state, blackboard, root, compact)
+    store = _StaticBatch(program, batch)
     t = _Ticker(program, store, batch=batch, root=root, compact=compact)
     status0 = state.status.astype(jnp.int8)
     base = (store.split(status0), store.split(state.cursor), store.split(state.count))
@@ -797,3 +812,71 @@ def tick_batch(
     acted = jnp.broadcast_to(jnp.asarray(x.acted, jnp.int32), (batch,))
     trace = Trace(status=status, ticked=ticked, acted=acted)
     return status[:, 0], new_state, x.blackboard, trace
+
+
+def _tick_mixed(
+    program: Program, state: TreeState, blackboard: Any, root: Any, compact: int | None
+) -> tuple[jax.Array, TreeState, Any, Trace]:
+    """tick_batch for B different structures (program arrays [B, N], concrete or traced).
+
+    The fixed-trip walk over schedule steps is shared (2N steps, the common node budget); the
+    control flow of every step is vmapped over the members (each at its own node), while the
+    leaves are evaluated batched between the control halves: leaf j once per step, under one
+    `lax.cond` on "some member ticks leaf j now" (`eval_leaf_batch`), so a leaf costs only on
+    the steps where some member ticks it, as for one structure.
+    """
+    batch, size = np.shape(program.kind)
+    num_leaves = len(program.leaves)
+    root_b = jnp.broadcast_to(jnp.asarray(root, bool), (batch,))
+    leaf_ticker = _Ticker(program, _Traced(program), batch=batch, compact=compact)
+
+    def member(p: Program, root_i: Any) -> _Ticker:
+        return _Ticker(p, _Traced(p), root=root_i)
+
+    def control(p, root_i, x, s):
+        branch, i = p.step_branch[s], p.step_node[s]
+        kind = p.kind[i]
+        x, ticked = member(p, root_i).enter_control(
+            x, i, kind, (branch > 0) & (branch < c.NUM_KINDS)
+        )
+        return x, jnp.asarray(ticked, bool), p.leaf[i]
+
+    def finish(p, root_i, x, s, status, ticked):
+        branch, i = p.step_branch[s], p.step_node[s]
+        kind = p.kind[i]
+        t = member(p, root_i)
+        x = t.leaf_return(x, i, kind, status, ticked)
+        return t.close(x, i, kind, branch > c.NUM_KINDS)
+
+    no_bb = jax.tree.map(lambda _: None, blackboard)
+
+    def body(s, x):
+        bb = x.blackboard
+        x = x.replace(blackboard=no_bb)
+        x, ticked, leaf = jax.vmap(control, in_axes=(0, 0, 0, None))(program, root_b, x, s)
+        status = jnp.full((batch,), _FAIL, jnp.int8)
+        for j in range(num_leaves):
+            mask = ticked & (leaf == j)
+            s_j, bb = leaf_ticker.eval_leaf_batch(bb, j, mask)
+            status = jnp.where(mask, s_j, status)
+        x = jax.vmap(finish, in_axes=(0, 0, 0, None, 0, 0))(program, root_b, x, s, status, ticked)
+        return x.replace(blackboard=bb)
+
+    false = jnp.zeros((batch, size), bool)
+    x = _Ctx(
+        status=state.status.astype(jnp.int8),
+        cursor=state.cursor,
+        count=state.count,
+        active=false,
+        resolved=false,
+        blackboard=blackboard,
+        acted=jnp.full((batch,), -1, jnp.int32),
+    )
+    x = lax.fori_loop(0, 2 * size, body, x)
+    new_state = TreeState(
+        status=x.status.astype(jnp.int8),
+        cursor=x.cursor.astype(state.cursor.dtype),
+        count=x.count.astype(jnp.int32),
+    )
+    trace = Trace(status=new_state.status, ticked=x.active, acted=x.acted)
+    return new_state.status[:, 0], new_state, x.blackboard, trace

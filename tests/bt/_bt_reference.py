@@ -68,14 +68,17 @@ def make_blackboard(cond: np.ndarray, act: np.ndarray) -> dict:
 
 
 def to_ebt(spec, table: bt.LeafTable, counter=None) -> bt.Node:
-    counter = counter if counter is not None else [0]
+    """The ebt-jax tree of a spec; a leaf used again is a new node of the same table entry."""
+    counter = counter if counter is not None else [0, set()]
     counter[0] += 1
     name = f"n{counter[0]}"
     tag = spec[0]
-    if tag == "cond":
-        return table.leaves[table.index[f"C{spec[1]}"]]
-    if tag == "act":
-        return table.leaves[table.index[f"A{spec[1]}"]]
+    if tag in ("cond", "act"):
+        entry = table.leaves[table.index[f"{'C' if tag == 'cond' else 'A'}{spec[1]}"]]
+        if entry.name not in counter[1]:
+            counter[1].add(entry.name)
+            return entry
+        return type(entry)(f"{entry.name}_{name}", entry.fn)
     if tag in ("seq", "sel"):
         kids = [to_ebt(k, table, counter) for k in spec[2]]
         cls = bt.Sequence if tag == "seq" else bt.Fallback
@@ -252,11 +255,15 @@ def random_spec(
     num_actions: int,
     max_nodes: int,
     max_depth: int = 5,
+    reuse: bool = False,
 ):
-    """A random tree spec of depth <= max_depth and <= max_nodes nodes, every kind possible."""
+    """A random tree spec of depth <= max_depth and <= max_nodes nodes, every kind possible;
+    reuse: leaves are drawn with replacement (a leaf may occur several times)."""
     pool = [("cond", k) for k in range(num_conditions)] + [("act", k) for k in range(num_actions)]
-    order = rng.permutation(len(pool))
-    leaves = [pool[i] for i in order]
+    if reuse:
+        leaves = [pool[i] for i in rng.integers(len(pool), size=max_nodes)]
+    else:
+        leaves = [pool[i] for i in rng.permutation(len(pool))]
     budget = [max_nodes]
 
     def leaf():

@@ -178,3 +178,38 @@ def test_leaves_see_writes_of_earlier_leaves_in_the_same_tick():
     assert int(root) == bt.Status.SUCCESS and int(bb["sg"]) == 1
     root, *_ = jax.jit(bt.tick)(program, bt.init(program), {"sg": jnp.int32(0)})
     assert int(root) == bt.Status.SUCCESS
+
+
+def test_mixed_shape_population_ticks_each_member_as_alone():
+    """Different structures (Fig. 3, three others, and two assembled from their encodings with
+    leaves reused) as one stacked pytree: under jax.vmap(bt.tick) and under the mixed-shape
+    bt.tick_batch, every member's every node status, ticked flags, acting node and blackboard
+    on every tick equal its own specialised tick alone."""
+    table, trees = _variants()
+    programs = [bt.compile(t, max_nodes=20, leaves=table) for t in trees]
+    code = bt.encoding(programs[1])
+    # the same leaf entry twice: SafeMoveTo under a Sequence after the Retry of SafeMoveTo
+    twice = {f: np.asarray(v).copy() for f, v in code.items()}
+    n = programs[1].num_nodes
+    move = table.index["SafeMoveTo"]
+    twice["kind"][n], twice["leaf"][n] = bt.Kind.ACTION, move
+    twice["arity"][0] += 1
+    programs.append(bt.assemble(**twice, leaves=table))
+    assert np.count_nonzero(np.asarray(programs[-1].leaf) == move) == 2
+    stacked = bt.stack(programs)
+    assert len({tuple(np.asarray(p.parent)) for p in programs}) == len(programs)
+    batch = len(programs)
+    bbs = jax.vmap(stub_blackboard)(jnp.linspace(0.0, 1.0, batch))
+    states = jax.vmap(bt.init)(stacked)
+    vmapped = _loop(lambda s, b: jax.jit(jax.vmap(bt.tick))(stacked, s, b), states, bbs)
+    batched = _loop(jax.jit(lambda s, b: bt.tick_batch(stacked, s, b, compact=2)), states, bbs)
+    for k, program in enumerate(programs):
+        alone = _loop(
+            jax.jit(lambda s, b, p=program: bt.tick(p, s, b)),
+            bt.init(program),
+            jax.tree.map(lambda x, k=k: x[k], bbs),
+        )
+        _assert_tree_equal(jax.tree.map(lambda x, k=k: x[k], vmapped), alone)
+        _assert_tree_equal(jax.tree.map(lambda x, k=k: x[k], batched), alone)
+    acted = {int(a) for _, tr, _ in batched for a in np.asarray(tr.acted)}
+    assert len(acted) > 2  # members act through different nodes

@@ -112,3 +112,93 @@ def test_specialised_path_matches_py_trees(cases, k, join, monkeypatch):
     np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))
     np.testing.assert_array_equal(np.asarray(calls), ref["calls"])
     np.testing.assert_array_equal(np.asarray(trail), ref["trail"])
+
+
+# ---------------------------------------------------------------------------------------------
+# Structure as data: random trees (leaves reused) encoded, assembled on device, stacked and
+# ticked as one mixed-shape population, against py_trees.
+
+NUM_ENCODED = 150
+
+
+@pytest.fixture(scope="module")
+def encoded_cases(table):
+    """(spec, cond, act, compiled program, py_trees reference) with leaves drawn with reuse."""
+    rng = np.random.default_rng(20261218)
+    out = []
+    mp = pytest.MonkeyPatch()
+    try:
+        for _ in range(NUM_ENCODED):
+            spec = random_spec(rng, NUM_C, NUM_A, MAX_NODES, reuse=True)
+            cond, _ = random_script(rng, NUM_C, NUM_A, TICKS)
+            # an action used by several nodes may be called up to once per node per tick
+            _, act = random_script(rng, NUM_C, NUM_A, TICKS * MAX_NODES)
+            ref = run_py_trees(
+                spec, cond, act, TICKS, lambda clock: mp.setattr(py_trees.decorators, "time", clock)
+            )
+            program = bt.compile(to_ebt(spec, table), max_nodes=MAX_NODES, leaves=table)
+            out.append((spec, cond, act, program, ref))
+    finally:
+        mp.undo()
+    return out
+
+
+def _stacked_encoding(cases):
+    codes = [bt.encoding(c[3]) for c in cases]
+    return {f: jnp.asarray(np.stack([e[f] for e in codes])) for f in codes[0]}
+
+
+def test_encoding_round_trips_on_host_and_device(encoded_cases, table):
+    leaf_counts = [
+        np.bincount(np.asarray(c[3].leaf)[np.asarray(c[3].leaf) >= 0]).max() for c in encoded_cases
+    ]
+    assert max(leaf_counts) >= 3  # leaves do repeat
+    codes = _stacked_encoding(encoded_cases)
+    on_device = jax.jit(lambda e: bt.assemble(**e, leaves=table))(codes)
+    for k, (_, _, _, program, _) in enumerate(encoded_cases):
+        host = bt.assemble(**bt.encoding(program), leaves=table)
+        for f in runtime.c._ARRAY_FIELDS:
+            np.testing.assert_array_equal(getattr(host, f), getattr(program, f), err_msg=f)
+            np.testing.assert_array_equal(getattr(on_device, f)[k], getattr(program, f))
+        assert bt.complexity(host) == bt.complexity(to_ebt(encoded_cases[k][0], table))
+
+
+@pytest.mark.parametrize("path", ["vmap", "tick_batch"])
+def test_device_assembled_population_matches_py_trees(encoded_cases, table, path):
+    codes = _stacked_encoding(encoded_cases)
+    conds = jnp.asarray(np.stack([c[1] for c in encoded_cases]))
+    acts = jnp.asarray(np.stack([c[2] for c in encoded_cases]))
+
+    def run_population(codes, conds, acts):
+        programs = bt.assemble(**codes, leaves=table)  # traced: structure as data
+        if path == "vmap":
+            return jax.vmap(_run)(programs, conds, acts)
+        bb = jax.vmap(make_blackboard)(conds, acts)
+        batch = conds.shape[0]
+
+        def body(carry, t):
+            state, b = carry
+            b = dict(b, t=jnp.full((batch,), t, jnp.int32))
+            _, state, b, trace = bt.tick_batch(programs, state, b, compact=batch // 8)
+            return (state, b), (trace.status, b["calls"], b["trail"])
+
+        return lax.scan(body, (bt.init(programs), bb), jnp.arange(TICKS))[1]
+
+    out = jax.jit(run_population)(codes, conds, acts)
+    status, calls, trail = (np.asarray(x) for x in out)
+    if path == "tick_batch":  # scan stacks time first
+        status, calls, trail = (np.swapaxes(x, 0, 1) for x in (status, calls, trail))
+    shapes = {tuple(np.asarray(c[3].parent)) for c in encoded_cases}
+    assert len(shapes) > NUM_ENCODED // 2  # a population of many different shapes
+    assert len({c[3].num_nodes for c in encoded_cases}) >= 10
+    bad = []
+    for k, (spec, _, _, program, ref) in enumerate(encoded_cases):
+        n = program.num_nodes
+        if not (
+            np.array_equal(status[k, :, :n], ref["status"])
+            and np.array_equal(calls[k], ref["calls"])
+            and np.array_equal(trail[k], ref["trail"])
+            and (status[k, :, n:] == 0).all()
+        ):
+            bad.append((k, spec))
+    assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
