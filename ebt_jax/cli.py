@@ -6,6 +6,7 @@
     ebt-jax table1 [--preset quick --seeds 2 | --shipped | --higl-run DIR ...]
     ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
     ebt-jax sweep [--presets quick tiny --agents higl ebt --seeds 2 --set agent.critic_lr=1e-3,3e-3 ...]
+    ebt-jax evolve [--run shipped:higl_safe --population 256 --generations 20 --resume ...]
     ebt-jax demo [--batch 8 --ticks 12]
     ebt-jax bench NAME [--args "..."]
 
@@ -30,6 +31,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     # MJX prints "Failed to import warp" for its optional Warp backend; users need not see it.
     import mujoco.mjx  # noqa: F401
 
+from ebt_jax.evolve.search import EvolveConfig  # noqa: E402
 from ebt_jax.results.experiments import Figure5Config, Table1Config  # noqa: E402
 from ebt_jax.results.sweep import SweepConfig  # noqa: E402
 from ebt_jax.train.config import PresetConfig, preset  # noqa: E402
@@ -207,6 +209,24 @@ def sweep(config: Annotated[SweepConfig, tyro.conf.arg(name="")] = DEFAULT_SWEEP
         raise SystemExit(f"ebt-jax sweep: {e}") from None
 
 
+DEFAULT_EVOLVE = EvolveConfig()
+
+
+def evolve(config: Annotated[EvolveConfig, tyro.conf.arg(name="")] = DEFAULT_EVOLVE) -> None:
+    """Evolve execution-tree structures by genetic programming over the Fig. 3 leaves: random
+    initial trees, subtree crossover and mutation, tournament selection, elitism; fitness =
+    success - λ·violations - μ·nodes from batched episodes on the five goals with a trained
+    agent's leaves (one compiled call per generation). Writes the population (resumable with
+    --resume), the best tree (text, BehaviorTree.CPP XML, JSON) every generation, and at the
+    end --results (JSON, fitness PNG, the best tree beside Fig. 3)."""
+    from ebt_jax.evolve.search import evolve as run_evolve
+
+    try:
+        run_evolve(config)
+    except (FileNotFoundError, FileExistsError, ValueError) as e:
+        raise SystemExit(f"ebt-jax evolve: {e}") from None
+
+
 def demo(batch: int = 8, ticks: int = 12) -> None:
     """Tick the paper's Fig. 3 behavior tree batched under jit/vmap.
 
@@ -261,6 +281,7 @@ COMMANDS: dict[str, Callable[..., None]] = {
     "table1": table1,
     "figure5": figure5,
     "sweep": sweep,
+    "evolve": evolve,
     "demo": demo,
     "bench": bench,
 }

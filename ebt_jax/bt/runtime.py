@@ -275,15 +275,21 @@ class _Traced:
     ) -> jax.Array:
         return x.astype(dtype)
 
-    @staticmethod
-    def get(vec: jax.Array, i: Any) -> Any:
-        return vec[i]
+    def get(self, vec: jax.Array, i: Any) -> Any:
+        # a reduction over a one-hot row, not a gather (as `put`); indices outside the vector
+        # read 0 / False
+        hit = self.idx == i
+        if vec.dtype == jnp.bool_:
+            return jnp.any(hit & vec)
+        return jnp.sum(jnp.where(hit, vec, 0), dtype=vec.dtype)
 
-    @staticmethod
-    def put(vec: jax.Array, i: Any, value: Any, mask: Any) -> jax.Array:
+    def put(self, vec: jax.Array, i: Any, value: Any, mask: Any) -> jax.Array:
+        # a select against a one-hot row, not a scatter: under vmap (one index per member) it
+        # stays one elementwise fusion, where a batched scatter is many times slower on CPU
         if mask is False:
             return vec
-        return vec.at[i].set(_where(mask, value, vec[i]).astype(vec.dtype))
+        hit = _and(mask, self.idx == i)
+        return jnp.where(hit, jnp.asarray(value).astype(vec.dtype), vec)
 
     def halt(self, status: jax.Array, lo: Any, hi: Any, mask: Any, within: Any = None) -> jax.Array:
         if mask is False:

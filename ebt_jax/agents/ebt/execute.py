@@ -10,8 +10,8 @@ trainer's per-episode statistics (`success`, `violations`, `steps`, float32 [E])
   landmark, as that tick ends without an action), so a while loop pays for the ticks that
   happen, where a fixed-trip scan would tick the cap every slot (the cost of the tree's control
   flow, even with every leaf skipped by `bt.tick_batch`). An episode whose loop hits the cap
-  without an action loses that slot, and is counted in `stalls`, never hidden. Episodes end when
-  `Done?` succeeds or after `episode_length` env steps. Every step is paired with the trace of
+  without an action loses that slot (or ends there, with `end_on_stall`), and is counted in
+  `stalls`, never hidden. Episodes end when `Done?` succeeds or after `episode_length` env steps. Every step is paired with the trace of
   the tick that produced it.
 - `execute_policy`: HIGL's evaluation, the subgoal policy conditioned on the final goal every k
   steps and no landmarks; it ends an episode at the same points (success radius, episode
@@ -34,9 +34,9 @@ from ebt_jax.agents.ebt.components import Components
 from ebt_jax.agents.ebt.tree import (
     ACTIONS,
     CONDITIONS,
-    MOVE,
     ExecConfig,
     execution_tree,
+    fig3_leaves,
     fig3_tree,
     init_blackboard,
 )
@@ -100,8 +100,52 @@ def node_names() -> tuple[str, ...]:
     return tuple(display_program().node_names)
 
 
+# The leaf table every executed structure is written over: Fig. 3's leaves in this order.
+LEAF_NAMES = CONDITIONS + ACTIONS
+
+
+def leaf_table(leaf_fns: Any) -> bt.LeafTable:
+    """The Fig. 3 leaf table (`LEAF_NAMES` order) over leaf functions keyed by name."""
+    return bt.LeafTable(
+        [bt.Condition(n, leaf_fns[n]) for n in CONDITIONS]
+        + [bt.Action(n, leaf_fns[n]) for n in ACTIONS]
+    )
+
+
+@functools.cache
+def structure_table() -> bt.LeafTable:
+    """The Fig. 3 leaf table over placeholder functions: the table structures given to
+    `execute_tree(program=...)` are compiled or assembled over (the executor binds the real
+    leaves by name)."""
+    conds = {n: (lambda b: b) for n in CONDITIONS}
+    acts = {n: (lambda b: (jnp.int8(bt.Status.SUCCESS), b)) for n in ACTIONS}
+    return leaf_table({**conds, **acts})
+
+
+def fig3_structure(max_nodes: int | None = None) -> bt.Program:
+    """The Fig. 3 tree compiled over `structure_table()` with node budget `max_nodes`."""
+    table = structure_table()
+    leaves = {leaf.name: leaf.fn for leaf in table.leaves}
+    return bt.compile(fig3_tree(leaves), max_nodes, leaves=table)
+
+
+def _bind(program: bt.Program, table: bt.LeafTable) -> bt.Program:
+    """`program` (over `structure_table()`, arrays [N] or [E, N]) over the real leaves."""
+    if program.leaves is not structure_table():
+        raise ValueError(
+            "execute_tree: program must be compiled or assembled over "
+            "ebt_jax.agents.ebt.execute.structure_table() (the Fig. 3 leaf table)"
+        )
+    children, (_, max_nodes, names) = program.tree_flatten()
+    return bt.Program.tree_unflatten((table, max_nodes, names), children)
+
+
 def _reset(env: Any, goal: jax.Array, key: jax.Array, num_episodes: int):
-    return jax.vmap(lambda kk: env.reset(kk, goal=goal))(jax.random.split(key, num_episodes))
+    """Episode starts from one key (split), or from per-episode keys [num_episodes, 2]."""
+    keys = key if jnp.ndim(key) == 2 else jax.random.split(key, num_episodes)
+    if keys.shape[0] != num_episodes:
+        raise ValueError(f"{keys.shape[0]} episode keys for {num_episodes} episodes")
+    return jax.vmap(lambda kk: env.reset(kk, goal=goal))(keys)
 
 
 def execute_tree(
@@ -112,24 +156,39 @@ def execute_tree(
     num_episodes: int,
     config: ExecConfig | None = None,
     record: bool = False,
+    program: bt.Program | None = None,
 ) -> Execution:
     """Execute `num_episodes` episodes to `goal` [2] by the Fig. 3 tree, batched (jit-able).
 
-    Goals are not checked here (traced); `run` checks them on the host first.
+    key: one key (split into the episodes' starts) or per-episode keys [E, 2].
+    program: another structure over `structure_table()` (compiled or assembled; arrays [N],
+    or [E, N] for one structure per episode, traced or not) executed with the same leaves;
+    None: Fig. 3. An env step happens when `SafeMoveTo` acts; an episode ends when a `Done?`
+    node succeeds or after `episode_length` steps. Goals are not checked here (traced); `run`
+    checks them on the host first.
     """
     config = ExecConfig() if config is None else config
     E, T = num_episodes, env.episode_length
     goal = jnp.asarray(goal, jnp.float32)
     env0 = _reset(env, goal, key, E)
     bb0 = jax.vmap(lambda s: init_blackboard(components, s))(env0)
-    program = bt.compile(
-        execution_tree(components, env, config, shared_goal=goal),
-        example_blackboard=jax.tree.map(lambda x: x[0], bb0),
-    )
-    move, done_node = program.node_index(MOVE), program.node_index("Done?")
+    example = jax.tree.map(lambda x: x[0], bb0)
+    if program is None:
+        program = bt.compile(
+            execution_tree(components, env, config, shared_goal=goal), example_blackboard=example
+        )
+    else:
+        table = leaf_table(fig3_leaves(components, env, config, shared_goal=goal))
+        bt.validate_leaves(table, example)
+        program = _bind(program, table)
+    done_leaf = program.leaves.index["Done?"]
+    is_done = jnp.asarray(program.leaf) == done_leaf  # [N] or [E, N]
     n_nodes = program.max_nodes
     compact = config.compact(E)
-    state0 = jax.vmap(lambda _: bt.init(program))(jnp.arange(E))
+    if jnp.ndim(program.kind) == 2:  # one structure per episode
+        state0 = bt.init(program)
+    else:
+        state0 = jax.vmap(lambda _: bt.init(program))(jnp.arange(E))
     success = jnp.int8(bt.Status.SUCCESS)
 
     def slot(carry, _):
@@ -143,9 +202,10 @@ def execute_tree(
 
         def tick(c):
             n, pending, state, bb, moved, done, status, ticked, acted, count = c
+            steps = bb.steps
             _, state, bb, tr = bt.tick_batch(program, state, bb, mask=pending, compact=compact)
-            m = tr.ticked[:, move]
-            d = tr.ticked[:, done_node] & (tr.status[:, done_node] == success)
+            m = bb.steps > steps  # SafeMoveTo acted: the one leaf that steps the env
+            d = jnp.any(tr.ticked & (tr.status == success) & is_done, axis=-1)
             return (
                 n + 1,
                 pending & ~m & ~d,
@@ -178,6 +238,8 @@ def execute_tree(
         ticked_now = pending0
         end_status = jnp.where(ticked_now[:, None], state.status, end_status)
         finished = finished | done | (bb.steps >= T)
+        if config.end_on_stall:
+            finished = finished | (left & pending0)
         next_xy = bb.env_state.obs[:, :2]
         rec = None
         if record:

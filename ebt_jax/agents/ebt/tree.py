@@ -104,6 +104,9 @@ class ExecConfig:
     # gathered (bt.tick_batch's compact): out-of-step episodes ask for subgoals on different
     # ticks, and the second tick of a slot concerns the few that switched landmark; 0: off
     compact_fraction: float = 0.125
+    # an episode whose slot hits max_ticks_per_step without an action ends there (a stuck
+    # tree; the search over structures stops paying for it); False: it loses the slot only
+    end_on_stall: bool = False
 
     def compact(self, batch: int) -> int | None:
         """The gathered sub-batch size for `batch` episodes (None: off)."""
@@ -175,11 +178,17 @@ def comp_lk_graph(
     shared_goal [2]: the goal of every episode of the batch, when they share one (the graph is
     then one per batch under the batched tick; only the first pick depends on the episode).
     """
-    cfg = components.planner_config
-    goal = b.goal if shared_goal is None else shared_goal
-    n = components.num_landmarks
-    if n == 0:  # the graph is the goal alone
+    if components.num_landmarks == 0:  # the graph is the goal alone
         return b.replace(graph_built=jnp.bool_(True), landmark=jnp.int32(0))
+    graph = goal_graph(components, b.goal if shared_goal is None else shared_goal)
+    return comp_lk_graph_on(components, b, graph)
+
+
+def goal_graph(components: Components, goal: jax.Array) -> tuple[jax.Array, ...]:
+    """The episode-independent part of CompLkGraph for `goal` [2]: (nodes [L + 1, 2], dists
+    [L + 1, L + 1] path values, successor int32 [L + 1]); needs L >= 1 landmarks."""
+    cfg = components.planner_config
+    n = components.num_landmarks
     vf = components.planner_value_fn()
     lm_xy, lm_obs = components.landmark_xy, components.landmark_obs
     nodes = jnp.concatenate([lm_xy, goal[None]], axis=0)
@@ -192,11 +201,20 @@ def comp_lk_graph(
     d_ll, d_lg = planner.landmark_goal_paths(vf, lm_xy, goal[None], cfg, lm_obs)
     dists = jnp.full((n + 1, n + 1), -cfg.cut_penalty, jnp.float32)
     dists = dists.at[:n, :n].set(d_ll).at[:n, n].set(d_lg[:, 0]).at[n, n].set(0.0)
-    obs = b.env_state.obs
-    _, first = planner.select_on_graph(vf, nodes, dists, obs[:2], cfg, current_obs=obs)
     # The path is all GetLk needs of the graph: one successor per node (a small blackboard is
     # cheap to carry through every tick; the [L + 1, L + 1] matrices are not).
     successor = jax.vmap(lambda c: planner.next_on_path(weights, dists, c, n))(jnp.arange(n + 1))
+    return nodes, dists, successor
+
+
+def comp_lk_graph_on(components: Components, b: Blackboard, graph: tuple) -> Blackboard:
+    """CompLkGraph's per-episode part on a `goal_graph`: the graph onto the blackboard and the
+    first landmark, HIGL's pick from the agent's position."""
+    nodes, dists, successor = graph
+    vf = components.planner_value_fn()
+    obs = b.env_state.obs
+    cfg = components.planner_config
+    _, first = planner.select_on_graph(vf, nodes, dists, obs[:2], cfg, current_obs=obs)
     return b.replace(graph_built=jnp.bool_(True), nodes=nodes, successor=successor, landmark=first)
 
 
@@ -215,6 +233,17 @@ def fig3_leaves(
     success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
     k = components.k
     radius = float(env.config.success_radius)
+    if shared_goal is not None and components.num_landmarks > 0:
+        # the batch's one graph, computed once here rather than on every tick of CompLkGraph
+        # (a tree other than Fig. 3 may tick it often)
+        graph = goal_graph(components, shared_goal)
+
+        def comp(b):
+            return success, comp_lk_graph_on(components, b, graph)
+    else:
+
+        def comp(b):
+            return success, comp_lk_graph(components, b, shared_goal)
 
     def get_lk(b: Blackboard):
         nxt = b.successor[b.landmark]
@@ -245,7 +274,7 @@ def fig3_leaves(
 
     return {
         "LkGraph?": lambda b: b.graph_built,
-        "CompLkGraph": lambda b: (success, comp_lk_graph(components, b, shared_goal)),
+        "CompLkGraph": comp,
         "Done?": lambda b: jnp.linalg.norm(_xy(b) - b.goal) < radius,
         "LkClose?": lambda b: jnp.linalg.norm(_xy(b) - b.nodes[b.landmark]) < config.lk_close,
         "GetLk": get_lk,
