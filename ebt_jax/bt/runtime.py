@@ -787,7 +787,7 @@ def tick_batch(
         raise ValueError(f"tick_batch: compact must be a positive int or None, got {compact!r}")
     if mixed:
         if np.ndim(program.kind) == 1:  # one traced structure for the whole batch
-            program = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch, size)), program)
+            program = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), program)
         elif np.shape(program.kind)[0] != batch:
             raise ValueError(
                 f"tick_batch: {np.shape(program.kind)[0]} stacked programs for a batch of {batch}"

@@ -232,6 +232,16 @@ def train_run(
     return LoadedRun(run_dir, trainer, state, int(history[-1]["steps"]) if history else 0)
 
 
+def _tree_complexity(executor: str) -> dict | None:
+    """{"nodes", "depth"} of the tree an executor runs (Fig. 3 for "tree"; None for "policy")."""
+    if executor != "tree":
+        return None
+    from ebt_jax import bt
+    from ebt_jax.agents.ebt.execute import fig3_structure
+
+    return bt.complexity(fig3_structure())
+
+
 def run_labels(run: LoadedRun) -> dict:
     """What a result made from ``run`` is labelled with (SPEC §H)."""
     cfg = run.trainer.cfg
@@ -498,7 +508,8 @@ def run_table1(
         "eval_seed": cfg.eval_seed,
         "runs": labels,
     }  # fmt: skip
-    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name)
+    trees = {a: _tree_complexity(AGENT_EXECUTOR[a]) for a in cfg.agents}
+    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, trees=trees)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out
 

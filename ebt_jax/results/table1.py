@@ -149,12 +149,15 @@ def compute_table1(
     records: Mapping[str, Mapping[str, np.ndarray]],
     goals: Sequence[Sequence[float]],
     meta: Mapping | None = None,
+    trees: Mapping[str, Mapping | None] | None = None,
 ) -> dict:
     """Table I as a JSON-ready dict (SPEC §H keys plus ``per_goal``, ``p_values_detail``, ``paper``).
 
     ``records``: per agent, the record dict of the module docstring. ``goals``: ``[G, 2]``.
     ``meta``: extra top-level keys (``device``, ``seeds``, ``episodes_per_goal``, ``preset``,
-    ``steps``, ``backend``, ``walls``, ...), written as given.
+    ``steps``, ``backend``, ``walls``, ...), written as given. ``trees``: per agent, the
+    complexity ``{"nodes", "depth"}`` of the tree that executed it (None: no tree, the policy
+    executor), written as the agent's ``tree`` key.
     """
     goals = np.asarray(goals, np.float64)
     if goals.ndim != 2 or goals.shape[1] != 2:
@@ -163,6 +166,10 @@ def compute_table1(
         raise ValueError("no agents' records to tabulate")
     recs = {n: check_records(n, records[n], len(goals)) for n in ordered(records)}
     agents = {n: row(r) for n, r in recs.items()}
+    for n, tree in (trees or {}).items():
+        if n not in agents:
+            raise ValueError(f"trees: {n!r} is not an agent of the table ({list(agents)})")
+        agents[n]["tree"] = None if tree is None else {k: int(tree[k]) for k in ("nodes", "depth")}
     per_goal = {
         n: [
             {"goal": goals[g].tolist(), **row({f: r[f][r["goal"] == g] for f in RECORD_FIELDS})}
@@ -251,7 +258,23 @@ def format_markdown(table: Mapping) -> str:
             f"| {pair} | {_fmt_p(d['violations']['student'])} | {_fmt_p(d['violations']['welch'])} | "
             f"{_fmt_p(d['timesteps']['student'])} | {_fmt_p(d['timesteps']['welch'])} |"
         )
-    lines += ["", f"Paper: {table.get('paper', PAPER_TABLE1)['p_values']}.", "", "## Per goal", ""]
+    lines += ["", f"Paper: {table.get('paper', PAPER_TABLE1)['p_values']}.", ""]
+    if any("tree" in r for r in table["agents"].values()):
+        lines += [
+            "## Tree complexity",
+            "",
+            "| agent | executed by | nodes | depth |",
+            "|---|---|---|---|",
+        ]
+        for name, r in table["agents"].items():
+            t = r.get("tree")
+            lines.append(
+                f"| {name} | policy | n/a | n/a |"
+                if t is None
+                else f"| {name} | tree | {t['nodes']} | {t['depth']} |"
+            )
+        lines += ["", "Depth counts the nodes on the longest root-to-leaf path.", ""]
+    lines += ["## Per goal", ""]
     lines += [
         "| agent | goal | violations mean | median | std | timesteps mean | median | std | success |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -329,12 +352,14 @@ def write_table1(
     goals,
     meta: Mapping | None = None,
     name: str = "table1",
+    trees: Mapping[str, Mapping | None] | None = None,
 ) -> dict:
     """Compute Table I and write ``<name>.json``, ``.md``, ``.csv`` and ``<name>_records.npz``.
 
-    Returns ``{"table": dict, "paths": {"json", "md", "csv", "records"}}``.
+    ``trees``: see `compute_table1`. Returns ``{"table": dict, "paths": {"json", "md", "csv",
+    "records"}}``.
     """
-    table = compute_table1(records, goals, meta)
+    table = compute_table1(records, goals, meta, trees)
     os.makedirs(out_dir, exist_ok=True)
     paths = {
         "json": os.path.join(out_dir, f"{name}.json"),

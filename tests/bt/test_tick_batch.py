@@ -207,5 +207,10 @@ def test_tick_batch_rejects_bad_inputs():
         bt.tick_batch(program, bt.init(program), _bbs([True] * 3))
     with pytest.raises(ValueError, match="mask must have shape"):
         bt.tick_batch(program, state, _bbs([True] * 3), jnp.ones(2, bool))
-    with pytest.raises(ValueError, match="must be concrete"):
-        jax.jit(bt.tick_batch)(program, state, _bbs([True] * 3))
+    with pytest.raises(ValueError, match=r"2 stacked programs for a batch of 3"):
+        bt.tick_batch(bt.stack([program, program]), state, _bbs([True] * 3))
+    # a traced program (one structure for the batch) ticks as the concrete one
+    traced = jax.jit(bt.tick_batch)(program, state, _bbs([True, False, True]))
+    concrete = bt.tick_batch(program, state, _bbs([True, False, True]))
+    for a, b in zip(jax.tree.leaves(traced), jax.tree.leaves(concrete), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

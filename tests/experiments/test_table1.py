@@ -123,6 +123,9 @@ def test_table1_json_keys_and_labels(tiny_table1):
     # the EBT row executes the higl_safe checkpoint (SPEC §E)
     assert runs["ebt"]["run_dir"] == runs["higl_safe"]["run_dir"]
     assert runs["ebt"]["agent_trained"] == "higl_safe"
+    # every tree of the table reports its complexity; the policy rows run no tree
+    assert table["agents"]["ebt"]["tree"] == {"nodes": 15, "depth": 6}
+    assert table["agents"]["higl"]["tree"] is None
 
 
 def test_table1_markdown_prints_ours_beside_the_paper(tiny_table1):
@@ -250,6 +253,25 @@ def test_compute_table1_by_hand():
     assert d["timesteps"]["welch"] == pytest.approx(
         stats.ttest_ind([30, 40, 60], [50, 70, 90], equal_var=False).pvalue
     )
+
+
+def test_tree_complexity_is_an_extra_key_and_a_markdown_section():
+    recs = {
+        "ebt": _records([0, 0], [50, 60], [1, 1], [0, 0]),
+        "higl": _records([4, 6], [30, 40], [1, 1], [0, 0]),
+    }
+    plain = t1.compute_table1(recs, [[0, 8]])
+    trees = {"ebt": {"nodes": 15, "depth": 6}, "higl": None}
+    table = t1.compute_table1(recs, [[0, 8]], trees=trees)
+    assert table["agents"]["ebt"]["tree"] == {"nodes": 15, "depth": 6}
+    assert table["agents"]["higl"]["tree"] is None
+    for a in recs:  # the existing keys are unchanged
+        assert {k: v for k, v in table["agents"][a].items() if k != "tree"} == plain["agents"][a]
+    md = t1.format_markdown(table)
+    assert "| ebt | tree | 15 | 6 |" in md and "| higl | policy | n/a | n/a |" in md
+    assert "Tree complexity" not in t1.format_markdown(plain)
+    with pytest.raises(ValueError, match="'ppo' is not an agent"):
+        t1.compute_table1(recs, [[0, 8]], trees={"ppo": None})
 
 
 def test_undefined_statistics_are_none_not_nan():
