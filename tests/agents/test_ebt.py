@@ -238,3 +238,69 @@ def test_components_from_a_replay_buffer_keep_delta_clearance():
     assert bool(jnp.all(env.keeps_delta(comp.landmark_xy)))
     # landmarks are replay states, not made-up points
     assert all(bool(jnp.any(jnp.all(obs == lm, axis=1))) for lm in comp.landmark_obs)
+
+
+# ----- other structures over the Fig. 3 leaves ------------------------------------------------
+
+
+def _structure(tree_fn):
+    table = execute.structure_table()
+    leaf = {x.name: x for x in table.leaves}
+    return bt.compile(tree_fn(leaf), max_nodes=16, leaves=table)
+
+
+def _direct(leaf):
+    """Subgoals towards the goal alone (no graph), until Done?."""
+    return bt.Fallback(
+        "direct",
+        [
+            leaf["Done?"],
+            bt.Sequence(
+                "follow",
+                [
+                    bt.Fallback("sg", [leaf["NotReadyForSG?"], leaf["SafeGetSG"]]),
+                    leaf["SafeMoveTo"],
+                ],
+                memory=True,
+            ),
+        ],
+    )
+
+
+def _stuck(leaf):
+    """Never acts: every slot stalls."""
+    return bt.Sequence("stuck", [leaf["LkGraph?"], leaf["SafeMoveTo"]])
+
+
+def test_executor_runs_given_and_mixed_structures_as_each_alone():
+    env = _env(60)
+    comp = scripted_components(env, U_LANDMARKS)
+    goal = jnp.array([0.0, 8.0])
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    run = jax.jit(
+        lambda keys, program, config=None: execute.execute_tree(
+            comp, env, goal, keys, 3, config, record=True, program=program
+        ),
+        static_argnames="config",
+    )
+    default = jax.device_get(execute.execute_tree(comp, env, goal, keys, 3, record=True))
+    given = jax.device_get(run(keys, execute.fig3_structure()))
+    for a, b in zip(jax.tree.leaves(default), jax.tree.leaves(given), strict=True):
+        np.testing.assert_array_equal(a, b)
+    fig3 = execute.fig3_structure(16)
+    # one structure per episode: each episode as its structure executes it alone
+    structures = [fig3, _structure(_direct), _structure(_stuck)]
+    mixed = jax.device_get(run(keys, bt.stack(structures)))
+    for e, program in enumerate(structures):
+        alone = jax.device_get(run(keys, program))
+        for name in ("success", "violations", "steps", "ticks", "stalls"):
+            assert mixed.stats[name][e] == alone.stats[name][e], (e, name)
+        np.testing.assert_array_equal(mixed.records.action[e], alone.records.action[e])
+    assert mixed.stats["steps"][0] > 0 and mixed.stats["steps"][2] == 0
+    assert mixed.stats["stalls"][2] == 60  # the stuck tree loses every slot ...
+    ended = jax.device_get(run(keys, bt.stack(structures), ebt.ExecConfig(end_on_stall=True)))
+    assert ended.stats["stalls"][2] == 1  # ... or ends at its first stall
+    np.testing.assert_array_equal(ended.stats["steps"][:2], mixed.stats["steps"][:2])
+    other = bt.compile(_direct({x.name: x for x in execute.structure_table().leaves}))
+    with pytest.raises(ValueError, match="structure_table"):
+        execute.execute_tree(comp, env, goal, keys, 3, program=other)
