@@ -14,6 +14,14 @@ bt.tick(program, s, b))`) for code specialised to the structure (fast), or pass 
 argument / vmap over `bt.stack([...])` so that one compilation serves every structure of the
 same leaf table and `max_nodes`.
 
+Structure is data: a tree over a leaf table and node budget N is four int32 arrays in pre-order
+(kind, param, leaf, arity; `bt.encoding(program)`), and `bt.assemble(kind, param, leaf, arity,
+leaves)` turns them into a program with pure array code, so a population of different shapes
+([P, N] arrays, e.g. made by genetic operators on device) is one pytree. It ticks under
+`jax.vmap(bt.tick)`, or under `bt.tick_batch` with the stacked program (one structure per batch
+element), where each leaf is still computed only on steps where some member ticks it. A leaf
+entry may be used by several nodes. `bt.complexity` gives a tree's nodes and depth.
+
 Semantics are py_trees 2.6.0's, node for node, with these documented choices: Timeout counts
 ticks (py_trees' wall-clock rule with one tick per second); RepeatUntilNSuccesses (the paper's
 RepN, absent from py_trees) retries child failures; an Action status other than RUNNING,

@@ -744,7 +744,7 @@ def tick_batch(
     mask: Any = None,
     compact: int | None = None,
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
-    """Tick B copies of one tree in lockstep, computing a leaf only when some copy ticks it.
+    """Tick B trees in lockstep, computing a leaf only when some of them ticks it.
 
     Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (SPEC §A "leaves cost only
     when ticked"): under plain vmap every leaf runs for every element on every tick, here each
@@ -753,7 +753,9 @@ def tick_batch(
     copies alone, gathered into a batch of `compact` and scattered back, so that an expensive
     leaf few copies need (a policy when the episodes are out of step) costs a fraction of the
     batch; more ticking copies run the whole batch as without it. Conditions always run whole.
-    `program` must be concrete (closed over, not traced); `state` arrays are [B, max_nodes]
+    `program`: concrete (closed over: code specialised to its structure), traced (one structure
+    for the batch), or stacked [B, max_nodes] (one structure per element, concrete or traced:
+    a mixed-shape population; see `_tick_mixed`); `state` arrays are [B, max_nodes]
     (`jax.vmap(lambda _: bt.init(program))(jnp.arange(B))`), every blackboard leaf has leading
     axis B. `mask` bool [B] (default all): elements left out are not ticked at all (state,
     blackboard unchanged, trace all INVALID-untouched / not ticked / acted -1). Returns

@@ -1,4 +1,4 @@
-"""`ebt-jax evolve`: genetic programming over execution-tree structures (docs/design.md).
+"""`ebt-jax evolve`: genetic programming over execution-tree structures.
 
 A population of trees over the Fig. 3 leaf table (`execute.structure_table()`) is bred on
 device (`ebt_jax.evolve.operators`); each generation is one compiled call that assembles every
