@@ -75,7 +75,7 @@ class EvolveConfig:
     # continue from out_dir/population.npz (its genomes and breeding key) up to `generations`
     resume: bool = False
     # the summary JSON written at the end (fitness-over-generations PNG and the best tree's
-    # text beside it); None: not written
+    # text and BehaviorTree.CPP XML beside it); None: not written
     results: str | None = "experiments/results/evolve.json"
     # episodes per goal of the final comparison of the best tree with Fig. 3 on fresh starts
     final_episodes: int = 20
@@ -496,6 +496,9 @@ def _write_results(cfg, summary, history, fig3_fit, best_g) -> None:
     with open(text, "w") as f:
         f.write("Evolved tree:\n" + bt.unicode_tree(genome_program(best_g)))
         f.write("\nFig. 3:\n" + bt.unicode_tree(execute.fig3_structure()))
-    summary = {**summary, "fitness_png": png, "best_tree_txt": text}
+    xml = base + "_best.xml"
+    with open(xml, "w") as f:
+        f.write(bt.to_btcpp_xml(genome_program(best_g), tree_id="EvolvedTree"))
+    summary = {**summary, "fitness_png": png, "best_tree_txt": text, "best_tree_xml": xml}
     with open(cfg.results, "w") as f:
         json.dump(summary, f, indent=1)
