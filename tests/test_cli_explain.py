@@ -129,7 +129,7 @@ def test_help_lists_the_experiment_subcommands():
         env={**os.environ, "COLUMNS": "200"},
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
-    for name in ("train", "eval", "explain", "table1", "figure5", "bench"):
+    for name in ("train", "eval", "explain", "table1", "figure5", "evolve", "bench"):
         assert name in out.stdout
     explain_help = subprocess.run(
         [sys.executable, "-m", "ebt_jax.cli", "explain", "--help"], capture_output=True,
