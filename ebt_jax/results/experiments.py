@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ebt_jax import evaluate
+from ebt_jax import bt, evaluate
 from ebt_jax.agents import ebt
 from ebt_jax.agents.registry import (
     AGENTS,
@@ -107,6 +107,15 @@ def split_row_run(item: str) -> tuple[str, str]:
     if not sep or not agent or not run_dir:
         raise ValueError(f"a row's run is AGENT=RUN_DIR (e.g. higl=runs/higl), got {item!r}")
     return agent, run_dir
+
+
+def _tree_complexity(executor: str) -> dict | None:
+    """{"nodes", "depth"} of the tree an executor runs (Fig. 3 for "tree"; None for "policy")."""
+    if executor != "tree":
+        return None
+    from ebt_jax.agents.ebt.execute import fig3_structure
+
+    return bt.complexity(fig3_structure())
 
 
 def _common(values: Mapping[str, Any]):
@@ -339,7 +348,8 @@ def run_table1(
         "runs": labels,
     }  # fmt: skip
     records = {a: records[a] for a in table_order(records)}
-    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1())
+    trees = {a: _tree_complexity(AGENTS[a].executor) for a in records}
+    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1(), trees)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out
 
