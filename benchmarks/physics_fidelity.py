@@ -139,7 +139,7 @@ def policy_rollouts(env: PointMaze, agents, steps: int, length: int, seed: int) 
     """C steps of shipped agents executed as HIGL evaluates, towards the paper's five goals."""
     from benchmarks.reference_pytrees import NumpyComponents
     from ebt_jax.agents.ebt.evaluate import seed_components
-    from ebt_jax.shipped import load_shipped_run
+    from ebt_jax.runs import load_shipped_run
 
     rng, out, per_agent = np.random.default_rng(seed), [], -(-steps // len(agents))
     for name in agents:

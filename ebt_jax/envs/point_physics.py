@@ -37,13 +37,23 @@ _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 class SharedContactRK4:
     """The step of one compiled point-maze model (built once per env; jit/vmap-able call)."""
 
-    def __init__(self, mj_model: mujoco.MjModel, mjx_model, body: int, newton_iterations: int = 4):
+    def __init__(
+        self,
+        mj_model: mujoco.MjModel,
+        mjx_model,
+        body: int,
+        newton_iterations: int = 4,
+        collide_every_stage: bool = False,
+    ):
+        """``collide_every_stage``: find the contacts again at every stage, as MuJoCo's own RK4
+        (the exact step, for checking the rows and the solver; four times the collision cost)."""
         m = mj_model
         if m.nv != 3 or m.opt.cone != mujoco.mjtCone.mjCONE_PYRAMIDAL:
             raise ValueError("SharedContactRK4: a 3-DOF point with pyramidal contacts only")
         self.m, self.mx, self.body = m, mjx_model, int(body)
         self.dt = float(m.opt.timestep)
         self.iterations = int(newton_iterations)
+        self.collide_every_stage = bool(collide_every_stage)
         # body constants: mass, centre of mass (body frame, xy), inertia about it (z, world)
         self.mass = float(m.body_mass[body])
         self.com = np.asarray(m.body_ipos[body][:2], np.float64)
@@ -157,7 +167,11 @@ class SharedContactRK4:
         for a_j, b_j in zip(_RK4_A, _RK4_B[1:], strict=True):
             dq = dt * a_j * kv
             kv = qvel + dt * a_j * acc
-            acc = self._qacc(rows, dq, qpos + dq, kv)
+            if self.collide_every_stage:
+                acc = self._qacc(self.rows(self.contacts(data, qpos + dq)[1], qpos + dq),
+                                 jnp.zeros(3), qpos + dq, kv)  # fmt: skip
+            else:
+                acc = self._qacc(rows, dq, qpos + dq, kv)
             sum_v, sum_a = sum_v + b_j * kv, sum_a + b_j * acc
         return d, qpos + dt * sum_v, qvel + dt * sum_a
 

@@ -106,7 +106,8 @@ def test_paper_config_pins_the_walls_and_the_mjx_solver_loop_is_bounded_by_its_c
     assert train_ops.loop_bounds(PointMaze.from_config(cfg.env)) == {}
     mjx = train_ops.paper_config("tiny", "mjx", 1, walls="higl")
     bounds = train_ops.loop_bounds(PointMaze.from_config(mjx.env))
-    assert bounds == {"/solve/while": mjx.env.solver_iterations}
+    env = PointMaze.from_config(mjx.env)
+    assert bounds == {"/solve/while": int(env.mj_model.opt.iterations)}
 
 
 def test_tiny_run_writes_well_formed_json(tmp_path):

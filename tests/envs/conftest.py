@@ -35,7 +35,8 @@ def kin_higl_env():
 
 @pytest.fixture(scope="session")
 def mjx_higl_env():
-    return PointMaze(backend="mjx", walls="higl", sensors=True)
+    # a pure-MJX variant: MuJoCo C steps the same MJCF the same way (the cross-checks)
+    return PointMaze(backend="mjx", walls="higl", sensors=True, physics="merged")
 
 
 @pytest.fixture(scope="session")

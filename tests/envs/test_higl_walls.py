@@ -284,16 +284,23 @@ def _arrow_touches(c) -> bool:
 
 
 def test_solver_caps_change_no_step_of_the_default_solver(mjx_run, actions, mjx_higl_env):
-    """The env's Newton caps (solver_iterations / solver_ls_iterations, 10 / 10) against
+    """The "merged" variant's Newton caps (10 / 10) against
     MuJoCo's defaults (100 / 50), MuJoCo C from the same pre-states, wall-pushing steps
     included: the solver has converged before the caps, so every step agrees."""
     from ebt_jax.envs import PointMaze
 
     cfg = mjx_higl_env.config
-    assert (cfg.solver_iterations, cfg.solver_ls_iterations) == (10, 10)
-    assert mjx_higl_env.mj_model.opt.ls_iterations == 10
+    assert cfg.physics == "merged" and cfg.solver_iterations is None
+    assert (mjx_higl_env.mj_model.opt.iterations, mjx_higl_env.mj_model.opt.ls_iterations) == (
+        10,
+        10,
+    )
     full = PointMaze(
-        backend="kinematic", walls="higl", solver_iterations=100, solver_ls_iterations=50
+        backend="kinematic",
+        walls="higl",
+        physics="merged",
+        solver_iterations=100,
+        solver_ls_iterations=50,
     )
     assert full.mj_model.opt.iterations == 100 and full.mj_model.opt.ls_iterations == 50
     capped, default = CPointMaze(mjx_higl_env), CPointMaze(full)

@@ -417,11 +417,12 @@ def test_run_written_before_a_field_existed_reads_with_the_value_it_ran_with(tmp
 
     cfg = preset("tiny", "higl")
     old = json.loads(config_json(cfg))
-    for field in ("solver_iterations", "solver_ls_iterations"):
+    for field in ("solver_iterations", "solver_ls_iterations", "physics"):
         del old["env"][field]
     loaded = config_from_json(json.dumps(old))
     assert (loaded.env.solver_iterations, loaded.env.solver_ls_iterations) == (100, 50)
-    assert (cfg.env.solver_iterations, cfg.env.solver_ls_iterations) == (10, 10)
+    assert loaded.env.physics == "merged"
+    assert (cfg.env.solver_iterations, cfg.env.solver_ls_iterations) == (None, None)
     state = {"w": np.arange(3.0, dtype=np.float32)}
     Checkpoints(str(tmp_path), json.dumps(old)).save(1, state)
     same = Checkpoints(str(tmp_path), config_json(loaded), normalize=normalize_config)
