@@ -166,6 +166,13 @@ class Table1Config:
     # execute every agent on this physics backend instead of the one it trained on (e.g. the
     # kinematic twin for a quick table on a CPU); the table records both
     backend: Literal["mjx", "kinematic"] | None = None
+    # a pre-registered protocol (ebt_jax.results.protocol.PROTOCOLS): its rows, its runs (each
+    # checked against it), episodes, goals and evaluation key; run/shipped/preset unused
+    protocol: str | None = None
+    # where the protocol's runs live (None: the protocol's runs_root)
+    protocol_runs_root: str | None = None
+    # with a protocol: score the runs' best-evaluation checkpoints (the labelled secondary table)
+    protocol_best: bool = False
 
     def __post_init__(self):
         # one run may be given as a plain string (Python callers)
@@ -272,6 +279,32 @@ def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
     return out
 
 
+def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Table1Config:
+    """The Table I config of ``cfg.protocol``: exactly its rows and runs (each checked against the
+    protocol: a missing, mismatched or unfinished run is an error), episodes, goals and key."""
+    from ebt_jax.results import protocol as proto
+
+    if cfg.run or cfg.shipped:
+        raise ValueError("table1 --protocol reads the protocol's runs: leave out --run/--shipped")
+    p = proto.get(cfg.protocol, cfg.protocol_runs_root)
+    suffix = "@best" if cfg.protocol_best else ""
+    runs = tuple(f"{row}={proto.check_run(p, agent)}{suffix}" for row, agent in p.rows)
+    log(f"== protocol {p.name}: {', '.join(runs)}")
+    name = cfg.name
+    if name == Table1Config.name:
+        name = f"table1_{p.name}" + ("_best" if cfg.protocol_best else "")
+    return dataclasses.replace(
+        cfg,
+        agents=tuple(row for row, _ in p.rows),
+        run=runs,
+        episodes_per_goal=p.episodes_per_goal,
+        goals=p.goals,
+        eval_seed=p.eval_seed,
+        name=name,
+        protocol=None,
+    )
+
+
 def run_table1(
     cfg: Table1Config,
     executors: Mapping[str, Executor | None] | None = None,
@@ -282,6 +315,8 @@ def run_table1(
 
     ``executors`` overrides :func:`default_executors` by name (``"policy"``, ``"tree"``).
     """
+    if cfg.protocol is not None:
+        cfg = protocol_table1(cfg, log)
     cfg.validate()
     execs = {**default_executors(), **(executors or {})}
     goals = np.asarray(cfg.goals, np.float32)
@@ -390,6 +425,10 @@ class Figure5Config:
     device: str | None = None
     # moving-average window (evaluation points) applied alike to every drawn curve
     smoothing_window: int = fig5.SMOOTHING_WINDOW
+    # a pre-registered protocol: the curves of exactly its trained runs (each checked against it)
+    protocol: str | None = None
+    # where the protocol's runs live (None: the protocol's runs_root)
+    protocol_runs_root: str | None = None
 
     def validate(self) -> None:
         """Fail before anything is trained on options that cannot run (``ConfigError``)."""
@@ -427,6 +466,15 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
 
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """
+    if cfg.protocol is not None:
+        from ebt_jax.results import protocol as proto
+
+        if cfg.from_run:
+            raise ValueError("figure5 --protocol reads the protocol's runs: leave out --from-run")
+        p = proto.get(cfg.protocol, cfg.protocol_runs_root)
+        name = cfg.name if cfg.name != Figure5Config.name else f"figure5_{p.name}"
+        runs = tuple(proto.check_run(p, a) for a in p.trained)
+        cfg = dataclasses.replace(cfg, from_run=runs, name=name, protocol=None)
     cfg.validate()
     if cfg.from_run:
         for d in cfg.from_run:

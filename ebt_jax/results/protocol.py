@@ -103,6 +103,10 @@ PROTOCOLS: dict[str, Protocol] = {
     "cpu": Protocol(name="cpu", preset="cpu", seeds=4, total_steps=300_000),
     # paper scale (a GPU run): HIGL's budget, 8 seeds per agent
     "paper": Protocol(name="paper", preset="paper", seeds=8, total_steps=500_000),
+    # the tests' and dry runs' protocol: the tiny preset, seconds of training
+    "tiny": Protocol(
+        name="tiny", preset="tiny", seeds=2, total_steps=400, episodes_per_goal=4, bootstrap=200
+    ),
 }
 
 

@@ -102,10 +102,68 @@ def row(rec: Mapping[str, np.ndarray]) -> dict:
     return {
         "violations": describe(rec["violations"]),
         "timesteps": describe(rec["steps"][succ]),
+        # timesteps over every episode (a failed one counts its full length)
+        "timesteps_all": describe(rec["steps"]),
         "success_rate": _num(np.mean(succ)),
         "episodes": int(succ.size),
         "successful_episodes": int(succ.sum()),
     }
+
+
+def per_seed_means(rec: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per training seed (sorted ids): mean violations per episode, success rate, mean timesteps
+    over successful episodes (NaN without any) and over all episodes: ``{name: [S]}``."""
+    seeds = np.unique(rec["seed"])
+    out: dict[str, list] = {"seed": [], "violations": [], "success": [], "timesteps": [],
+                            "timesteps_all": []}  # fmt: skip
+    for s in seeds:
+        m = rec["seed"] == s
+        succ = rec["success"][m]
+        out["seed"].append(int(s))
+        out["violations"].append(float(np.mean(rec["violations"][m])))
+        out["success"].append(float(np.mean(succ)))
+        steps = rec["steps"][m]
+        out["timesteps"].append(float(np.mean(steps[succ])) if succ.any() else float("nan"))
+        out["timesteps_all"].append(float(np.mean(steps)))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def bootstrap_ci(x: np.ndarray, resamples: int, seed: int = 0, level: float = 0.95) -> list:
+    """Percentile bootstrap interval ``[lo, hi]`` of the mean of ``x`` (NaNs dropped; None for
+    an empty sample)."""
+    x = x[~np.isnan(x)]
+    if x.size == 0:
+        return [None, None]
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (resamples, x.size))].mean(axis=1)
+    a = (1 - level) / 2
+    return [_num(np.quantile(means, a)), _num(np.quantile(means, 1 - a))]
+
+
+def seed_level(
+    records: Mapping[str, Mapping[str, np.ndarray]], resamples: int = 10_000, seed: int = 0
+) -> dict:
+    """Statistics over training runs: per agent the per-seed means (violations, success,
+    timesteps over successful and over all episodes), their mean over seeds with a 95%
+    bootstrap interval; Welch's t-test on the per-seed mean violations (and success) for every
+    pair of agents. The unit is the training run, not the episode."""
+    per = {n: per_seed_means(r) for n, r in records.items()}
+    agents = {}
+    for n, m in per.items():
+        agents[n] = {"seeds": m["seed"].tolist()}
+        for key in ("violations", "success", "timesteps", "timesteps_all"):
+            x = m[key]
+            agents[n][key] = {
+                "per_seed": [_num(v) for v in x],
+                "mean": _num(np.nanmean(x)) if np.isfinite(x).any() else None,
+                "ci95": bootstrap_ci(x, resamples, seed),
+            }
+    welch = {}
+    for a, b in itertools.combinations(per, 2):
+        welch[f"{a}_vs_{b}"] = {
+            key: ttests(per[a][key], per[b][key])["welch"] for key in ("violations", "success")
+        }
+    return {"unit": "training run (per-seed means)", "agents": agents, "welch": welch}
 
 
 def ttests(a: np.ndarray, b: np.ndarray) -> dict:
@@ -167,13 +225,16 @@ def compute_table1(
         agents=agents,
         p_values=p_values,
         p_values_test="Welch's t-test (scipy.stats.ttest_ind, equal_var=False) on violations per "
-        "episode; p_values_detail has the two-sample (equal variance) test too, and both on "
+        "episode (the unit is an episode; seed_level has the tests over training runs); "
+        "p_values_detail has the two-sample (equal variance) test too, and both on "
         "timesteps to goal over successful episodes",
         p_values_detail=detail,
         per_goal=per_goal,
         goals=goals.tolist(),
         paper=dict(paper) if paper is not None else None,
     )
+    if all(np.unique(r["seed"]).size >= 2 for r in recs.values()):
+        out["seed_level"] = seed_level(recs)
     return out
 
 
@@ -224,7 +285,7 @@ def format_markdown(table: Mapping) -> str:
         "",
         "Timesteps to goal are over successful episodes; std is numpy's (ddof=0).",
         "",
-        "## p-values (scipy.stats.ttest_ind)",
+        "## p-values per episode (scipy.stats.ttest_ind; the unit is an episode, as the paper's)",
         "",
         "| pair | violations two-sample | violations Welch | timesteps two-sample | timesteps Welch |",
         "|---|---|---|---|---|",
@@ -252,6 +313,24 @@ def format_markdown(table: Mapping) -> str:
                 else f"| {name} | tree | {t['nodes']} | {t['depth']} |"
             )
         lines += ["", "Depth counts the nodes on the longest root-to-leaf path.", ""]
+    sl = table.get("seed_level")
+    if sl:
+        lines += [
+            "## Over training runs (the unit is a seed; mean over seeds, 95% bootstrap interval)",
+            "",
+            "| agent | seeds | violations per episode | success | timesteps (successful) |",
+            "|---|---|---|---|---|",
+        ]
+        for name, r in sl["agents"].items():
+            cells = []
+            for key, d in (("violations", 2), ("success", 3), ("timesteps", 1)):
+                lo, hi = r[key]["ci95"]
+                cells.append(f"{_fmt(r[key]['mean'], d)} [{_fmt(lo, d)}, {_fmt(hi, d)}]")
+            lines.append(f"| {name} | {len(r['seeds'])} | " + " | ".join(cells) + " |")
+        lines += ["", "Welch's t-test on per-seed means (violations; success):", ""]
+        for pair, w in sl["welch"].items():
+            lines.append(f"- {pair}: {_fmt_p(w['violations'])}; {_fmt_p(w['success'])}")
+        lines += [""]
     lines += ["## Per goal", ""]
     lines += [
         "| agent | goal | violations mean | median | std | timesteps mean | median | std | success |",

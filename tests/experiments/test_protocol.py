@@ -1,0 +1,83 @@
+"""Table I and Fig. 5 from a pre-registered protocol: exactly its runs, checked, every seed."""
+
+import json
+import os
+import shutil
+
+import pytest
+
+from ebt_jax.results import experiments as ex
+from ebt_jax.results import protocol as proto
+
+
+@pytest.fixture(scope="module")
+def protocol_root(tiny_table1, tmp_path_factory):
+    """The tiny protocol's layout over the shared tiny runs (same preset, seeds and budget)."""
+    root = tmp_path_factory.mktemp("protocol")
+    for agent in proto.PROTOCOLS["tiny"].trained:
+        src = tiny_table1["root"] / "runs" / f"table1_tiny_{agent}"
+        os.makedirs(root / "tiny", exist_ok=True)
+        os.symlink(src, root / "tiny" / agent)
+    return root
+
+
+def test_protocol_runs_are_the_shared_tiny_runs(protocol_root):
+    p = proto.get("tiny", str(protocol_root))
+    for agent in p.trained:
+        assert proto.check_run(p, agent) == p.run_dir(agent)
+
+
+def test_table1_from_the_protocol_reports_every_seed_with_statistics_over_runs(
+    protocol_root, tmp_path
+):
+    cfg = ex.Table1Config(
+        protocol="tiny", protocol_runs_root=str(protocol_root), out_dir=str(tmp_path)
+    )
+    table = ex.run_table1(cfg, log=lambda s: None)["table"]
+    p = proto.PROTOCOLS["tiny"]
+    assert list(table["agents"]) == [row for row, _ in p.rows]
+    assert table["episodes_per_goal"] == p.episodes_per_goal
+    sl = table["seed_level"]
+    assert sl["unit"].startswith("training run")
+    for row in table["agents"]:
+        assert sl["agents"][row]["seeds"] == [0, 1]
+        per_seed = sl["agents"][row]["violations"]["per_seed"]
+        lo, hi = sl["agents"][row]["violations"]["ci95"]
+        assert len(per_seed) == 2 and lo <= sl["agents"][row]["violations"]["mean"] <= hi
+    assert set(sl["welch"]) == {"higl_vs_higl_safe", "higl_vs_ebt", "higl_safe_vs_ebt"}
+    assert os.path.exists(tmp_path / "table1_tiny.json")
+    assert "Over training runs" in (tmp_path / "table1_tiny.md").read_text()
+
+
+def test_a_run_that_differs_from_the_protocol_is_refused_in_one_line(protocol_root, tmp_path):
+    root = tmp_path / "runs"
+    shutil.copytree(protocol_root / "tiny", root / "tiny", symlinks=False)
+    path = root / "tiny" / "higl" / "config.json"
+    cfg = json.loads(path.read_text())
+    cfg["agent"]["critic_lr"] = 5e-3
+    path.write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match=r"does not match it in agent\.critic_lr") as e:
+        ex.run_table1(ex.Table1Config(protocol="tiny", protocol_runs_root=str(root)))
+    assert "\n" not in str(e.value)
+    # a missing run is an error, not a smaller table
+    shutil.rmtree(root / "tiny" / "higl_safe")
+    with pytest.raises(FileNotFoundError, match="higl_safe is missing"):
+        proto.check_run(proto.get("tiny", str(root)), "higl_safe")
+
+
+def test_an_unfinished_run_is_refused(protocol_root, tmp_path):
+    root = tmp_path / "runs"
+    shutil.copytree(protocol_root / "tiny", root / "tiny", symlinks=False)
+    metrics = root / "tiny" / "higl" / "metrics_seed0.jsonl"
+    metrics.write_text(metrics.read_text().splitlines()[0] + "\n")
+    with pytest.raises(ValueError, match="has reached 200 of its 400 steps"):
+        proto.check_run(proto.get("tiny", str(root)), "higl")
+
+
+def test_figure5_from_the_protocol_reads_its_trained_runs(protocol_root, tmp_path):
+    cfg = ex.Figure5Config(
+        protocol="tiny", protocol_runs_root=str(protocol_root), out=str(tmp_path)
+    )
+    result = ex.run_figure5(cfg, log=lambda s: None)["result"]
+    assert set(result["agents"]) == set(proto.PROTOCOLS["tiny"].trained)
+    assert os.path.exists(tmp_path / "figure5_tiny.json")
