@@ -3,6 +3,7 @@
     python experiments/protocol.py show --protocol cpu          # the protocol, as registered
     python experiments/protocol.py train --protocol cpu [--time-budget-s 2700] [--agents higl]
     python experiments/protocol.py status --protocol cpu        # steps reached per run
+    python experiments/protocol.py estimate --protocol paper    # expected wall-clock on an H100
 
 ``train`` trains each agent's run (all S seeds in one compiled sweep) into
 ``<runs_root>/<name>/<agent>``, resuming from its checkpoints, until the protocol's budget or the
@@ -32,7 +33,7 @@ class Args:
     """Train, show or check a protocol's runs."""
 
     # what to do
-    action: tyro.conf.Positional[Literal["show", "train", "status"]]
+    action: tyro.conf.Positional[Literal["show", "train", "status", "estimate"]]
     # the protocol (ebt_jax.results.protocol.PROTOCOLS)
     protocol: str = "cpu"
     # where its runs live (default: the protocol's runs_root)
@@ -43,6 +44,29 @@ class Args:
     time_budget_s: float | None = None
 
 
+RESULTS = os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "results"
+)
+
+
+def _rows(name: str) -> dict[str, float]:
+    with open(os.path.join(RESULTS, name)) as f:
+        return {r["name"]: r["value"] for r in json.load(f)["rows"]}
+
+
+def estimate(p: proto.Protocol) -> dict[str, float]:
+    """Expected training wall-clock of the protocol on one H100, from the op count per env step
+    (``train_ops_higl_walls.json``, MJX) and the H100's measured seconds per op: the 4-seed
+    paper training timed there (``h100/train_sps.json``) over its commit's op count (the
+    baseline of ``train_ops.json``). Every trained agent is one program of S vmapped seeds."""
+    ops = _rows("train_ops_higl_walls.json")["train_ops/ours/mjx/total"]
+    h100_sps = _rows(os.path.join("h100", "train_sps.json"))["train_higl_mjx/envs1/env_steps_per_s"]
+    h100_ops = _rows("train_ops.json")["train_ops/baseline/mjx/total"]
+    s_per_op = 4 / h100_sps / h100_ops
+    train_s = len(p.trained) * p.total_steps * ops * s_per_op
+    return {"ops_per_env_step": ops, "s_per_op_h100": s_per_op, "train_s": train_s}
+
+
 def main(args: Args) -> None:
     p = proto.get(args.protocol, args.runs_root)
     agents = args.agents or p.trained
@@ -51,6 +75,13 @@ def main(args: Args) -> None:
         raise SystemExit(f"--agents: {unknown} are not trained by protocol {p.name} ({p.trained})")
     if args.action == "show":
         print(json.dumps(dataclasses.asdict(p), indent=2))
+        return
+    if args.action == "estimate":
+        e = estimate(p)
+        print(f"protocol {p.name}: {len(p.trained)} programs x {p.seeds} seeds x {p.total_steps} "
+              f"steps at {e['ops_per_env_step']:,.0f} ops per env step, "
+              f"{e['s_per_op_h100'] * 1e6:.2f} us per op on an H100: expected training "
+              f"{e['train_s'] / 60:.1f} min (target 10, goal 2)")  # fmt: skip
         return
     if args.action == "status":
         for a in agents:

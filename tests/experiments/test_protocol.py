@@ -81,3 +81,21 @@ def test_figure5_from_the_protocol_reads_its_trained_runs(protocol_root, tmp_pat
     result = ex.run_figure5(cfg, log=lambda s: None)["result"]
     assert set(result["agents"]) == set(proto.PROTOCOLS["tiny"].trained)
     assert os.path.exists(tmp_path / "figure5_tiny.json")
+
+
+def test_gpu_paper_script_dry_run_on_the_tiny_protocol(protocol_root, tmp_path):
+    """scripts/gpu_paper.sh, every piece, on the CPU over the tiny protocol's (finished) runs:
+    the estimate, the status, Table I and Fig. 5 land in $OUT."""
+    import subprocess
+
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = {**os.environ, "PROTOCOL": "tiny", "PIECE": "all", "RUNS": str(protocol_root),
+           "OUT": str(tmp_path), "JAX_PLATFORMS": "cpu"}  # fmt: skip
+    out = subprocess.run(
+        ["bash", "scripts/gpu_paper.sh"], cwd=repo, env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    log = (tmp_path / "gpu_paper_all.log").read_text()
+    assert "expected training" in log and "higl: done" in log
+    assert (tmp_path / "table1_tiny.json").exists() and (tmp_path / "figure5_tiny.json").exists()
+    assert (tmp_path / "runs" / "higl" / "metrics_seed0.jsonl").exists()

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The paper-scale experiment (protocol "paper": 3 rows from 2 trained agents x 8 seeds x 500k
+# steps on MJX in the chosen physics), in pieces of <= 5 minutes, each worth having alone:
+#   device tool, carry .whl:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
+#                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
+#                             PIECE=figure5 bash scripts/gpu_paper.sh
+# A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
+# results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
+set -u
+if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
+  export PYTHONPATH=/tmp/site:$PWD
+fi
+export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+PROTOCOL=${PROTOCOL:-paper}; PIECE=${PIECE:-train}; BUDGET=${BUDGET:-240}; RUNS=${RUNS:-runs/protocol}
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
+log="$OUT/gpu_paper_${PIECE}.log"
+python3 experiments/protocol.py estimate --protocol "$PROTOCOL" 2>&1 | tee -a "$log"
+t0=$(date +%s)
+if [ "$PIECE" = train ] || [ "$PIECE" = all ]; then
+  python3 experiments/protocol.py train --protocol "$PROTOCOL" --runs-root "$RUNS" \
+    --time-budget-s "$BUDGET" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+  python3 experiments/protocol.py status --protocol "$PROTOCOL" --runs-root "$RUNS" | tee -a "$log"
+  for d in "$RUNS/$PROTOCOL"/*/; do
+    a=$(basename "$d"); mkdir -p "$OUT/runs/$a"; cp "$d"config.json "$d"metrics_seed*.jsonl "$OUT/runs/$a/" 2> /dev/null
+  done
+fi
+if [ "$PIECE" = table1 ] || [ "$PIECE" = all ]; then
+  python3 -m ebt_jax.cli table1 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \
+    --out-dir "$OUT" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+fi
+if [ "$PIECE" = figure5 ] || [ "$PIECE" = all ]; then
+  python3 -m ebt_jax.cli figure5 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \
+    --out "$OUT" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+fi
+echo "piece $PIECE: $(( $(date +%s) - t0 )) s wall-clock" | tee -a "$log"
+tail -n 30 "$log"
