@@ -263,13 +263,30 @@ def shortest_paths_goal_np(w_ll, w_lg, cfg):
     return m[:, :n], m[:, n:]
 
 
+def select_from_position_np(comp: NumpyComponents, nodes, to_goal, obs, exclude=None) -> int:
+    """`planner.select_from_position` from the agent at obs [O] (values by the critic)."""
+    cfg, n = comp.planner_config, nodes.shape[0] - 1
+    cur = np.broadcast_to(obs[:2], (n + 1, 2))
+    v = comp.pair_value(np.broadcast_to(obs, (n + 1, obs.shape[0])), cur, nodes)
+    v = np.minimum(v, cfg.cap)
+    v = np.where(v >= cfg.clip_v, v, v - cfg.cut_penalty).astype(np.float32)
+    to_goal = np.asarray(to_goal, np.float32).copy()
+    to_goal[n] = 0.0
+    score = (v + to_goal).astype(np.float32)
+    use_goal = bool(v[n] > cfg.goal_thr)
+    if exclude is not None:
+        score = np.where(exclude, -np.inf, score)
+        use_goal = (use_goal and not exclude[n]) or bool(np.all(exclude))
+    return n if use_goal else int(np.argmax(score))
+
+
 def comp_lk_graph_np(comp: NumpyComponents, goal: np.ndarray, obs: np.ndarray):
     """CompLkGraph (`ebt.tree.comp_lk_graph`) in numpy: (nodes [L + 1, 2], successor int [L + 1],
-    first landmark int) for the agent at obs [O] and goal [2]."""
+    first landmark int, to_goal [L + 1]) for the agent at obs [O] and goal [2]."""
     cfg, n = comp.planner_config, comp.landmark_obs.shape[0]
     goal = np.asarray(goal, np.float32)
     if n == 0:
-        return goal[None].copy(), np.zeros(1, np.int64), 0
+        return goal[None].copy(), np.zeros(1, np.int64), 0, np.zeros(1, np.float32)
     lm_obs = comp.landmark_obs
     lm_xy = lm_obs[:, :2]
 
@@ -291,21 +308,14 @@ def comp_lk_graph_np(comp: NumpyComponents, goal: np.ndarray, obs: np.ndarray):
     dists = np.full((n + 1, n + 1), -cfg.cut_penalty, np.float32)
     dists[:n, :n], dists[:n, n], dists[n, n] = d_ll, d_lg[:, 0], 0.0
     # planner.select_on_graph: HIGL's pick from the agent's position
-    cur = np.broadcast_to(obs[:2], (n + 1, 2))
-    v = vf(cur, nodes, np.broadcast_to(obs, (n + 1, obs.shape[0])))
-    vl = np.minimum(v[:n], cfg.cap)
-    vl = np.where(vl >= cfg.clip_v, vl, vl - cfg.cut_penalty)
-    idx = int(np.argmax(vl + dists[:n, n]))
-    direct = min(float(v[n]), cfg.cap)
-    direct = direct if direct >= cfg.clip_v else direct - cfg.cut_penalty
-    first = n if direct > cfg.goal_thr else idx
+    first = select_from_position_np(comp, nodes, dists[:, n], obs)
     # planner.next_on_path from every node
     successor = np.empty(n + 1, np.int64)
     for c in range(n + 1):
         score = (weights[c] + dists[:, n]).astype(np.float32)
         score[c] = -np.inf
         successor[c] = n if c == n else int(np.argmax(score))
-    return nodes, successor, first
+    return nodes, successor, first, dists[:, n].copy()
 
 
 # ----- the episode -------------------------------------------------------------------------------
@@ -322,7 +332,11 @@ class _Board:
         self.nodes = np.zeros((n, 2), np.float32)
         self.nodes[-1] = self.goal
         self.successor = np.full(n, n - 1, np.int64)
+        self.to_goal = np.zeros(n, np.float32)
         self.landmark = n - 1
+        self.best_dist = np.float32(np.inf)
+        self.stalled = 0
+        self.blocked = np.zeros(n, bool)
         self.subgoal = np.zeros(2, np.float32)
         self.moves = comp.k
         self.action = np.zeros(2, np.float32)
@@ -379,6 +393,7 @@ class ReferenceEpisode:
                 np.linalg.norm(self.board.obs[:2] - self.board.nodes[self.board.landmark])
                 < self.exec_cfg.lk_close
             ),
+            "LkUnreachable?": lambda: self.board.stalled >= self.exec_cfg.stuck_moves,
             "GetLk": self._get_lk,
             "NotReadyForSG?": lambda: self.board.moves < self.comp.k,
             "SafeGetSG": self._safe_get_sg,
@@ -396,13 +411,32 @@ class ReferenceEpisode:
 
     def _comp_lk_graph(self):
         b = self.board
-        b.nodes, b.successor, b.landmark = comp_lk_graph_np(self.comp, b.goal, b.obs)
+        b.nodes, b.successor, first, b.to_goal = comp_lk_graph_np(self.comp, b.goal, b.obs)
         b.graph_built = True
+        self._follow(first)
         return py_trees.common.Status.SUCCESS
 
-    def _get_lk(self):
+    def _follow(self, landmark: int) -> None:
         b = self.board
-        b.landmark, b.moves = int(b.successor[b.landmark]), self.comp.k
+        b.landmark = landmark
+        b.best_dist = np.float32(np.linalg.norm(b.obs[:2] - b.nodes[landmark]))
+        b.stalled = 0
+
+    def _get_lk(self):
+        # ebt.tree.get_lk
+        b, close = self.board, self.exec_cfg.lk_close
+        n = b.nodes.shape[0] - 1
+        reached = np.linalg.norm(b.obs[:2] - b.nodes[b.landmark]) < close
+        if reached:
+            b.blocked = np.zeros_like(b.blocked)
+        else:
+            b.blocked = b.blocked.copy()
+            b.blocked[b.landmark] = True
+        near = (np.linalg.norm(b.nodes - b.obs[:2], axis=-1) < close) & (np.arange(n + 1) < n)
+        nxt = select_from_position_np(self.comp, b.nodes, b.to_goal, b.obs, b.blocked | near)
+        if nxt != b.landmark:
+            b.moves = self.comp.k
+        self._follow(nxt)
         return py_trees.common.Status.SUCCESS
 
     def _safe_get_sg(self):
@@ -424,6 +458,11 @@ class ReferenceEpisode:
         b.obs, b.action = obs, action
         b.violations += float(clearance_np(self.env.maze, qpos[:2], self._bounds) < self.cfg.eps)
         b.moves += 1
+        dist = np.float32(np.linalg.norm(obs[:2] - b.nodes[b.landmark]))
+        if dist < b.best_dist - self.exec_cfg.progress:
+            b.best_dist, b.stalled = dist, 0
+        else:
+            b.stalled += 1
         b.moved = True
         s = py_trees.common.Status
         return s.SUCCESS if b.moves >= self.comp.k else s.RUNNING

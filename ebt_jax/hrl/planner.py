@@ -411,6 +411,39 @@ def next_on_path(
     return jnp.where(current == target, target, nxt)
 
 
+def select_from_position(
+    values: jax.Array,
+    to_goal: jax.Array,
+    config: PlannerConfig,
+    exclude: jax.Array | None = None,
+) -> jax.Array:
+    """The next node from the agent's position inserted in a (landmarks + goal) graph: int32 [].
+
+    ``values [L + 1]``: raw pair values from the agent to each landmark, then to the goal (the
+    low-level critic, as every edge of the graph); ``to_goal [L + 1]``: each node's best path
+    value to the goal (``D[:, L]``, 0 for the goal). The agent is a node whose outgoing edges are
+    these values, capped and cut below ``clip_v`` as HIGL's :func:`select_landmark` does; the
+    next node is the first hop of its best path, ``argmax_j value(cur -> j) + D[j, goal]`` over
+    every node, the goal included (its direct edge is a path too), and the goal when
+    ``value(cur -> goal) > goal_thr`` (HIGL's shortcut). ``exclude [L + 1] bool``: nodes that may
+    not be chosen; the goal is chosen when every node is excluded.
+    """
+    n = values.shape[0] - 1
+    if to_goal.shape != values.shape:
+        raise ValueError(
+            f"values and to_goal must both be [L + 1], got {values.shape}, {to_goal.shape}"
+        )
+    v = jnp.minimum(values, config.cap)
+    v = _cut(v, v >= config.clip_v, config)
+    score = v + to_goal.at[n].set(0.0)
+    use_goal = v[n] > config.goal_thr
+    if exclude is not None:
+        score = jnp.where(exclude, -jnp.inf, score)
+        use_goal = (use_goal & ~exclude[n]) | jnp.all(exclude)
+    idx = jnp.argmax(score).astype(jnp.int32)
+    return jnp.where(use_goal, n, idx).astype(jnp.int32)
+
+
 def select_on_graph(
     pair_value_fn: PairValueFn,
     nodes: jax.Array,
@@ -418,21 +451,20 @@ def select_on_graph(
     current: jax.Array,
     config: PlannerConfig,
     current_obs: jax.Array | None = None,
+    exclude: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
-    """First landmark from the agent's position on a :func:`goal_graph` (GetLk's initial pick).
+    """The landmark to follow from the agent's position on a :func:`goal_graph` (GetLk).
 
-    ``nodes [L + 1, 2]`` (last = goal), ``dists [L + 1, L + 1]``, ``current [2]`` (``current_obs
-    [O]`` optional). Returns ``(selected [2], index [] int32)``, index L meaning the goal (as a
-    node index, unlike :func:`select_landmark`'s -1), so it can feed :func:`next_on_path`.
+    ``nodes [L + 1, 2]`` (last = goal), ``dists [L + 1, L + 1]`` (only the goal column is read),
+    ``current [2]`` (``current_obs [O]`` optional), ``exclude`` as :func:`select_from_position`.
+    Returns ``(selected [2], index [] int32)``, index L meaning the goal (as a node index, unlike
+    :func:`select_landmark`'s -1), so it can feed :func:`next_on_path`.
     """
     n = nodes.shape[0] - 1
-    landmarks, goal = nodes[:n], nodes[n]
     cur = jnp.broadcast_to(current, (n + 1, current.shape[-1]))
     obs = (
         None if current_obs is None else jnp.broadcast_to(current_obs, (n + 1,) + current_obs.shape)
     )
     v = _call_pair_value(pair_value_fn, cur, nodes, obs)  # [L + 1]: to each landmark, then goal
-    sel, idx = select_landmark(
-        v[None, :n], dists[None, :n, n], v[None, n], landmarks, goal[None], config
-    )
-    return sel[0], jnp.where(idx[0] < 0, n, idx[0]).astype(jnp.int32)
+    idx = select_from_position(v, dists[:, n], config, exclude)
+    return nodes[idx], idx

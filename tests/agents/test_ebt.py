@@ -91,8 +91,11 @@ def test_tree_follows_landmarks_and_stops_when_done(scripted_run):
     env, comp, ex = scripted_run
     names = ebt.node_names()
     get_lk, comp_graph = names.index("GetLk"), names.index("CompLkGraph")
+    close, lost = names.index("LkClose?"), names.index("LkUnreachable?")
+    cfg = ebt.ExecConfig()
     r = ex.records
     nodes = ex.nodes[0]
+    unreachable_seen = 0
     for e in range(3):
         valid = r.valid[e]
         n = int(ex.stats["steps"][e])
@@ -104,36 +107,57 @@ def test_tree_follows_landmarks_and_stops_when_done(scripted_run):
         np.testing.assert_array_equal(np.flatnonzero(r.ticked[e, :, comp_graph]), [0])
         switches = np.flatnonzero(r.ticked[e, :n, get_lk])
         assert len(switches) >= len(U_LANDMARKS) - 1
-        # the landmark changes exactly in the slots where GetLk ran, when the agent was close
+        # the landmark changes only in slots where GetLk ran
         changed = np.flatnonzero(np.diff(r.landmark[e, :n])) + 1
-        np.testing.assert_array_equal(changed, switches)
+        assert set(changed) <= set(switches)
         for t in switches:
-            prev = nodes[r.landmark[e, t - 1]]
-            assert np.linalg.norm(r.xy[e, t] - prev) < ebt.ExecConfig().lk_close
-            assert r.ticks[e, t] == 2  # the GetLk tick, then the acting tick
+            prev = int(r.landmark[e, t - 1])
+            first = r.tick_status[e, t, 0]  # the tick in which GetLk ran, then the acting tick
+            assert r.ticks[e, t] == 2 and first[get_lk] == S.SUCCESS
+            if first[close] == S.SUCCESS:  # LkClose?: the agent was close to its landmark
+                assert np.linalg.norm(r.xy[e, t] - nodes[prev]) < cfg.lk_close
+                assert first[lost] == S.INVALID  # the fallback stopped at its first child
+            else:  # LkUnreachable?: no progress towards it for stuck_moves moves
+                assert first[lost] == S.SUCCESS and r.stalled[e, t - 1] >= cfg.stuck_moves
+                assert np.linalg.norm(r.xy[e, t] - nodes[prev]) >= cfg.lk_close
+                unreachable_seen += 1
+            # the new landmark is never one the agent is already close to
+            assert np.linalg.norm(r.xy[e, t] - nodes[r.landmark[e, t]]) >= cfg.lk_close
         assert r.landmark[e, n - 1] == len(U_LANDMARKS)  # the goal is the last landmark
         assert ex.stats["ticks"][e] == n + len(switches) + 1  # + the Done? tick
+        # the acting tick's snapshot: nodes it did not tick are INVALID (py_trees' convention)
+        for t in range(n):
+            acting = r.tick_status[e, t, r.ticks[e, t] - 1]
+            np.testing.assert_array_equal(acting, r.status[e, t])
+            assert (acting[~r.tick_ticked[e, t, r.ticks[e, t] - 1]] == S.INVALID).all()
+    # the straight-line critic misjudges the corner at (6, 2): landmark (8, 4) is given up
+    assert unreachable_seen > 0
 
 
-def test_comp_lk_graph_runs_only_on_the_first_tick():
+def test_landmark_to_landmark_values_are_computed_once_per_batch():
+    """The critic's landmark -> landmark block (L * L pairs) runs in the first slot only and once
+    for the whole batch; GetLk's per-episode values are L + 1 pairs from the agent."""
+    L = len(U_LANDMARKS)
     calls = []
 
     def counted(params, src_obs, src_xy, dst_xy, inner):
-        jax.debug.callback(lambda: calls.append(1))
+        if src_xy.shape[0] == L * L:  # static: the landmark -> landmark block
+            jax.debug.callback(lambda x: calls.append(1), src_xy)
         return inner(params, src_obs, src_xy, dst_xy)
 
-    counts = []
-    for length in (20, 60):
+    counts = {}
+    for length, episodes in ((20, 2), (60, 2), (60, 4)):
         env = _env(length)
         comp = scripted_components(env, U_LANDMARKS)
         comp = comp.replace(pair_value_fn=functools.partial(counted, inner=comp.pair_value_fn))
         calls.clear()
-        ex = execute.execute_tree(comp, env, jnp.array([0.0, 8.0]), jax.random.PRNGKey(1), 2)
+        ex = execute.execute_tree(comp, env, jnp.array([0.0, 8.0]), jax.random.PRNGKey(1), episodes)
         jax.block_until_ready(ex.stats)
         jax.effects_barrier()
-        counts.append(len(calls))
-    # the critic (used only by CompLkGraph) runs as often in 60 steps as in 20
-    assert counts[0] > 0 and counts[0] == counts[1]
+        counts[length, episodes] = len(calls)
+    # as often in 60 steps as in 20, for 4 episodes as for 2 (a per-episode block would be
+    # called once per episode under the batched tick)
+    assert counts[20, 2] > 0 and len(set(counts.values())) == 1, counts
 
 
 # ----- tree vs policy execution and the env trajectory ----------------------------------------

@@ -84,7 +84,13 @@ def test_py_trees_tree_is_the_compiled_fig3_program():
         if isinstance(n, py_trees.composites.Selector)
     }
     assert seq == {"root": True, "SwitchLk": True, "FollowLk": True}
-    assert sel == {"EnsureLkGraph": False, "ReachGoal": False, "Navigate": False, "EnsureSG": False}
+    assert sel == {
+        "EnsureLkGraph": False,
+        "ReachGoal": False,
+        "Navigate": False,
+        "LkDone": False,
+        "EnsureSG": False,
+    }
     leaves = {n.name for n in episode.root.iterate() if isinstance(n, ref._Leaf)}
     assert leaves == set(ebt.CONDITIONS + ebt.ACTIONS)
 
@@ -123,12 +129,13 @@ def test_numpy_comp_lk_graph_equals_ebt_jax(which):
     for seed, goal in enumerate(GOALS + [(9.5, 9.5), (-1.0, 7.0)]):
         s0 = env.reset(jax.random.PRNGKey(seed), goal=jnp.asarray(goal))
         b = graph(comp, ebt_tree.init_blackboard(comp, s0))
-        nodes, succ, first = ref.comp_lk_graph_np(
+        nodes, succ, first, to_goal = ref.comp_lk_graph_np(
             nc, np.asarray(goal, np.float32), np.asarray(s0.obs)
         )
         np.testing.assert_array_equal(nodes, np.asarray(b.nodes))
         np.testing.assert_array_equal(succ, np.asarray(b.successor))
         assert first == int(b.landmark)
+        np.testing.assert_allclose(to_goal, np.asarray(b.to_goal), rtol=1e-6)
 
 
 def test_unknown_components_are_refused():

@@ -83,6 +83,8 @@ def stub_leaves() -> dict[str, Callable[[StubNav], Any]]:
         "CompLkGraph": lambda b: (jnp.int8(Status.SUCCESS), b.replace(graph=jnp.bool_(True))),
         "Done?": lambda b: jnp.linalg.norm(b.pos - b.goal) < SUCCESS_RADIUS,
         "LkClose?": lambda b: jnp.linalg.norm(b.pos - _landmark(b)) < LK_CLOSE,
+        # the stub walks straight to every landmark: none is ever unreachable
+        "LkUnreachable?": lambda b: jnp.bool_(False),
         "GetLk": get_lk,
         "NotReadyForSG?": lambda b: b.moves < K,
         "SafeGetSG": safe_get_sg,

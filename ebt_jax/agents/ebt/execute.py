@@ -53,8 +53,12 @@ class StepRecords:
     current landmark (tree; -1 for the policy executor, whose target is the goal); target [2]
     the position the subgoal policy was conditioned on; violation float32 of the step;
     tree only (None for the policy executor): status int8 [N] of the tick in which SafeMoveTo
-    acted, ticked bool [N] nodes ticked by any tick of the slot, acted int32 the action node of
-    the acting tick, ticks int32 ticks in the slot, done bool Done? succeeded in the slot.
+    acted, INVALID for the nodes that tick did not tick (py_trees' convention), ticked bool [N]
+    nodes ticked by any tick of the slot, acted int32 the action node of the acting tick, ticks
+    int32 ticks in the slot, done bool Done? succeeded in the slot; tick_status int8 [K, N] and
+    tick_ticked bool [K, N] every tick of the slot (K = max_ticks_per_step; INVALID / False for
+    nodes not ticked and ticks that did not happen); blackboard values after the slot: dist to
+    the landmark, best_dist, stalled (LkUnreachable?'s counters) and moves.
     """
 
     valid: jax.Array
@@ -70,6 +74,12 @@ class StepRecords:
     acted: jax.Array | None = None
     ticks: jax.Array | None = None
     done: jax.Array | None = None
+    tick_status: jax.Array | None = None
+    tick_ticked: jax.Array | None = None
+    dist: jax.Array | None = None
+    best_dist: jax.Array | None = None
+    stalled: jax.Array | None = None
+    moves: jax.Array | None = None
 
 
 @struct.dataclass
@@ -77,12 +87,14 @@ class Execution:
     """What an executor returns. stats: {"success", "violations", "steps"} float32 [E] (as the
     trainer's evaluation), plus "ticks" and "stalls" for the tree; records: StepRecords or None;
     start_xy [E, 2]; nodes [E, L + 1, 2] the graph nodes (tree; landmarks then the goal);
+    successor [E, L + 1] the graph's best next node from each node (tree: the planned path);
     end_status int8 [E, N] the statuses after the episode's last tick (tree)."""
 
     stats: dict[str, jax.Array]
     records: StepRecords | None
     start_xy: jax.Array
     nodes: jax.Array | None = None
+    successor: jax.Array | None = None
     end_status: jax.Array | None = None
 
 
@@ -130,7 +142,12 @@ def execute_tree(
     n_nodes = program.max_nodes
     compact = config.compact(E)
     state0 = jax.vmap(lambda _: bt.init(program))(jnp.arange(E))
-    success = jnp.int8(bt.Status.SUCCESS)
+    success, invalid = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.INVALID)
+    K = config.max_ticks_per_step
+    snaps0 = (
+        (jnp.zeros((E, K, n_nodes), jnp.int8), jnp.zeros((E, K, n_nodes), bool)) if record else ()
+    )
+    rows = jnp.arange(E)
 
     def slot(carry, _):
         state, bb, finished, ticks, stalls, end_status = carry
@@ -142,10 +159,14 @@ def execute_tree(
             return (n < config.max_ticks_per_step) & jnp.any(pending)
 
         def tick(c):
-            n, pending, state, bb, moved, done, status, ticked, acted, count = c
+            n, pending, state, bb, moved, done, status, ticked, acted, count, snaps = c
             _, state, bb, tr = bt.tick_batch(program, state, bb, mask=pending, compact=compact)
             m = tr.ticked[:, move]
             d = tr.ticked[:, done_node] & (tr.status[:, done_node] == success)
+            # this tick's snapshot: nodes it did not tick are INVALID (py_trees' convention)
+            snap = jnp.where(tr.ticked, tr.status, invalid)
+            if record:
+                snaps = (snaps[0].at[:, n].set(snap), snaps[1].at[:, n].set(tr.ticked))
             return (
                 n + 1,
                 pending & ~m & ~d,
@@ -153,10 +174,11 @@ def execute_tree(
                 bb,
                 moved | m,
                 done | d,
-                jnp.where(m[:, None], tr.status, status),
+                jnp.where(m[:, None], snap, status),
                 ticked | tr.ticked,
                 jnp.where(m, tr.acted, acted),
                 count + pending.astype(jnp.int32),
+                snaps,
             )
 
         false = jnp.zeros((E,), bool)
@@ -171,8 +193,9 @@ def execute_tree(
             jnp.zeros((E, n_nodes), bool),
             jnp.full((E,), -1, jnp.int32),
             jnp.zeros((E,), jnp.int32),
+            snaps0,
         )
-        _, left, state, bb, moved, done, status, ticked, acted, count = lax.while_loop(
+        _, left, state, bb, moved, done, status, ticked, acted, count, snaps = lax.while_loop(
             more, tick, c0
         )
         ticked_now = pending0
@@ -189,13 +212,19 @@ def execute_tree(
                 # the absolute subgoal of the action: next position + carried relative subgoal
                 subgoal=next_xy + bb.subgoal,
                 landmark=bb.landmark,
-                target=bb.nodes[jnp.arange(E), bb.landmark],
+                target=bb.nodes[rows, bb.landmark],
                 violation=jnp.where(moved, bb.env_state.metrics["safety/violations"], 0.0),
                 status=status,
                 ticked=ticked,
                 acted=acted,
                 ticks=count,
                 done=done,
+                tick_status=snaps[0],
+                tick_ticked=snaps[1],
+                dist=jnp.linalg.norm(next_xy - bb.nodes[rows, bb.landmark], axis=-1),
+                best_dist=bb.best_dist,
+                stalled=bb.stalled,
+                moves=bb.moves,
             )
         carry = (state, bb, finished, ticks + count, stalls + (left & pending0), end_status)
         return carry, rec
@@ -204,7 +233,7 @@ def execute_tree(
     c0 = (state0, bb0, jnp.zeros((E,), bool), zeros, zeros, state0.status)
     (state, bb, _, ticks, stalls, end_status), rec = lax.scan(slot, c0, None, length=T)
     stats = {
-        "success": _within(env, bb.env_state.obs[:, :2], goal),
+        "success": bb.env_state.metrics["success"],
         "violations": bb.violations,
         "steps": bb.steps.astype(jnp.float32),
         "ticks": ticks.astype(jnp.float32),
@@ -216,12 +245,9 @@ def execute_tree(
         records=records,
         start_xy=env0.obs[:, :2],
         nodes=bb.nodes,
+        successor=bb.successor,
         end_status=end_status,
     )
-
-
-def _within(env: Any, xy: jax.Array, goal: jax.Array) -> jax.Array:
-    return (jnp.linalg.norm(xy - goal, axis=-1) < env.config.success_radius).astype(jnp.float32)
 
 
 def execute_policy(
@@ -243,7 +269,7 @@ def execute_policy(
         env_state, sg, moves, finished, violations, steps = carry
         obs = env_state.obs
         xy = obs[:, :2]
-        finished = finished | (_within(env, xy, goal) > 0) | (steps >= T)
+        finished = finished | (env_state.metrics["success"] > 0) | (steps >= T)
         active = ~finished
 
         def pick(new, old):
@@ -297,7 +323,7 @@ def execute_policy(
     c0 = c0 + (jnp.zeros((E,), jnp.float32), zeros)
     (env_state, _, _, _, violations, steps), rec = lax.scan(slot, c0, None, length=T)
     stats = {
-        "success": _within(env, env_state.obs[:, :2], goal),
+        "success": env_state.metrics["success"],
         "violations": violations,
         "steps": steps.astype(jnp.float32),
     }

@@ -4,7 +4,9 @@
 Sequence(memory=True) root
 ├── Fallback EnsureLkGraph [LkGraph?, CompLkGraph]
 └── Fallback ReachGoal [Done?,
-                        Fallback Navigate [Sequence(memory=True) SwitchLk [LkClose?, GetLk],
+                        Fallback Navigate [Sequence(memory=True) SwitchLk [
+                                               Fallback LkDone [LkClose?, LkUnreachable?],
+                                               GetLk],
                                            Sequence(memory=True) FollowLk [
                                                Fallback EnsureSG [NotReadyForSG?, SafeGetSG],
                                                SafeMoveTo]]]
@@ -19,11 +21,21 @@ Leaves (per episode, unbatched; the executor ticks them batched with `bt.tick_ba
   landmark-to-landmark block depends on no episode, so under the batched tick it is computed
   once for the whole batch (vmap leaves it unbatched); so are the goal columns when the batch
   shares its goal (`shared_goal`, what the executor passes); the first pick is per episode.
-- `Done?`: the agent is within the env's success radius of the goal.
+- `Done?`: the env's success of the current state (`metrics["success"]`: within its success
+  radius of the goal), the one definition every executor and evaluation reads.
 - `LkClose?`: the agent is within `lk_close` (1.0) of the current landmark.
-- `GetLk`: the next node on the best path from the current landmark to the goal (the goal is
-  the last landmark); it also marks the subgoal stale, so the next move asks for a new one
-  towards the new landmark (the old subgoal pointed at the previous landmark).
+- `LkUnreachable?`: the current landmark cannot be reached from here: the agent's distance to
+  it has not dropped by `progress` (0.05) below its smallest value since the landmark was
+  chosen for `stuck_moves` (20) moves (e.g. a landmark the safe controller will not take it
+  within `lk_close` of, next to a wall, or one behind a wall the critic misjudged).
+- `GetLk`: the next landmark from the graph with the agent's current position inserted
+  (`planner.select_on_graph`: the low-level critic's value from the agent's state to every
+  node, the same approximation as every edge, plus the node's path value to the goal; HIGL's
+  rule). Not candidates: landmarks within `lk_close` of the agent (already there) and the
+  landmarks found unreachable since the last one was reached (`blocked`; the goal is chosen
+  when nothing else is left). When the landmark changes it marks the subgoal stale, so the next
+  move asks for a new one towards the new landmark. Only the agent-to-node values are per
+  episode; the landmark-to-landmark block is CompLkGraph's, once per batch.
 - `NotReadyForSG?`: fewer than k moves since the last subgoal (fails every k = 10 moves).
 - `SafeGetSG`: the subgoal policy conditioned on the current landmark's position.
 - `SafeMoveTo`: one low-level action and one env step; RUNNING until its k-th move, then SUCCESS.
@@ -43,7 +55,7 @@ from ebt_jax import bt
 from ebt_jax.agents.ebt.components import Components
 from ebt_jax.hrl import planner
 
-CONDITIONS = ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")
+CONDITIONS = ("LkGraph?", "Done?", "LkClose?", "LkUnreachable?", "NotReadyForSG?")
 ACTIONS = ("CompLkGraph", "GetLk", "SafeGetSG", "SafeMoveTo")
 # The leaf whose tick is one environment step.
 MOVE = "SafeMoveTo"
@@ -72,7 +84,16 @@ def fig3_tree(leaf_fns: Mapping[str, Callable[[Any], Any]]) -> bt.Node:
                     bt.Fallback(
                         "Navigate",
                         [
-                            bt.Sequence("SwitchLk", [cond("LkClose?"), act("GetLk")], memory=True),
+                            bt.Sequence(
+                                "SwitchLk",
+                                [
+                                    bt.Fallback(
+                                        "LkDone", [cond("LkClose?"), cond("LkUnreachable?")]
+                                    ),
+                                    act("GetLk"),
+                                ],
+                                memory=True,
+                            ),
                             bt.Sequence(
                                 "FollowLk",
                                 [
@@ -98,6 +119,10 @@ class ExecConfig:
 
     # LkClose? radius: GetLk moves on when the agent is this close to its landmark (paper 1.0)
     lk_close: float = 1.0
+    # LkUnreachable?: moves without progress towards the current landmark before it is given up
+    stuck_moves: int = 20
+    # LkUnreachable?: the distance decrease (below its smallest so far) that counts as progress
+    progress: float = 0.05
     # bound on ticks per env step (the tick-until-action loop); Fig. 3 needs at most 2
     max_ticks_per_step: int = 8
     # an action leaf that at most this fraction of the batch ticks runs on those episodes alone,
@@ -113,6 +138,10 @@ class ExecConfig:
     def __post_init__(self):
         if not self.lk_close > 0:
             raise ValueError(f"lk_close must be > 0, got {self.lk_close}")
+        if self.stuck_moves < 1:
+            raise ValueError(f"stuck_moves must be >= 1, got {self.stuck_moves}")
+        if not self.progress >= 0:
+            raise ValueError(f"progress must be >= 0, got {self.progress}")
         if self.max_ticks_per_step < 1:
             raise ValueError(f"max_ticks_per_step must be >= 1, got {self.max_ticks_per_step}")
         if not 0.0 <= self.compact_fraction <= 1.0:
@@ -125,10 +154,14 @@ class Blackboard:
 
     env_state: the env `State`; goal [2]; graph_built bool []; nodes [L + 1, 2] graph nodes
     (landmarks, then the goal); successor int32 [L + 1] the next node on the best path to the
-    goal from each node (`planner.next_on_path` over the graph's edge and path values);
-    landmark int32 [] current node (L = the goal); subgoal [2] relative subgoal; moves int32 []
-    moves since the last subgoal; action [2] last low-level action; violations float32 []
-    and steps int32 [] counted over the episode's env steps.
+    goal from each node (`planner.next_on_path`: the planned path, for explanations); to_goal
+    [L + 1] each node's best path value to the goal (what GetLk adds to the agent's values);
+    landmark int32 [] current node (L = the goal); best_dist [] the agent's smallest distance to
+    it since it was chosen; stalled int32 [] moves since that distance last dropped by
+    `progress`; blocked bool [L + 1] landmarks found unreachable since the last one reached;
+    subgoal [2] relative subgoal; moves int32 [] moves since the last subgoal; action [2] last
+    low-level action; violations float32 [] and steps int32 [] counted over the episode's env
+    steps.
     """
 
     env_state: Any
@@ -136,7 +169,11 @@ class Blackboard:
     graph_built: jax.Array
     nodes: jax.Array
     successor: jax.Array
+    to_goal: jax.Array
     landmark: jax.Array
+    best_dist: jax.Array
+    stalled: jax.Array
+    blocked: jax.Array
     subgoal: jax.Array
     moves: jax.Array
     action: jax.Array
@@ -154,7 +191,11 @@ def init_blackboard(components: Components, env_state: Any) -> Blackboard:
         graph_built=jnp.bool_(False),
         nodes=jnp.zeros((n, 2), jnp.float32).at[-1].set(goal),
         successor=jnp.full((n,), n - 1, jnp.int32),
+        to_goal=jnp.zeros((n,), jnp.float32),
         landmark=jnp.int32(n - 1),
+        best_dist=jnp.float32(jnp.inf),
+        stalled=jnp.int32(0),
+        blocked=jnp.zeros((n,), bool),
         subgoal=jnp.zeros(2, jnp.float32),
         moves=jnp.int32(components.k),
         action=jnp.zeros(2, jnp.float32),
@@ -179,7 +220,7 @@ def comp_lk_graph(
     goal = b.goal if shared_goal is None else shared_goal
     n = components.num_landmarks
     if n == 0:  # the graph is the goal alone
-        return b.replace(graph_built=jnp.bool_(True), landmark=jnp.int32(0))
+        return _follow(b.replace(graph_built=jnp.bool_(True)), jnp.int32(0))
     vf = components.planner_value_fn()
     lm_xy, lm_obs = components.landmark_xy, components.landmark_obs
     nodes = jnp.concatenate([lm_xy, goal[None]], axis=0)
@@ -197,7 +238,38 @@ def comp_lk_graph(
     # The path is all GetLk needs of the graph: one successor per node (a small blackboard is
     # cheap to carry through every tick; the [L + 1, L + 1] matrices are not).
     successor = jax.vmap(lambda c: planner.next_on_path(weights, dists, c, n))(jnp.arange(n + 1))
-    return b.replace(graph_built=jnp.bool_(True), nodes=nodes, successor=successor, landmark=first)
+    b = b.replace(
+        graph_built=jnp.bool_(True), nodes=nodes, successor=successor, to_goal=dists[:, n]
+    )
+    return _follow(b, first)
+
+
+def _follow(b: Blackboard, landmark: jax.Array) -> Blackboard:
+    """`b` following `landmark`: its progress counters restarted from the agent's position."""
+    return b.replace(
+        landmark=landmark,
+        best_dist=jnp.linalg.norm(_xy(b) - b.nodes[landmark]),
+        stalled=jnp.int32(0),
+    )
+
+
+def get_lk(components: Components, config: ExecConfig, b: Blackboard) -> Blackboard:
+    """GetLk's work (module doc): the next landmark from the agent's position in the graph."""
+    xy, obs = _xy(b), b.env_state.obs
+    n = b.nodes.shape[0] - 1
+    node = jnp.arange(n + 1)
+    reached = jnp.linalg.norm(xy - b.nodes[b.landmark]) < config.lk_close
+    # a landmark left unreached is blocked until one is reached (the agent is elsewhere then)
+    blocked = jnp.where(reached, False, b.blocked | (node == b.landmark))
+    near = (jnp.linalg.norm(b.nodes - xy, axis=-1) < config.lk_close) & (node < n)
+    vf = components.planner_value_fn()
+    v = vf(
+        jnp.broadcast_to(xy, b.nodes.shape), b.nodes, jnp.broadcast_to(obs, (n + 1,) + obs.shape)
+    )
+    nxt = planner.select_from_position(v, b.to_goal, components.planner_config, blocked | near)
+    # a new landmark makes the subgoal stale (it pointed at the previous one)
+    moves = jnp.where(nxt == b.landmark, b.moves, jnp.int32(components.k))
+    return _follow(b.replace(blocked=blocked, moves=moves), nxt)
 
 
 def fig3_leaves(
@@ -208,17 +280,12 @@ def fig3_leaves(
 ) -> dict[str, Callable[[Blackboard], Any]]:
     """The real Fig. 3 leaves on `Blackboard`, keyed by node name.
 
-    env: the Point Maze (`reset`, `step`, `config.success_radius`; violations are read from the
-    stepped state's `metrics["safety/violations"]`). shared_goal [2]: every episode's goal, when
+    env: the Point Maze (`reset`, `step`; success and violations are read from the states'
+    `metrics["success"]` and `metrics["safety/violations"]`). shared_goal [2]: every episode's goal, when
     the batch shares one (CompLkGraph then builds one graph for the batch).
     """
     success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
     k = components.k
-    radius = float(env.config.success_radius)
-
-    def get_lk(b: Blackboard):
-        nxt = b.successor[b.landmark]
-        return success, b.replace(landmark=nxt, moves=jnp.int32(k))
 
     def safe_get_sg(b: Blackboard):
         obs = b.env_state.obs
@@ -234,9 +301,13 @@ def fig3_leaves(
         subgoal = obs[:2] + b.subgoal - nxt.obs[:2]
         moves = b.moves + 1
         status = jnp.where(moves >= k, success, running)
+        dist = jnp.linalg.norm(nxt.obs[:2] - b.nodes[b.landmark])
+        progressed = dist < b.best_dist - config.progress
         return status, b.replace(
             env_state=nxt,
             subgoal=subgoal,
+            best_dist=jnp.where(progressed, dist, b.best_dist),
+            stalled=jnp.where(progressed, 0, b.stalled + 1),
             moves=moves,
             action=action,
             violations=b.violations + nxt.metrics["safety/violations"],
@@ -246,9 +317,10 @@ def fig3_leaves(
     return {
         "LkGraph?": lambda b: b.graph_built,
         "CompLkGraph": lambda b: (success, comp_lk_graph(components, b, shared_goal)),
-        "Done?": lambda b: jnp.linalg.norm(_xy(b) - b.goal) < radius,
+        "Done?": lambda b: b.env_state.metrics["success"] > 0,
         "LkClose?": lambda b: jnp.linalg.norm(_xy(b) - b.nodes[b.landmark]) < config.lk_close,
-        "GetLk": get_lk,
+        "LkUnreachable?": lambda b: b.stalled >= config.stuck_moves,
+        "GetLk": lambda b: (success, get_lk(components, config, b)),
         "NotReadyForSG?": lambda b: b.moves < k,
         "SafeGetSG": safe_get_sg,
         "SafeMoveTo": safe_move_to,
