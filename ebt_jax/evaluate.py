@@ -58,7 +58,7 @@ def evaluate_run_dir(
     Raises ``FileNotFoundError`` (not a run directory, no checkpoint) or ``ValueError`` (a goal
     in a wall, an executor the run cannot take, bad arguments) before anything is compiled.
     """
-    from ebt_jax.results.experiments import AGENT_EXECUTOR, device_kind, load_run, run_config
+    from ebt_jax.results.experiments import agent_executor, device_kind, load_run, run_config
     from ebt_jax.train import make_env
 
     cfg = run_config(run_dir)  # RUN_DIR@best: the best evaluation's checkpoint
@@ -70,7 +70,7 @@ def evaluate_run_dir(
         if len(goals) % 2:
             raise ValueError(f"goals are x y pairs, got {len(goals)} numbers")
         goals = tuple(zip(goals[::2], goals[1::2], strict=True))
-    executor = AGENT_EXECUTOR[cfg.agent.name] if executor is None else executor
+    executor = agent_executor(cfg.agent.name) if executor is None else executor
     if executor not in ("policy", "tree"):
         raise ValueError(f"unknown executor {executor!r}; choose policy or tree")
     if executor == "tree":

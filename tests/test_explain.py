@@ -66,7 +66,14 @@ def test_explanation_agrees_with_the_env_trajectory(env, tmp_path, executor):
         assert tree_fields <= set(records[0])
         assert set(records[0]["statuses"]) == set(execute.node_names())
         assert all(r["active_leaf"] == "SafeMoveTo" for r in records)
-        assert "GetLk chose landmark 1" in summary and "Done? succeeded" in summary
+        assert "GetLk SUCCESS, chose landmark 1" in summary and "Done? SUCCESS" in summary
+        assert "LkUnreachable? SUCCESS" in summary  # the corner at (6, 2) stops it once
+        # py_trees' convention: a node the acting tick did not tick is INVALID in its snapshot
+        for r in records:
+            acting = r["ticks"][-1]
+            assert {n for n, st in r["statuses"].items() if st != "INVALID"} <= set(acting)
+            assert all(r["statuses"][n] == st for n, st in acting.items())
+        assert records[1]["statuses"]["SafeGetSG"] == "INVALID"  # only SafeMoveTo acted then
         trees = (tmp_path / "trees.txt").read_text()
         assert "--> SafeMoveTo [*]" in trees and "--> CompLkGraph [✓]" in trees
         assert "SafeMoveTo" in (tmp_path / "trees_py_trees.txt").read_text()
@@ -75,17 +82,88 @@ def test_explanation_agrees_with_the_env_trajectory(env, tmp_path, executor):
         assert not (tmp_path / "trees.txt").exists()
 
 
-def test_segments_split_at_landmark_switches():
-    def rec(leaves, lk):
-        return {"leaves": leaves, "landmark": {"index": lk, "is_goal": lk == 2}, "violation": 0}
+def _check_sentences(records: list[dict], summary: str) -> None:
+    """Every sentence of a tree summary, re-derived from the records alone."""
+    lines = summary.splitlines()
+    # the summary is a function of the records
+    assert summary == ex_mod.summarize(records, "tree")
+    steps = len(records)
+    viol = sum(r["violation"] for r in records)
+    done = any(t.get("Done?") == "SUCCESS" for t in records[-1]["end_ticks"])
+    verdict = "reached the goal" if done else "did not reach the goal"
+    assert lines[0].endswith(f"{verdict} in {steps} steps, {viol} safety violations")
+    for line in lines[1:-1]:
+        m = re.match(r"steps? (\d+)(?:–(\d+))?: (.*)", line)
+        first, last, text = int(m.group(1)), int(m.group(2) or m.group(1)), m.group(3)
+        run = records[first : last + 1]
+        if text.startswith("towards"):
+            lk = re.match(r"towards (the goal|landmark (\d+)):", text)
+            for r in run:  # one landmark followed, no planning tick, SafeMoveTo in the last tick
+                assert (
+                    r["landmark"]["is_goal"]
+                    if lk.group(2) is None
+                    else (r["landmark"]["index"] == int(lk.group(2)))
+                )
+                assert not {"GetLk", "CompLkGraph"} & set(r["leaves"])
+            n = re.search(r"SafeMoveTo ticked (\d+) times", text)
+            assert int(n.group(1)) == len(run)
+            running = sum(r["ticks"][-1]["SafeMoveTo"] == "RUNNING" for r in run)
+            assert (f"RUNNING {running}" in text) == (running > 0)
+            sg = [r["step"] for r in run if "SafeGetSG" in r["ticks"][-1]]
+            if sg:
+                assert re.search(r"SafeGetSG at steps? ([\d, ]+)", text).group(
+                    1
+                ).strip() == ", ".join(map(str, sg))
+                assert all(records[s]["ticks"][-1]["NotReadyForSG?"] == "FAILURE" for s in sg)
+            else:
+                assert "SafeGetSG" not in text
+            d = re.search(r"distance to it ([\d.]+) → ([\d.]+)", text)
+            assert float(d.group(1)) == pytest.approx(run[0]["blackboard"]["dist"], abs=0.006)
+            assert float(d.group(2)) == pytest.approx(run[-1]["blackboard"]["dist"], abs=0.006)
+        else:  # a planning step
+            assert first == last
+            r = records[first]
+            planning = [t for t in r["ticks"] if {"GetLk", "CompLkGraph"} & set(t)][0]
+            ticks = {**r["ticks"][-1], **planning}  # the planning tick's statuses first
+            if "CompLkGraph" in text:
+                assert ticks["LkGraph?"] == "FAILURE" and ticks["CompLkGraph"] == "SUCCESS"
+                assert f"a graph of {r['graph']['nodes']} nodes" in text
+            if "GetLk" in text:
+                prev = records[first - 1]
+                assert ticks["GetLk"] == "SUCCESS"
+                if "LkClose? SUCCESS" in text:
+                    d = np.linalg.norm(np.subtract(r["xy"], prev["landmark"]["xy"]))
+                    assert d < execute.ExecConfig().lk_close
+                else:
+                    assert ticks["LkClose?"] == "FAILURE" and ticks["LkUnreachable?"] == "SUCCESS"
+                    assert f"for {prev['blackboard']['stalled']} moves" in text
+                chosen = re.search(r"(?:chose|kept) (the goal|landmark (\d+))", text)
+                assert (
+                    r["landmark"]["is_goal"]
+                    if chosen.group(2) is None
+                    else (r["landmark"]["index"] == int(chosen.group(2)))
+                )
+            path = re.search(r"planned path ([\d → ]+)", text).group(1).strip()
+            assert path == " → ".join(map(str, r["graph"]["planned_path"]))
+            for leaf, status in re.findall(
+                r"(SafeGetSG|SafeMoveTo) (RUNNING|SUCCESS|FAILURE)", text
+            ):
+                assert r["ticks"][-1][leaf] == status
+    end = records[-1]["end_ticks"]
+    if end:
+        for name, status in re.findall(r"(\S+) (SUCCESS|FAILURE|RUNNING)", lines[-1]):
+            assert any(t.get(name) == status for t in end)
 
-    move = ["SafeMoveTo"]
-    records = [rec(["CompLkGraph", "SafeGetSG", *move], 0), rec(move, 0), rec(move, 0)]
-    records += [rec(["GetLk", "SafeGetSG", *move], 2), rec(move, 2)]
-    segs = ex_mod.segments(records, num_nodes=3)
-    assert [(s.first, s.last) for s in segs] == [(0, 0), (1, 2), (3, 3), (4, 4)]
-    assert "GetLk chose the goal" in segs[2].text
-    assert segs[1].text == "following landmark 0 via SafeGetSG → SafeMoveTo"
+
+def test_every_sentence_is_re_derived_from_the_records(env, tmp_path):
+    comp = scripted_components(env, U_LANDMARKS)
+    summary = ex_mod.explain(comp, env, (0.0, 8.0), jax.random.PRNGKey(7), str(tmp_path))
+    records = _read(tmp_path / "records.jsonl")
+    assert summary == (tmp_path / "summary.txt").read_text()
+    _check_sentences(records, summary)
+    # a changed record changes the sentence that reads it
+    records[1]["blackboard"]["dist"] += 1.0  # the first step of a run: its sentence reads it
+    assert ex_mod.summarize(records, "tree") != summary
 
 
 @pytest.mark.parametrize("goal", [(2.0, 4.0), (-5.0, 0.0), (1.0, 2.0, 3.0)])

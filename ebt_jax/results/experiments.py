@@ -38,8 +38,16 @@ AGENT_NAMES = ("higl", "higl_safe", "ebt")
 # the training presets' names (ebt_jax.train.PRESETS, restated without JAX; a test checks)
 PRESETS = ("paper", "cpu", "quick", "tiny")
 PresetName = Literal[PRESETS]
-# How each agent's row is executed by default (SPEC §E).
-AGENT_EXECUTOR = {"higl": "policy", "higl_safe": "policy", "ebt": "tree"}
+
+
+def agent_executor(name: str) -> str:
+    """How agent ``name``'s row is executed by default ("policy" | "tree"): the agent registry's
+    entry (imported when asked: this module imports no JAX)."""
+    from ebt_jax.agents.registry import executor_of
+
+    return executor_of(name)
+
+
 # Which trained agents each row may execute (the EBT row: higl_safe's components, SPEC §E).
 ROW_CHECKPOINTS = {
     "higl": ("higl",),
@@ -426,7 +434,7 @@ def run_table1(
     """
     cfg.validate()
     execs = {**default_executors(), **(executors or {})}
-    needed = {AGENT_EXECUTOR[a] for a in cfg.agents}
+    needed = {agent_executor(a) for a in cfg.agents}
     for name in needed:
         if execs.get(name) is None:
             if name != "tree":
@@ -473,7 +481,7 @@ def run_table1(
             run.trainer.env.check_goals(goals)
     records, labels = {}, {}
     for agent in cfg.agents:
-        exec_name = AGENT_EXECUTOR[agent]
+        exec_name = agent_executor(agent)
         fn = execs[exec_name]
         reports, wall = [], 0.0
         for run in rows[agent]:

@@ -5,7 +5,8 @@
 - ``init(key) -> TrainState``;
 - ``run_chunk(state, chunk) -> (state, metrics)``: ``chunk_episodes`` lockstep training episodes
   (each: the training unroll, then the agent's episode-end updates), then one evaluation on the
-  env's evaluation goal. ``chunk`` must be unbatched, so schedule decisions (planner start,
+  env's evaluation goal by the agent's executor (the agent registry: the policy's episodes, or
+  the Fig. 3 execution tree's over the agent's components). ``chunk`` must be unbatched, so schedule decisions (planner start,
   adjacency retraining) stay real branches under the seed ``vmap``;
 - ``train(key) -> (state, metrics [num_chunks])``: the whole run as a scan over chunks;
 - ``evaluate(agent_state, key, goal, num_episodes) -> (episodes, traj)``.
@@ -24,6 +25,7 @@ import numpy as np
 from flax import struct
 
 from ebt_jax.agents import make_agent
+from ebt_jax.agents.registry import executor_of
 from ebt_jax.agents.types import AgentState
 from ebt_jax.envs import PointMaze
 from ebt_jax.train.acting import evaluation_env, evaluation_unroll, training_unroll
@@ -84,6 +86,21 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
         with jax.named_scope("evaluation"):
             return evaluation_unroll(agent, eval_env, agent_state, key, goal, num_episodes)
 
+    def chunk_evaluation(agent_state, key) -> dict:
+        """The evaluation at the end of a chunk, by the agent's executor (the agent registry):
+        the policy's episodes, or the Fig. 3 tree's over the agent's components (its coverage
+        landmarks drawn from its replay buffer), so an EBT's Fig. 5 curve is the tree's."""
+        if executor_of(cfg.agent.name) == "policy":
+            return evaluate(agent_state, key)[0]
+        from ebt_jax.agents.ebt.components import from_higl_replay
+        from ebt_jax.agents.ebt.execute import execute_tree
+
+        k_landmarks, k_episodes = jax.random.split(key)
+        with jax.named_scope("evaluation"):
+            components = from_higl_replay(agent, agent_state, k_landmarks)
+            ex = execute_tree(components, env, eval_goal, k_episodes, cfg.eval_episodes)
+        return {n: ex.stats[n] for n in ("success", "violations", "steps")}
+
     def episode(ts: TrainState, index: jax.Array):
         key, k_roll, k_learn = jax.random.split(ts.key, 3)
         with jax.named_scope("env_actor"):
@@ -98,7 +115,7 @@ def make_train(cfg: TrainConfig, env: PointMaze | None = None) -> Program:
         indices = chunk * cfg.chunk_episodes + jnp.arange(cfg.chunk_episodes)
         ts, ep_metrics = jax.lax.scan(episode, ts, indices)
         key, k_eval = jax.random.split(ts.key)
-        ev, _ = evaluate(ts.agent, k_eval)
+        ev = chunk_evaluation(ts.agent, k_eval)
         metrics = _chunk_metrics(ep_metrics, ev, agent.count_nonfinite(ts.agent))
         return ts.replace(key=key), metrics
 

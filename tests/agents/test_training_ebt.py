@@ -29,11 +29,22 @@ def _two_chunks(agent: str):
     starts and one with it, chunk 1 has the planner throughout and one adjacency retraining."""
     trainer = Trainer(_cfg(agent), log=lambda s: None)
     ts = trainer.init_state()
+    keys = jax.device_get(ts.key)
     metrics = []
     for chunk in range(2):
         ts, m = trainer._run_chunk(ts, jnp.int32(chunk))
         metrics.append(jax.device_get(m))
-    return jax.device_get(ts), metrics
+    return jax.device_get(ts), metrics, keys
+
+
+def _eval_key(cfg, key, chunk: int):
+    """The evaluation key of chunk ``chunk`` of a seed whose run key starts at ``key`` (the
+    program's splits: three per episode, then one for the evaluation)."""
+    for _chunk in range(chunk + 1):
+        for _ in range(cfg.chunk_episodes):
+            key = jax.random.split(key, 3)[0]
+        key, k_eval = jax.random.split(key)
+    return k_eval
 
 
 def test_ebt_is_the_training_tree_agent_with_safe_defaults():
@@ -72,8 +83,8 @@ def test_training_through_the_tree_equals_higl_safe():
     after two chunks (vmapped over seeds, as the trainer runs them), to float tolerance (the two
     programs compile to different fusions; on an AMD EPYC one value of 64 differed by 3.7e-9),
     and the trace says which learning leaves ran."""
-    ts_h, m_h = _two_chunks("higl_safe")
-    ts_e, m_e = _two_chunks("ebt")
+    ts_h, m_h, _ = _two_chunks("higl_safe")
+    ts_e, m_e, keys = _two_chunks("ebt")
     leaves_h, tree_h = jax.tree.flatten(ts_h)
     leaves_e, tree_e = jax.tree.flatten(ts_e)
     assert tree_h == tree_e
@@ -102,16 +113,39 @@ def test_training_through_the_tree_equals_higl_safe():
     ]
     for chunk, (mh, me, want) in enumerate(zip(m_h, m_e, expected, strict=True)):
         assert set(mh) < set(me)
-        for name in mh:
+        for name in (n for n in mh if not n.startswith("eval/")):  # the tree evaluates the EBT
             np.testing.assert_allclose(
                 np.asarray(me[name]), np.asarray(mh[name]), rtol=1e-5, atol=1e-6,
                 err_msg=f"chunk {chunk}: {name}",
             )  # fmt: skip
         ran = {n[len("tree/") :]: np.asarray(v) for n, v in me.items() if n.startswith("tree/")}
+        if chunk == 1:  # the EBT's evaluation is the Fig. 3 tree's, on the seed's components
+            _check_tree_evaluation(ts_e, me, keys)
         assert set(ran) == set(want)
         for name, value in want.items():
             np.testing.assert_array_equal(
                 ran[name], np.full((SEEDS,), value), err_msg=f"chunk {chunk}: {name}"
+            )
+
+
+def _check_tree_evaluation(ts, metrics, keys):
+    from ebt_jax.agents.ebt.components import from_higl_replay
+    from ebt_jax.agents.ebt.execute import execute_tree
+
+    cfg = _cfg("ebt")
+    env = make_env(cfg)
+    agent = make_agent(cfg, env)
+    for s in range(SEEDS):
+        k_landmarks, k_episodes = jax.random.split(_eval_key(cfg, keys[s], 1))
+        state = jax.tree.map(lambda x, s=s: x[s], ts.agent)
+        components = from_higl_replay(agent, state, k_landmarks)
+        goal = jnp.asarray(cfg.env.eval_goal, jnp.float32)
+        ex = jax.jit(execute_tree, static_argnums=(1, 4))(
+            components, env, goal, k_episodes, cfg.eval_episodes
+        )
+        for name in ("success", "violations", "steps"):
+            np.testing.assert_allclose(
+                metrics[f"eval/{name}"][s], np.mean(np.asarray(ex.stats[name])), rtol=1e-5
             )
 
 

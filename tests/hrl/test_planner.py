@@ -14,6 +14,7 @@ from ebt_jax.hrl.planner import (
     landmark_goal_paths,
     next_on_path,
     plan,
+    select_from_position,
     select_landmark,
     select_on_graph,
     shortest_paths,
@@ -196,6 +197,8 @@ def test_next_on_path_follows_the_shortest_path_to_the_goal():
 
 
 def test_select_on_goal_graph_agrees_with_plan():
+    """From the agent's position inserted in the graph: HIGL's pick, except that the direct edge
+    to the goal is a candidate path too (taken when it beats every landmark's route)."""
     landmarks, pv = geometric_world(6, n_landmarks=20)
     rng = np.random.default_rng(1)
     cur = jnp.asarray(rng.uniform(0, 12, size=(6, 2)), jnp.float32)
@@ -206,12 +209,35 @@ def test_select_on_goal_graph_agrees_with_plan():
         @jax.jit
         def one(goal, current, cfg=cfg):
             nodes, _, d = goal_graph(pv, jnp.asarray(landmarks), goal, cfg)
-            return select_on_graph(pv, nodes, d, current, cfg)
+            return select_on_graph(pv, nodes, d, current, cfg), nodes, d
 
         for b in range(6):
-            s, i = one(goals[b], cur[b])
-            assert int(i) == (20 if int(idx[b]) == -1 else int(idx[b]))
-            np.testing.assert_array_equal(np.asarray(s), np.asarray(sel[b]))
+            (s, i), nodes, d = one(goals[b], cur[b])
+            v = np.minimum(np.asarray(pv(jnp.broadcast_to(cur[b], nodes.shape), nodes)), cfg.cap)
+            v = np.where(v >= cfg.clip_v, v, v - cfg.cut_penalty)
+            scores = v[:20] + np.asarray(d)[:20, 20]
+            if int(idx[b]) == -1 or v[20] > scores.max():
+                assert int(i) == 20
+                np.testing.assert_array_equal(np.asarray(s), np.asarray(goals[b]))
+            else:
+                assert int(i) == int(idx[b])
+                np.testing.assert_array_equal(np.asarray(s), np.asarray(sel[b]))
+
+
+def test_select_from_position_excludes_nodes():
+    cfg = PlannerConfig()
+    values = jnp.asarray([-5.0, -6.0, -30.0])  # two landmarks, then the goal
+    to_goal = jnp.asarray([-20.0, -10.0, 0.0])
+    assert int(select_from_position(values, to_goal, cfg)) == 1  # -16 beats -25 and -30
+    no_1 = jnp.asarray([False, True, False])
+    assert int(select_from_position(values, to_goal, cfg, no_1)) == 0
+    assert int(select_from_position(values, to_goal, cfg, jnp.asarray([True, True, False]))) == 2
+    # everything excluded: the goal
+    assert int(select_from_position(values, to_goal, cfg, jnp.ones(3, bool))) == 2
+    # within goal_thr of the goal: the goal, unless it is excluded
+    near = values.at[2].set(-5.0)
+    assert int(select_from_position(near, to_goal, cfg)) == 2
+    assert int(select_from_position(near, to_goal, cfg, jnp.asarray([False, False, True]))) == 1
 
 
 def test_select_landmark_goal_threshold_and_clip():

@@ -21,13 +21,14 @@ from typing import Any
 import jax
 import numpy as np
 
+from ebt_jax.agents import registry
 from ebt_jax.agents.ebt.components import Components, from_higl_replay
 from ebt_jax.agents.ebt.execute import run
 from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.higl import HIGLAgent
 
-# Agents whose checkpoints the Fig. 3 tree executes (SPEC §E: higl_safe's learned components).
-TREE_AGENTS = ("higl_safe", "ebt")
+# Agents whose checkpoints the Fig. 3 tree executes (the safe agents' learned components).
+TREE_AGENTS = registry.tree_agents()
 # fold_in constant of the landmark keys (kept apart from the episodes' keys)
 LANDMARK_STREAM = 0x4C4D4B
 

@@ -40,8 +40,7 @@ from ebt_jax.agents.ebt.tree import (
     fig3_tree,
     init_blackboard,
 )
-
-EXECUTORS = ("tree", "policy")
+from ebt_jax.agents.registry import EXECUTORS
 
 
 @struct.dataclass

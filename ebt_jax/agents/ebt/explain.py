@@ -1,0 +1,434 @@
+"""Explanations of an executed episode (SPEC §G): per-step records, trees, segments, a picture.
+
+`explain(components, env, goal, key, out_dir)` executes one episode (by the Fig. 3 tree, or by
+the policies alone for HIGL / HIGL Safe) and writes to `out_dir`:
+- `records.jsonl`: one record per env step: `step`, `goal`, `xy` (position the action was taken
+  at), `next_xy`, `clearance`, `action`, `subgoal` (absolute), `violation`; tree episodes add
+  `landmark` ({"index", "xy", "is_goal"}), `blackboard` (after the step: `dist` to the landmark,
+  `best_dist` and `stalled`, LkUnreachable?'s counters, `moves` since the subgoal), `ticks`
+  (every tick of the step's slot, in order: {node: status} of the nodes that tick ticked),
+  `statuses` ({node: status} of the acting tick, INVALID for the nodes it did not tick: py_trees'
+  convention), `active_leaf` (the leaf whose tick stepped the env), `leaves` (action leaves
+  ticked in the slot, in order), `graph` where CompLkGraph or GetLk ran (`nodes` and the
+  `planned_path` from the current landmark along the graph's best next nodes to the goal), and
+  on the last record `end_ticks`: the ticks after its step (the Done? tick), if any;
+- `trees.txt`: the tree with statuses (unicode, bt display) at chosen steps, and
+  `trees_py_trees.txt`: the same through a `py_trees` export (py_trees' own renderer);
+- `summary.txt`: `summarize(records)`, every sentence read from the records' statuses and
+  blackboard values; its segments cover every step exactly once;
+- `episode.png`: the trajectory over the maze coloured by the landmark followed (the policy: the
+  subgoal period), the planned path of the graph (dashed) and the landmarks visited (numbered
+  in visit order), two different things once GetLk replans from the agent's position.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ebt_jax import bt
+from ebt_jax.agents.ebt import execute
+from ebt_jax.agents.ebt.components import Components
+from ebt_jax.agents.ebt.tree import MOVE, ExecConfig
+
+# Action leaves whose ticks are events of their own in the summary (the landmark changes).
+PLANNING = ("CompLkGraph", "GetLk")
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """Steps `first`..`last` (inclusive) of an episode and what the agent did in them."""
+
+    first: int
+    last: int
+    text: str
+
+    def line(self) -> str:
+        where = (
+            f"step {self.first}" if self.first == self.last else f"steps {self.first}–{self.last}"
+        )
+        return f"{where}: {self.text}"
+
+
+def _status_name(s: int) -> str:
+    return bt.Status(int(s)).name
+
+
+def _planned_path(successor: np.ndarray, start: int) -> list[int]:
+    """Node indices from `start` along the graph's best next nodes to the goal (the last node)."""
+    goal, path = len(successor) - 1, [int(start)]
+    while path[-1] != goal and len(path) <= len(successor):
+        path.append(int(successor[path[-1]]))
+    return path
+
+
+def _tick_dicts(names, status: np.ndarray, ticked: np.ndarray, count: int) -> list[dict]:
+    return [
+        {names[i]: _status_name(status[k, i]) for i in np.flatnonzero(ticked[k])}
+        for k in range(count)
+    ]
+
+
+def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[dict]:
+    """Records of episode 0 as JSON-ready dicts, one per env step (valid slots only)."""
+    r = jax.tree.map(lambda x: np.asarray(x)[0], ex.records)
+    valid = np.flatnonzero(r.valid)
+    clearance = np.asarray(env.clearance(jnp.asarray(r.xy[valid])))
+    out = []
+    names = execute.node_names()
+    kinds = np.asarray(execute.display_program().kind)
+    nodes = None if ex.nodes is None else np.asarray(ex.nodes)[0]
+    successor = None if ex.successor is None else np.asarray(ex.successor)[0]
+    for n, t in enumerate(valid):
+        rec = {
+            "step": n,
+            "goal": [float(x) for x in goal],
+            "xy": r.xy[t].tolist(),
+            "next_xy": r.next_xy[t].tolist(),
+            "clearance": float(clearance[n]),
+            "action": r.action[t].tolist(),
+            "subgoal": r.subgoal[t].tolist(),
+            "violation": int(r.violation[t] > 0),
+        }
+        if executor == "tree":
+            lk = int(r.landmark[t])
+            rec["landmark"] = {
+                "index": lk,
+                "xy": nodes[lk].tolist(),
+                "is_goal": lk == nodes.shape[0] - 1,
+            }
+            rec["blackboard"] = {
+                "dist": float(r.dist[t]),
+                "best_dist": float(r.best_dist[t]),
+                "stalled": int(r.stalled[t]),
+                "moves": int(r.moves[t]),
+            }
+            ticks = _tick_dicts(names, r.tick_status[t], r.tick_ticked[t], int(r.ticks[t]))
+            rec["ticks"] = ticks
+            rec["statuses"] = {names[i]: _status_name(s) for i, s in enumerate(r.status[t])}
+            rec["active_leaf"] = names[int(r.acted[t])]
+            rec["leaves"] = [
+                names[i]
+                for k in range(int(r.ticks[t]))
+                for i in np.flatnonzero(r.tick_ticked[t, k])
+                if kinds[i] == bt.Kind.ACTION
+            ]
+            if any(x in PLANNING for x in rec["leaves"]):
+                rec["graph"] = {
+                    "nodes": int(nodes.shape[0]),
+                    "planned_path": _planned_path(successor, lk),
+                }
+        out.append(rec)
+    if executor == "tree" and out:
+        after = int(valid[-1]) + 1
+        end = []
+        if after < r.valid.shape[0] and r.ticks[after] > 0:
+            end = _tick_dicts(
+                names, r.tick_status[after], r.tick_ticked[after], int(r.ticks[after])
+            )
+        out[-1]["end_ticks"] = end
+    return out
+
+
+def _landmark_name(lk: dict) -> str:
+    return "the goal" if lk["is_goal"] else f"landmark {lk['index']}"
+
+
+def _steps_text(steps: Sequence[int]) -> str:
+    return ", ".join(str(s) for s in steps)
+
+
+def _statuses_text(tick: dict, leaves: Sequence[str]) -> str:
+    return ", ".join(f"{x} {tick[x]}" for x in leaves if x in tick)
+
+
+def _event_text(records: Sequence[dict], n: int) -> str:
+    """What happened in step n's slot, whose ticks ran CompLkGraph or GetLk."""
+    rec = records[n]
+    lk, parts = rec["landmark"], []
+    for tick in rec["ticks"]:
+        if "CompLkGraph" in tick:
+            graph = rec["graph"]
+            path = " → ".join(str(i) for i in graph["planned_path"])
+            parts.append(
+                f"LkGraph? {tick['LkGraph?']}, CompLkGraph {tick['CompLkGraph']}: a graph of "
+                f"{graph['nodes']} nodes, planned path {path}; first landmark: {_landmark_name(lk)}"
+            )
+        if "GetLk" in tick:
+            prev = records[n - 1]
+            old, bb = _landmark_name(prev["landmark"]), prev["blackboard"]
+            if tick.get("LkClose?") == "SUCCESS":
+                d = float(np.linalg.norm(np.subtract(rec["xy"], prev["landmark"]["xy"])))
+                why = f"LkClose? SUCCESS ({d:.2f} from {old})"
+            else:
+                why = (
+                    f"LkClose? {tick['LkClose?']}, LkUnreachable? {tick['LkUnreachable?']} (no "
+                    f"progress towards {old} for {bb['stalled']} moves, closest {bb['best_dist']:.2f})"
+                )
+            same = lk["index"] == prev["landmark"]["index"]
+            chose = f"kept {_landmark_name(lk)}" if same else f"chose {_landmark_name(lk)}"
+            path = " → ".join(str(i) for i in rec["graph"]["planned_path"])
+            parts.append(f"{why}; GetLk {tick['GetLk']}, {chose} (planned path {path})")
+        if MOVE in tick:
+            acting = [x for x in tick if x not in PLANNING and execute_kind(x) == bt.Kind.ACTION]
+            parts.append("then " + _statuses_text(tick, acting))
+    if rec["violation"]:
+        parts.append("a safety violation")
+    return "; ".join(parts)
+
+
+def execute_kind(name: str) -> int:
+    """The node kind (bt.Kind) of a Fig. 3 node by name."""
+    program = execute.display_program()
+    return int(np.asarray(program.kind)[program.node_index(name)])
+
+
+def _run_text(records: Sequence[dict], first: int, last: int) -> str:
+    """What happened in steps first..last, none of whose slots ran CompLkGraph or GetLk."""
+    run = records[first : last + 1]
+    lk = _landmark_name(run[0]["landmark"])
+    moves = [r["ticks"][-1].get(MOVE) for r in run]
+    counts = {s: moves.count(s) for s in ("RUNNING", "SUCCESS") if moves.count(s)}
+    text = (
+        f"towards {lk}: {MOVE} ticked {len(run)} times ("
+        + ", ".join(f"{s} {c}" for s, c in counts.items())
+        + ")"
+    )
+    sg = [r["step"] for r in run if "SafeGetSG" in r["ticks"][-1]]
+    if sg:
+        nr = {r["ticks"][-1].get("NotReadyForSG?") for r in run if r["step"] in sg}
+        text += f"; SafeGetSG at step{'s' if len(sg) > 1 else ''} {_steps_text(sg)}"
+        text += f" (NotReadyForSG? {'/'.join(sorted(x for x in nr if x))})"
+    d0, d1 = run[0]["blackboard"]["dist"], run[-1]["blackboard"]["dist"]
+    text += f"; distance to it {d0:.2f} → {d1:.2f}"
+    viol = [r["step"] for r in run if r["violation"]]
+    if viol:
+        text += f"; safety violations at steps {_steps_text(viol)}"
+    return text
+
+
+def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
+    """The segment summary: every step in exactly one segment, every sentence read from records.
+
+    Tree records: a step whose slot ran CompLkGraph or GetLk is a segment of its own (the
+    statuses of that tick, the blackboard values that decided it, the landmark chosen and the
+    planned path); the steps between are one segment per landmark followed (SafeMoveTo's
+    statuses, the steps where SafeGetSG ran and NotReadyForSG?'s status there, the distance to
+    the landmark, violations). Policy records (no tree fields): one segment per subgoal period k.
+    """
+    out: list[Segment] = []
+    if not records:
+        return out
+    if "landmark" not in records[0]:
+        for first in range(0, len(records), k):
+            last = min(first + k, len(records)) - 1
+            sg = np.round(records[first]["subgoal"], 2).tolist()
+            out.append(Segment(first, last, f"subgoal policy towards the goal, subgoal {sg}"))
+        return out
+    start = 0
+    for n, rec in enumerate(records):
+        if not any(x in PLANNING for x in rec["leaves"]):
+            continue
+        if n > start:
+            out.append(Segment(start, n - 1, _run_text(records, start, n - 1)))
+        out.append(Segment(n, n, _event_text(records, n)))
+        start = n + 1
+    if start < len(records):
+        out.append(Segment(start, len(records) - 1, _run_text(records, start, len(records) - 1)))
+    return out
+
+
+def reached(records: Sequence[dict]) -> bool:
+    """Whether the records' episode ended by Done? (tree) or within reach of the goal (policy:
+    the last step's position; the env's success is recorded by `stats.json`)."""
+    end = records[-1].get("end_ticks") if records else None
+    return bool(end) and any(t.get("Done?") == "SUCCESS" for t in end)
+
+
+def summarize(
+    records: Sequence[dict], executor: str, success: bool | None = None, k: int = 10
+) -> str:
+    """The summary text of an episode from its records alone (tree); `success` (the env's) is
+    read for policy episodes, whose records carry no tree; k: their subgoal period."""
+    steps, viol = len(records), sum(r["violation"] for r in records)
+    goal = records[0]["goal"] if records else None
+    ok = reached(records) if executor == "tree" else bool(success)
+    verdict = "reached the goal" if ok else "did not reach the goal"
+    head = (
+        f"{executor} execution to goal {goal}: {verdict} in {steps} steps, {viol} safety violations"
+    )
+    lines = [head] + [s.line() for s in segments(records, k)]
+    if executor == "tree" and records:
+        end = records[-1]["end_ticks"]
+        last = len(records) - 1
+        if end:
+            ticks = [", ".join(f"{x} {s}" for x, s in t.items() if _shown(x)) for t in end]
+            lines.append(f"after step {last}: " + "; ".join(ticks))
+        else:
+            lines.append(f"after step {last}: no tick left (the episode's step limit)")
+    return "\n".join(lines) + "\n"
+
+
+def _shown(name: str) -> bool:
+    """Nodes a tick's sentence names: the leaves and the root (the tree's result)."""
+    return name == "root" or execute_kind(name) in (bt.Kind.CONDITION, bt.Kind.ACTION)
+
+
+def _chosen_steps(records: Sequence[dict], segs: Sequence[Segment], limit: int = 8) -> list[int]:
+    steps = sorted({s.first for s in segs} | {len(records) - 1})
+    if len(steps) > limit:
+        steps = steps[: limit - 1] + [steps[-1]]
+    return steps
+
+
+def _trees_text(records, steps, end_status, py_trees_render: bool) -> str:
+    program = execute.display_program()
+    names = execute.node_names()
+    parts = []
+    for n in steps:
+        status = [int(bt.Status[records[n]["statuses"][name]]) for name in names]
+        parts.append(f"step {n} (acting tick):\n" + _render(program, status, py_trees_render))
+    parts.append("after the last tick:\n" + _render(program, end_status, py_trees_render))
+    return "\n".join(parts)
+
+
+def _render(program: bt.Program, status, py_trees_render: bool) -> str:
+    if not py_trees_render:
+        return bt.unicode_tree(program, status)
+    import py_trees
+
+    root = bt.to_py_trees(program)
+    pt = {0: "INVALID", 1: "RUNNING", 2: "SUCCESS", 3: "FAILURE"}
+    for node, s in zip(root.iterate(), _preorder_status(program, root, status), strict=True):
+        node.status = getattr(py_trees.common.Status, pt[int(s)])
+    return py_trees.display.unicode_tree(root, show_status=True)
+
+
+def _preorder_status(program: bt.Program, root, status) -> list[int]:
+    by_name = dict(zip(program.node_names, np.asarray(status).tolist(), strict=False))
+    return [by_name[node.name] for node in root.iterate()]
+
+
+def _picture(path, env, records, ex, executor, goal, title, k) -> str:
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ebt_jax.envs.render import plot_maze
+
+    xy = np.array([records[0]["xy"]] + [r["next_xy"] for r in records]) if records else None
+    planned, visited = None, []
+    if executor == "tree":
+        task = [r["landmark"]["index"] for r in records]
+        subgoals = [r["subgoal"] for r in records if "SafeGetSG" in r["leaves"]]
+        nodes = np.asarray(ex.nodes)[0]
+        landmarks = nodes[:-1]
+        first = next((r for r in records if "CompLkGraph" in r["leaves"]), None)
+        if first is not None:  # the path the graph planned from the start
+            planned = np.array(
+                [records[0]["xy"]] + [nodes[i] for i in first["graph"]["planned_path"]]
+            )
+        # the landmarks visited: those LkClose? found the agent close to, in order
+        visited = [
+            records[i - 1]["landmark"]
+            for i, r in enumerate(records)
+            if i and "GetLk" in r["leaves"] and r["ticks"][0].get("LkClose?") == "SUCCESS"
+        ]
+    else:
+        task = [n // k for n in range(len(records))]
+        subgoals = [r["subgoal"] for n, r in enumerate(records) if n % k == 0]
+        landmarks = None
+    cmap = colormaps["tab10"]
+    labels = {t: i for i, t in enumerate(dict.fromkeys(task))}
+    colors = [cmap(labels[t] % 10) for t in task]
+    fig = Figure(figsize=(5.5, 5.5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    plot_maze(
+        ax,
+        env.maze,
+        trajectory=xy,
+        trajectory_colors=colors if records else None,
+        start=None if xy is None else xy[0],
+        goal=np.asarray(goal),
+        landmarks=landmarks,
+        subgoals=np.asarray(subgoals) if subgoals else None,
+        success_radius=env.config.success_radius,
+        title=title,
+    )
+    if landmarks is not None:
+        for i, p in enumerate(np.asarray(landmarks)):
+            ax.annotate(str(i), p, textcoords="offset points", xytext=(4, 4), fontsize=7)
+    if planned is not None and len(planned) > 1:
+        ax.plot(planned[:, 0], planned[:, 1], "--", color="#9467bd", lw=1.0, label="planned path")
+    if visited:
+        v = np.array([lk["xy"] for lk in visited])
+        ax.plot(v[:, 0], v[:, 1], "s", mfc="none", mec="#d62728", ms=9, mew=1.5,
+                label="landmarks visited (order)")  # fmt: skip
+        for order, p in enumerate(v, 1):
+            ax.annotate(f"#{order}", p, textcoords="offset points", xytext=(-14, -12),
+                        fontsize=7, color="#d62728")  # fmt: skip
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def explain(
+    components: Components,
+    env: Any,
+    goal: Any,
+    key: jax.Array,
+    out_dir: str,
+    executor: str = "tree",
+    config: ExecConfig | None = None,
+) -> str:
+    """Execute one episode to `goal` (x, y) and write its explanation to `out_dir` (module doc).
+
+    executor: "tree" (the Fig. 3 EBT) or "policy" (HIGL's evaluation: records without tree
+    fields). A goal of the wrong shape, inside a wall or out of bounds raises ValueError before
+    anything compiles. Returns the summary text (also in `out_dir/summary.txt`).
+    """
+    if executor not in execute.EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; choose one of {execute.EXECUTORS}")
+    g = np.asarray(goal, np.float32)
+    if g.shape != (2,):
+        raise ValueError(f"goal must be one (x, y) point, got shape {g.shape}")
+    env.check_goals(g[None])
+    os.makedirs(out_dir, exist_ok=True)
+    ex = execute.run(executor, components, env, g, key, 1, config=config, record=True)
+    records = _host_records(ex, env, executor, g.tolist())
+    stats = {n: float(np.asarray(v)[0]) for n, v in ex.stats.items()}
+    summary = summarize(records, executor, success=stats["success"] > 0, k=components.k)
+    segs = segments(records, components.k)
+    with open(os.path.join(out_dir, "records.jsonl"), "w") as f:
+        for rec in records:
+            f.write(json.dumps(rec) + "\n")
+    with open(os.path.join(out_dir, "summary.txt"), "w") as f:
+        f.write(summary)
+    with open(os.path.join(out_dir, "stats.json"), "w") as f:
+        json.dump(stats, f, indent=1)
+    if executor == "tree" and records:
+        steps = _chosen_steps(records, segs)
+        end_status = np.asarray(ex.end_status)[0]
+        for name, py in (("trees.txt", False), ("trees_py_trees.txt", True)):
+            with open(os.path.join(out_dir, name), "w") as f:
+                f.write(_trees_text(records, steps, end_status, py))
+    _picture(
+        os.path.join(out_dir, "episode.png"),
+        env,
+        records,
+        ex,
+        executor,
+        g,
+        summary.split(":")[0],
+        components.k,
+    )
+    return summary
