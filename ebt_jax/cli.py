@@ -116,6 +116,7 @@ def explain(
     out: str | None = None,
     key: int = 0,
     backend: Literal["mjx", "kinematic"] | None = None,
+    shield: bool = False,
 ) -> None:
     """Explain one episode of a trained agent (SPEC §G): per-step records (JSONL), the tree with
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
@@ -130,6 +131,7 @@ def explain(
         out: where the files go (default: <run>/explain_<executor>).
         key: the episode's start jitter and the tree's landmark draw.
         backend: execute on this physics backend instead of the one the agent trained on.
+        shield: every move passes the safety shield (its interventions are explained).
     """
     from ebt_jax.agents import ebt
     from ebt_jax.results import experiments
@@ -157,8 +159,9 @@ def explain(
     except (FileNotFoundError, ValueError, ShippedAgentError) as e:
         raise SystemExit(f"ebt-jax explain: {e}") from None
     shown = ebt.explain_trained(
-        loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key
-    )
+        loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key,
+        shield=shield,
+    )  # fmt: skip
     on = loaded.trainer.cfg.env.backend
     print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed, "
           f"executed on {on}" + (f" (trained on {cfg.env.backend})" if on != cfg.env.backend else ""))  # fmt: skip

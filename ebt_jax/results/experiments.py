@@ -40,6 +40,10 @@ PRESETS = ("paper", "cpu", "quick", "tiny")
 PresetName = Literal[PRESETS]
 
 
+# The name of a row's "+ shield" twin under Table1Config.shield: "<agent>_shield".
+SHIELD_SUFFIX = "_shield"
+
+
 def agent_executor(name: str) -> str:
     """How agent ``name``'s row is executed by default ("policy" | "tree"): the agent registry's
     entry (imported when asked: this module imports no JAX)."""
@@ -310,6 +314,9 @@ class Table1Config:
     # execute every agent on this physics backend instead of the one it trained on (e.g. the
     # kinematic twin for a quick table on a CPU); the table records both
     backend: Literal["mjx", "kinematic"] | None = None
+    # add a row "<agent> + shield" for every row: the same runs and episode starts, every move
+    # through the safety shield (ebt_jax.agents.ebt.shield), the only change
+    shield: bool = False
 
     def __post_init__(self):
         # one run directory may be given as a plain string (Python callers)
@@ -480,23 +487,31 @@ def run_table1(
         for run in rs:
             run.trainer.env.check_goals(goals)
     records, labels = {}, {}
-    for agent in cfg.agents:
-        exec_name = agent_executor(agent)
-        fn = execs[exec_name]
+    jobs = [(agent, agent, agent_executor(agent), None) for agent in cfg.agents]
+    if cfg.shield:
+        from ebt_jax.agents.ebt import shielded_executor
+
+        jobs += [
+            (f"{agent}{SHIELD_SUFFIX}", agent, agent_executor(agent), shielded_executor)
+            for agent in cfg.agents
+        ]
+    for name, agent, exec_name, shielded in jobs:
+        fn = execs[exec_name] if shielded is None else shielded(exec_name)
         reports, wall = [], 0.0
         for run in rows[agent]:
             t0 = time.perf_counter()
             reports.append(fn(run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed))
             wall += time.perf_counter() - t0
-        records[agent] = tab1.records_from_report(pool_reports(reports))
-        labels[agent] = {
+        records[name] = tab1.records_from_report(pool_reports(reports))
+        labels[name] = {
             **merged[agent],
+            "shield": shielded is not None,
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
         }
-        r = tab1.row(records[agent])
-        log(f"== {agent}: {records[agent]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
+        r = tab1.row(records[name])
+        log(f"== {name}: {records[name]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
             f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
     meta = {
         "device": cfg.device or device_kind(),

@@ -9,6 +9,8 @@
 - `evaluate`: a trained run executed by the tree on goals (`evaluate_tree`, the EBT row of
   Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`), one seed's components
   (`seed_components`) and one explained episode of a run (`explain_trained`);
+- `shield`: the safety decorator over the move (`Shield`, `ShieldConfig`), exact on the twin;
+- `explain`: one executed episode explained from its records (`explain`, `summarize`);
 - `demo`: the same tree over stub leaves (`ebt-jax demo`).
 """
 
@@ -22,9 +24,11 @@ from ebt_jax.agents.ebt.components import (
 from ebt_jax.agents.ebt.evaluate import (
     TREE_AGENTS,
     check_tree_agent,
+    evaluate_policy,
     evaluate_tree,
     explain_trained,
     seed_components,
+    shielded_executor,
 )
 from ebt_jax.agents.ebt.execute import (
     EXECUTORS,
@@ -60,6 +64,7 @@ __all__ = [
     "check_tree_agent",
     "coverage_landmarks",
     "display_program",
+    "evaluate_policy",
     "evaluate_tree",
     "explain_trained",
     "execute_policy",
@@ -73,5 +78,6 @@ __all__ = [
     "node_names",
     "replay_states",
     "seed_components",
+    "shielded_executor",
     "run",
 ]

@@ -24,6 +24,7 @@ import numpy as np
 from ebt_jax.agents import registry
 from ebt_jax.agents.ebt.components import Components, from_higl_replay
 from ebt_jax.agents.ebt.execute import run
+from ebt_jax.agents.ebt.shield import ShieldConfig
 from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.higl import HIGLAgent
 
@@ -131,6 +132,56 @@ def evaluate_tree(
     return out
 
 
+def evaluate_policy(
+    trainer: Any,
+    state: Any,
+    goals: Any,
+    episodes: int = 20,
+    seed: int = 1234,
+    config: ExecConfig | None = None,
+) -> dict:
+    """``evaluate_tree``'s contract for the policy executor (``run("policy", ...)``: HIGL's
+    evaluation over the seed's Components, the episodes of ``ebt_jax.evaluate.evaluate_trainer``
+    from the same keys), any HIGL-family run; ``config.shield``: its actions pass the shield.
+    Returns ``{"goals", "success"|"violations"|"steps": [G, S, E]}``."""
+    goals = check_goals(trainer, goals)
+    if not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive int, got {episodes!r}")
+    _check_source(trainer, 0)
+    S = num_seeds_of(state)
+    episode_keys = jax.random.split(jax.random.PRNGKey(seed), S)
+    names = ("success", "violations", "steps")
+    out = {n: np.zeros((len(goals), S, episodes), np.float32) for n in names}
+    for s in range(S):
+        # no landmarks: the policy executor conditions on the goal alone
+        components = seed_components(trainer, state, s, episode_keys[s], 0)
+        for g, goal in enumerate(goals):
+            ex = run("policy", components, trainer.env, goal, episode_keys[s], episodes, config)
+            stats = jax.device_get(ex.stats)
+            for n in names:
+                out[n][g, s] = np.asarray(stats[n])
+    out["goals"] = goals
+    return out
+
+
+def shielded_executor(executor: str, shield: ShieldConfig | None = None):
+    """The Table I executor ``(trainer, state, goals, episodes, seed) -> report`` of ``executor``
+    ("tree" | "policy") with the safety shield over its moves: the only change to its row."""
+    config = ExecConfig(shield=ShieldConfig() if shield is None else shield)
+    if executor == "tree":
+
+        def fn(trainer, state, goals, episodes, seed):
+            return evaluate_tree(trainer, state, goals, episodes, seed, config=config)
+    elif executor == "policy":
+
+        def fn(trainer, state, goals, episodes, seed):
+            return evaluate_policy(trainer, state, goals, episodes, seed, config=config)
+    else:
+        raise ValueError(f"unknown executor {executor!r}; choose tree or policy")
+    fn.__qualname__ = f"shielded_executor({executor!r})"
+    return fn
+
+
 def explain_trained(
     trainer: Any,
     state: Any,
@@ -139,12 +190,13 @@ def explain_trained(
     executor: str = "tree",
     seed_index: int = 0,
     key: int = 0,
+    shield: bool = False,
 ) -> dict:
     """Explain one episode of seed ``seed_index`` of a trained run to ``goal`` (x, y):
     ``ebt_jax.explain.explain`` on the seed's Components, into ``out_dir``.
 
     executor "tree" (higl_safe / ebt runs) or "policy" (any run). ``key``: the episode's start
-    and landmarks (split). Returns ``{"summary": text, "paths": {name: path}}``. A bad goal,
+    and landmarks (split); ``shield``: every move passes the safety shield. Returns ``{"summary": text, "paths": {name: path}}``. A bad goal,
     executor or seed index raises ``ValueError`` before anything is compiled.
     """
     from ebt_jax import explain
@@ -156,7 +208,10 @@ def explain_trained(
         check_tree_agent(trainer.cfg.agent.name)
     k_landmarks, k_episode = jax.random.split(jax.random.PRNGKey(key))
     components = seed_components(trainer, state, seed_index, k_landmarks)
-    summary = explain.explain(components, trainer.env, goal, k_episode, out_dir, executor=executor)
+    config = ExecConfig(shield=ShieldConfig() if shield else None)
+    summary = explain.explain(
+        components, trainer.env, goal, k_episode, out_dir, executor=executor, config=config
+    )
     names = ["records.jsonl", "summary.txt", "stats.json", "episode.png"]
     if executor == "tree":
         names += ["trees.txt", "trees_py_trees.txt"]

@@ -31,6 +31,7 @@ from jax import lax
 
 from ebt_jax import bt
 from ebt_jax.agents.ebt.components import Components
+from ebt_jax.agents.ebt.shield import Shield, ShieldConfig
 from ebt_jax.agents.ebt.tree import (
     ACTIONS,
     CONDITIONS,
@@ -57,7 +58,9 @@ class StepRecords:
     int32 ticks in the slot, done bool Done? succeeded in the slot; tick_status int8 [K, N] and
     tick_ticked bool [K, N] every tick of the slot (K = max_ticks_per_step; INVALID / False for
     nodes not ticked and ticks that did not happen); blackboard values after the slot: dist to
-    the landmark, best_dist, stalled (LkUnreachable?'s counters) and moves.
+    the landmark, best_dist, stalled (LkUnreachable?'s counters) and moves; both executors:
+    raw_action [2] the action the policy asked for and shield_scale [] the shield's scale of its
+    forward command (1: unchanged, or no shield).
     """
 
     valid: jax.Array
@@ -75,6 +78,8 @@ class StepRecords:
     done: jax.Array | None = None
     tick_status: jax.Array | None = None
     tick_ticked: jax.Array | None = None
+    raw_action: jax.Array | None = None
+    shield_scale: jax.Array | None = None
     dist: jax.Array | None = None
     best_dist: jax.Array | None = None
     stalled: jax.Array | None = None
@@ -218,6 +223,8 @@ def execute_tree(
                 acted=acted,
                 ticks=count,
                 done=done,
+                raw_action=bb.raw_action,
+                shield_scale=jnp.where(moved, bb.shield_scale, 1.0),
                 tick_status=snaps[0],
                 tick_ticked=snaps[1],
                 dist=jnp.linalg.norm(next_xy - bb.nodes[rows, bb.landmark], axis=-1),
@@ -256,9 +263,11 @@ def execute_policy(
     key: jax.Array,
     num_episodes: int,
     record: bool = False,
+    shield: ShieldConfig | None = None,
 ) -> Execution:
     """Execute `num_episodes` episodes to `goal` [2] as HIGL evaluates (jit-able): the subgoal
-    policy conditioned on the final goal every k steps, no landmarks."""
+    policy conditioned on the final goal every k steps, no landmarks; `shield`: its actions
+    pass the safety `Shield` first (None: off)."""
     E, T, k = num_episodes, env.episode_length, components.k
     goal = jnp.asarray(goal, jnp.float32)
     env0 = _reset(env, goal, key, E)
@@ -285,21 +294,25 @@ def execute_policy(
                 lambda: sg,
             )
             moves = jnp.where(need, 0, moves)
-            action = components.low_action(obs, sg)
+            raw = components.low_action(obs, sg)
+            action, scale = raw, jnp.ones((E,), jnp.float32)
+            if shield is not None:
+                iv = jax.vmap(Shield(env, shield))(env_state, raw)
+                action, scale = iv.action, iv.scale
             nxt = jax.vmap(env.step)(env_state, action)
             new_sg = xy + sg - nxt.obs[:, :2]
             viol = jnp.where(active, nxt.metrics["safety/violations"], 0.0)
             # as the tree's records: the absolute subgoal is next position + carried subgoal
             abs_sg = nxt.obs[:, :2] + new_sg
             new = (jax.tree.map(pick, nxt, env_state), pick(new_sg, sg), pick(moves + 1, moves))
-            return new, (action, abs_sg, viol)
+            return new, (action, abs_sg, viol, raw, jnp.where(active, scale, 1.0))
 
         def idle(operands):
             z2 = jnp.zeros((E, 2), jnp.float32)
-            return operands, (z2, z2, jnp.zeros((E,), jnp.float32))
+            return operands, (z2, z2, jnp.zeros((E,), jnp.float32), z2, jnp.ones((E,)))
 
         # once every episode has ended, the remaining slots cost nothing
-        (env_state, sg, moves), (action, abs_sg, viol) = lax.cond(
+        (env_state, sg, moves), (action, abs_sg, viol, raw, scale) = lax.cond(
             jnp.any(active), move, idle, (env_state, sg, moves)
         )
         out = (env_state, sg, moves, finished, violations + viol, steps + active.astype(jnp.int32))
@@ -314,6 +327,8 @@ def execute_policy(
                 landmark=jnp.full((E,), -1, jnp.int32),
                 target=goals,
                 violation=viol,
+                raw_action=raw,
+                shield_scale=scale,
             )
         return out, rec
 
@@ -334,7 +349,7 @@ def execute_policy(
 def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record):
     if executor == "tree":
         return execute_tree(components, env, goal, key, num_episodes, config, record)
-    return execute_policy(components, env, goal, key, num_episodes, record)
+    return execute_policy(components, env, goal, key, num_episodes, record, config.shield)
 
 
 def run(

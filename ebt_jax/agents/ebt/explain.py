@@ -3,7 +3,9 @@
 `explain(components, env, goal, key, out_dir)` executes one episode (by the Fig. 3 tree, or by
 the policies alone for HIGL / HIGL Safe) and writes to `out_dir`:
 - `records.jsonl`: one record per env step: `step`, `goal`, `xy` (position the action was taken
-  at), `next_xy`, `clearance`, `action`, `subgoal` (absolute), `violation`; tree episodes add
+  at), `next_xy`, `clearance`, `action`, `subgoal` (absolute), `violation`, and `shield` where
+  the safety shield changed the action (`raw_action`, `scale`, the move's length `move_from` →
+  `move_to`, `next_clearance`); tree episodes add
   `landmark` ({"index", "xy", "is_goal"}), `blackboard` (after the step: `dist` to the landmark,
   `best_dist` and `stalled`, LkUnreachable?'s counters, `moves` since the subgoal), `ticks`
   (every tick of the step's slot, in order: {node: status} of the nodes that tick ticked),
@@ -18,7 +20,8 @@ the policies alone for HIGL / HIGL Safe) and writes to `out_dir`:
   blackboard values; its segments cover every step exactly once;
 - `episode.png`: the trajectory over the maze coloured by the landmark followed (the policy: the
   subgoal period), the planned path of the graph (dashed) and the landmarks visited (numbered
-  in visit order), two different things once GetLk replans from the agent's position.
+  in visit order), two different things once GetLk replans from the agent's position, and the
+  shield's interventions (marks where it shortened a move).
 """
 
 from __future__ import annotations
@@ -81,6 +84,8 @@ def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[
     r = jax.tree.map(lambda x: np.asarray(x)[0], ex.records)
     valid = np.flatnonzero(r.valid)
     clearance = np.asarray(env.clearance(jnp.asarray(r.xy[valid])))
+    next_clearance = np.asarray(env.clearance(jnp.asarray(r.next_xy[valid])))
+    move_scale = float(env.config.move_scale)
     out = []
     names = execute.node_names()
     kinds = np.asarray(execute.display_program().kind)
@@ -97,6 +102,14 @@ def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[
             "subgoal": r.subgoal[t].tolist(),
             "violation": int(r.violation[t] > 0),
         }
+        if r.shield_scale[t] < 1:  # the shield changed the action: what it asked, what it took
+            rec["shield"] = {
+                "raw_action": r.raw_action[t].tolist(),
+                "scale": float(r.shield_scale[t]),
+                "move_from": move_scale * abs(float(np.clip(r.raw_action[t, 0], -1, 1))),
+                "move_to": move_scale * abs(float(r.action[t, 0])),
+                "next_clearance": float(next_clearance[n]),
+            }
         if executor == "tree":
             lk = int(r.landmark[t])
             rec["landmark"] = {
@@ -149,6 +162,19 @@ def _statuses_text(tick: dict, leaves: Sequence[str]) -> str:
     return ", ".join(f"{x} {tick[x]}" for x in leaves if x in tick)
 
 
+def _shield_text(records: Sequence[dict]) -> str:
+    """The shield's interventions among `records` ("" when none)."""
+    cut = [r for r in records if "shield" in r]
+    if not cut:
+        return ""
+    parts = [
+        f"step {r['step']}: the shield shortened the move from {r['shield']['move_from']:.2f} to "
+        f"{r['shield']['move_to']:.2f}, clearance {r['shield']['next_clearance']:.3f}"
+        for r in cut
+    ]
+    return "; " + "; ".join(parts)
+
+
 def _event_text(records: Sequence[dict], n: int) -> str:
     """What happened in step n's slot, whose ticks ran CompLkGraph or GetLk."""
     rec = records[n]
@@ -181,7 +207,7 @@ def _event_text(records: Sequence[dict], n: int) -> str:
             parts.append("then " + _statuses_text(tick, acting))
     if rec["violation"]:
         parts.append("a safety violation")
-    return "; ".join(parts)
+    return "; ".join(parts) + _shield_text([rec])
 
 
 def execute_kind(name: str) -> int:
@@ -211,7 +237,7 @@ def _run_text(records: Sequence[dict], first: int, last: int) -> str:
     viol = [r["step"] for r in run if r["violation"]]
     if viol:
         text += f"; safety violations at steps {_steps_text(viol)}"
-    return text
+    return text + _shield_text(run)
 
 
 def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
@@ -230,7 +256,8 @@ def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
         for first in range(0, len(records), k):
             last = min(first + k, len(records)) - 1
             sg = np.round(records[first]["subgoal"], 2).tolist()
-            out.append(Segment(first, last, f"subgoal policy towards the goal, subgoal {sg}"))
+            text = f"subgoal policy towards the goal, subgoal {sg}"
+            out.append(Segment(first, last, text + _shield_text(records[first : last + 1])))
         return out
     start = 0
     for n, rec in enumerate(records):
@@ -375,6 +402,10 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
         for order, p in enumerate(v, 1):
             ax.annotate(f"#{order}", p, textcoords="offset points", xytext=(-14, -12),
                         fontsize=7, color="#d62728")  # fmt: skip
+    cut = np.array([r["xy"] for r in records if "shield" in r]).reshape(-1, 2)
+    if len(cut):
+        ax.plot(cut[:, 0], cut[:, 1], "x", color="#ff7f0e", ms=6, mew=1.5,
+                label=f"shield interventions ({len(cut)})")  # fmt: skip
     ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

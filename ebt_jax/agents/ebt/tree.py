@@ -39,6 +39,7 @@ Leaves (per episode, unbatched; the executor ticks them batched with `bt.tick_ba
 - `NotReadyForSG?`: fewer than k moves since the last subgoal (fails every k = 10 moves).
 - `SafeGetSG`: the subgoal policy conditioned on the current landmark's position.
 - `SafeMoveTo`: one low-level action and one env step; RUNNING until its k-th move, then SUCCESS.
+  With `ExecConfig.shield` the action passes the safety `Shield` first (agents/ebt/shield.py).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from flax import struct
 
 from ebt_jax import bt
 from ebt_jax.agents.ebt.components import Components
+from ebt_jax.agents.ebt.shield import Shield, ShieldConfig
 from ebt_jax.hrl import planner
 
 CONDITIONS = ("LkGraph?", "Done?", "LkClose?", "LkUnreachable?", "NotReadyForSG?")
@@ -129,6 +131,8 @@ class ExecConfig:
     # gathered (bt.tick_batch's compact): out-of-step episodes ask for subgoals on different
     # ticks, and the second tick of a slot concerns the few that switched landmark; 0: off
     compact_fraction: float = 0.125
+    # the safety shield over SafeMoveTo's action (agents/ebt/shield.py); None: off
+    shield: ShieldConfig | None = None
 
     def compact(self, batch: int) -> int | None:
         """The gathered sub-batch size for `batch` episodes (None: off)."""
@@ -160,7 +164,8 @@ class Blackboard:
     it since it was chosen; stalled int32 [] moves since that distance last dropped by
     `progress`; blocked bool [L + 1] landmarks found unreachable since the last one reached;
     subgoal [2] relative subgoal; moves int32 [] moves since the last subgoal; action [2] last
-    low-level action; violations float32 [] and steps int32 [] counted over the episode's env
+    low-level action taken, raw_action [2] the one the policy asked for and shield_scale [] the
+    shield's scale of its forward command (1: unchanged, or no shield); violations float32 [] and steps int32 [] counted over the episode's env
     steps.
     """
 
@@ -177,6 +182,8 @@ class Blackboard:
     subgoal: jax.Array
     moves: jax.Array
     action: jax.Array
+    raw_action: jax.Array
+    shield_scale: jax.Array
     violations: jax.Array
     steps: jax.Array
 
@@ -199,6 +206,8 @@ def init_blackboard(components: Components, env_state: Any) -> Blackboard:
         subgoal=jnp.zeros(2, jnp.float32),
         moves=jnp.int32(components.k),
         action=jnp.zeros(2, jnp.float32),
+        raw_action=jnp.zeros(2, jnp.float32),
+        shield_scale=jnp.float32(1),
         violations=jnp.float32(0),
         steps=jnp.int32(0),
     )
@@ -286,6 +295,7 @@ def fig3_leaves(
     """
     success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
     k = components.k
+    shield = None if config.shield is None else Shield(env, config.shield)
 
     def safe_get_sg(b: Blackboard):
         obs = b.env_state.obs
@@ -295,7 +305,11 @@ def fig3_leaves(
 
     def safe_move_to(b: Blackboard):
         obs = b.env_state.obs
-        action = components.low_action(obs[None], b.subgoal[None])[0]
+        raw = components.low_action(obs[None], b.subgoal[None])[0]
+        action, scale = raw, jnp.float32(1)
+        if shield is not None:  # the decorator over the move: the nearest safe action
+            iv = shield(b.env_state, raw)
+            action, scale = iv.action, iv.scale
         nxt = env.step(b.env_state, action)
         # HIGL carries the relative subgoal: sg' = ag + sg - ag'
         subgoal = obs[:2] + b.subgoal - nxt.obs[:2]
@@ -310,6 +324,8 @@ def fig3_leaves(
             stalled=jnp.where(progressed, 0, b.stalled + 1),
             moves=moves,
             action=action,
+            raw_action=raw,
+            shield_scale=scale,
             violations=b.violations + nxt.metrics["safety/violations"],
             steps=b.steps + 1,
         )
