@@ -83,9 +83,10 @@ def compare(cfg: Config, log=print) -> dict:
     for source in cfg.agents:
         run = load_source(source, cfg.backend)
         env = run.trainer.env
-        goals = np.concatenate(
-            [np.asarray(PAPER_GOALS, np.float32), spread_goals(env, cfg.spacing, cfg.margin)]
-        )
+        paper = np.asarray(PAPER_GOALS, np.float32)
+        spread = spread_goals(env, cfg.spacing, cfg.margin)
+        spread = spread[~(spread[:, None] == paper[None]).all(-1).any(-1)]  # not twice
+        goals = np.concatenate([paper, spread])
         env.check_goals(goals)
         reports, walls = {}, {}
         for executor in ("tree", "policy"):

@@ -67,7 +67,6 @@ def test_explanation_agrees_with_the_env_trajectory(env, tmp_path, executor):
         assert set(records[0]["statuses"]) == set(execute.node_names())
         assert all(r["active_leaf"] == "SafeMoveTo" for r in records)
         assert "GetLk SUCCESS, chose landmark 1" in summary and "Done? SUCCESS" in summary
-        assert "LkUnreachable? SUCCESS" in summary  # the corner at (6, 2) stops it once
         # py_trees' convention: a node the acting tick did not tick is INVALID in its snapshot
         for r in records:
             acting = r["ticks"][-1]
@@ -164,6 +163,13 @@ def test_every_sentence_is_re_derived_from_the_records(env, tmp_path):
     # a changed record changes the sentence that reads it
     records[1]["blackboard"]["dist"] += 1.0  # the first step of a run: its sentence reads it
     assert ex_mod.summarize(records, "tree") != summary
+    # a controller that cannot move: landmarks given up by LkUnreachable?, the goal not reached
+    frozen = comp.replace(low_action_fn=lambda p, obs, sg: jnp.zeros(obs.shape[:-1] + (2,)))
+    out = tmp_path / "frozen"
+    summary = ex_mod.explain(frozen, env, (0.0, 8.0), jax.random.PRNGKey(7), str(out))
+    records = _read(out / "records.jsonl")
+    assert "LkUnreachable? SUCCESS" in summary and "did not reach the goal" in summary
+    _check_sentences(records, summary)
 
 
 @pytest.mark.parametrize("goal", [(2.0, 4.0), (-5.0, 0.0), (1.0, 2.0, 3.0)])

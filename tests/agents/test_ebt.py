@@ -130,8 +130,36 @@ def test_tree_follows_landmarks_and_stops_when_done(scripted_run):
             acting = r.tick_status[e, t, r.ticks[e, t] - 1]
             np.testing.assert_array_equal(acting, r.status[e, t])
             assert (acting[~r.tick_ticked[e, t, r.ticks[e, t] - 1]] == S.INVALID).all()
-    # the straight-line critic misjudges the corner at (6, 2): landmark (8, 4) is given up
-    assert unreachable_seen > 0
+    assert unreachable_seen == 0  # the scripted controller reaches every landmark it picks
+
+
+def test_unreachable_landmarks_are_given_up_and_not_chosen_again():
+    """A controller that cannot move: LkUnreachable? succeeds every stuck_moves moves, GetLk
+    blocks the landmark it gave up and picks another from the agent's position, until every
+    node is blocked and the goal is kept."""
+    env = _env()
+    comp = scripted_components(env, U_LANDMARKS)
+    frozen = comp.replace(low_action_fn=lambda p, obs, sg: jnp.zeros(obs.shape[:-1] + (2,)))
+    cfg = ebt.ExecConfig()
+    ex = jax.device_get(
+        ebt.run("tree", frozen, env, (0.0, 8.0), jax.random.PRNGKey(0), 2, record=True)
+    )
+    names = ebt.node_names()
+    lost, get_lk = names.index("LkUnreachable?"), names.index("GetLk")
+    r = ex.records
+    n_nodes = len(U_LANDMARKS) + 1
+    for e in range(2):
+        switches = np.flatnonzero(r.ticked[e, :, get_lk])
+        # every stuck_moves moves (the first landmark chosen at step 0)
+        np.testing.assert_array_equal(
+            switches[:n_nodes], cfg.stuck_moves * np.arange(1, n_nodes + 1)
+        )
+        assert all(r.tick_status[e, t, 0, lost] == S.SUCCESS for t in switches)
+        chosen = [int(r.landmark[e, 0])] + [int(r.landmark[e, t]) for t in switches]
+        # no node chosen twice before all are blocked, then the goal for good
+        assert len(set(chosen[:n_nodes])) == n_nodes
+        assert set(chosen[n_nodes:]) == {n_nodes - 1}
+        assert ex.stats["success"][e] == 0 and ex.stats["stalls"][e] == 0
 
 
 def test_landmark_to_landmark_values_are_computed_once_per_batch():

@@ -367,3 +367,42 @@ def test_preset_labels_ignore_fields_an_agent_cannot_use():
     assert ex.infer_preset(with_penalty("higl_safe", "stored")) == (
         "cpu (agent.subgoal_penalty=stored)"
     )
+
+
+def test_shield_rows_come_from_the_same_runs_with_zero_violations(tiny_table1, tmp_path):
+    """`--shield`: every row gets a shielded twin executed from the same runs and episode starts;
+    on the twin the twins have no violation, and without the shield the policy executor the
+    shielded HIGL row runs reproduces the HIGL row episode by episode."""
+    cfg = tiny_table1["cfg"]
+    runs = tiny_table1["table"]["runs"]
+    out = ex.run_table1(
+        ex.Table1Config(
+            agents=("higl", "ebt"),
+            higl_run=runs["higl"]["run_dir"],
+            ebt_run=runs["ebt"]["run_dir"],
+            episodes_per_goal=cfg.episodes_per_goal,
+            goals=cfg.goals,
+            out_dir=str(tmp_path),
+            shield=True,
+        ),
+        log=lambda s: None,
+    )
+    first, _ = t1.load_records(tiny_table1["paths"]["records"])
+    records, _ = t1.load_records(out["paths"]["records"])
+    assert set(records) == {"higl", "ebt", "higl_shield", "ebt_shield"}
+    for a in ("higl", "ebt"):
+        for f in t1.RECORD_FIELDS:
+            np.testing.assert_array_equal(records[a][f], first[a][f])
+        np.testing.assert_array_equal(records[f"{a}_shield"]["goal"], records[a]["goal"])
+        assert records[f"{a}_shield"]["violations"].sum() == 0
+        assert out["table"]["runs"][f"{a}_shield"]["shield"] is True
+    assert out["table"]["agents"]["higl_shield"]["violations"]["mean"] == 0.0
+    # the shielded HIGL row's executor without the shield: the HIGL row itself
+    from ebt_jax.agents import ebt
+
+    run = ex.load_run(runs["higl"]["run_dir"])
+    plain = ebt.evaluate_policy(run.trainer, run.state, cfg.goals, cfg.episodes_per_goal,
+                                cfg.eval_seed)  # fmt: skip
+    again = t1.records_from_report(plain)
+    for f in t1.RECORD_FIELDS:
+        np.testing.assert_array_equal(again[f], first["higl"][f])

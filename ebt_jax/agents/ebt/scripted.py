@@ -36,7 +36,8 @@ def _towards(reach, params, obs, target):
 
 
 def _line_value(clearance, move_scale, params, src_obs, src_xy, dst_xy):
-    s = jnp.linspace(0.0, 1.0, 9)
+    # dense enough that a segment clipping a wall corner is seen blocked (0.2 apart over 13)
+    s = jnp.linspace(0.0, 1.0, 65)
     pts = src_xy[..., None, :] + s[:, None] * (dst_xy - src_xy)[..., None, :]
     # point clearance is 0 inside a wall (and on its boundary)
     blocked = jnp.any(clearance(pts) <= 0.0, axis=-1)
