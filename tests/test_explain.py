@@ -11,6 +11,7 @@ import pytest
 from ebt_jax import explain as ex_mod
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.ebt.scripted import scripted_components
+from ebt_jax.agents.ebt.shield import ShieldConfig
 from ebt_jax.envs import PointMaze
 
 U_LANDMARKS = [(4.0, 0.0), (8.0, 0.0), (8.0, 4.0), (8.0, 8.0), (4.0, 8.0)]
@@ -182,3 +183,28 @@ def test_bad_goal_is_an_error_before_anything_compiles(env, tmp_path, monkeypatc
     with pytest.raises(ValueError, match="inside a wall|outside the maze|one \\(x, y\\) point"):
         ex_mod.explain(comp, env, goal, jax.random.PRNGKey(0), str(tmp_path / "out"))
     assert not (tmp_path / "out").exists()
+
+
+def test_shield_interventions_are_recorded_and_explained(env, tmp_path):
+    comp = scripted_components(env, U_LANDMARKS)
+    # a controller that drives into the walls at full speed
+    wild = comp.replace(low_action_fn=lambda p, obs, sg: jnp.stack(
+        [jnp.ones(obs.shape[:-1]), 0.3 * jnp.sin(7.0 * obs[..., 0] + obs[..., 1])], -1))  # fmt: skip
+    config = execute.ExecConfig(shield=ShieldConfig())
+    summary = ex_mod.explain(
+        wild, env, (0.0, 8.0), jax.random.PRNGKey(3), str(tmp_path), config=config
+    )
+    records = _read(tmp_path / "records.jsonl")
+    cut = [r for r in records if "shield" in r]
+    assert cut and sum(r["violation"] for r in records) == 0
+    for r in cut:
+        sh = r["shield"]
+        assert sh["scale"] < 1 and sh["next_clearance"] >= env.config.eps
+        assert sh["move_to"] == pytest.approx(sh["scale"] * sh["move_from"], abs=1e-6)
+        assert r["action"][0] == pytest.approx(sh["scale"] * np.clip(sh["raw_action"][0], -1, 1))
+    # every intervention is named by step in the summary, and no other step is
+    named = set()
+    for m in re.finditer(r"steps? (\d+)(?:–(\d+))?: the shield shortened", summary):
+        named |= set(range(int(m.group(1)), int(m.group(2) or m.group(1)) + 1))
+    assert named == {r["step"] for r in cut}
+    _check_sentences(records, summary)

@@ -163,16 +163,31 @@ def _statuses_text(tick: dict, leaves: Sequence[str]) -> str:
 
 
 def _shield_text(records: Sequence[dict]) -> str:
-    """The shield's interventions among `records` ("" when none)."""
+    """The shield's interventions among `records` ("" when none); consecutive ones together."""
     cut = [r for r in records if "shield" in r]
-    if not cut:
-        return ""
-    parts = [
-        f"step {r['step']}: the shield shortened the move from {r['shield']['move_from']:.2f} to "
-        f"{r['shield']['move_to']:.2f}, clearance {r['shield']['next_clearance']:.3f}"
-        for r in cut
-    ]
-    return "; " + "; ".join(parts)
+    runs: list[list[dict]] = []
+    for r in cut:
+        if runs and r["step"] == runs[-1][-1]["step"] + 1:
+            runs[-1].append(r)
+        else:
+            runs.append([r])
+    parts = []
+    for run in runs:
+        sh = [r["shield"] for r in run]
+        if len(run) == 1:
+            parts.append(
+                f"step {run[0]['step']}: the shield shortened the move from "
+                f"{sh[0]['move_from']:.3f} to {sh[0]['move_to']:.3f}, clearance "
+                f"{sh[0]['next_clearance']:.3f}"
+            )
+        else:
+            parts.append(
+                f"steps {run[0]['step']}–{run[-1]['step']}: the shield shortened {len(run)} moves "
+                f"(from at most {max(x['move_from'] for x in sh):.3f} to at most "
+                f"{max(x['move_to'] for x in sh):.3f}), clearance at least "
+                f"{min(x['next_clearance'] for x in sh):.3f}"
+            )
+    return "".join("; " + p for p in parts)
 
 
 def _event_text(records: Sequence[dict], n: int) -> str:
