@@ -404,5 +404,10 @@ def test_shield_rows_come_from_the_same_runs_with_zero_violations(tiny_table1, t
     plain = ebt.evaluate_policy(run.trainer, run.state, cfg.goals, cfg.episodes_per_goal,
                                 cfg.eval_seed)  # fmt: skip
     again = t1.records_from_report(plain)
+    # an episode that starts within the success radius takes 0 steps here, 1 in the training
+    # evaluation's loop (it steps before it reads success): the two loops differ only there
+    started_done = again["steps"] == 0
+    np.testing.assert_array_equal(first["higl"]["steps"][started_done], 1.0)
     for f in t1.RECORD_FIELDS:
-        np.testing.assert_array_equal(again[f], first["higl"][f])
+        keep = ~started_done if f == "steps" else slice(None)
+        np.testing.assert_array_equal(again[f][keep], first["higl"][f][keep])
