@@ -202,7 +202,7 @@ def _towards_np(reach, obs, target):
 
 
 def _line_value_np(maze, bounds, move_scale, src_obs, src_xy, dst_xy):
-    s = np.linspace(0.0, 1.0, 9, dtype=np.float32)
+    s = np.linspace(0.0, 1.0, scripted.LINE_SAMPLES, dtype=np.float32)
     pts = src_xy[..., None, :] + s[:, None] * (dst_xy - src_xy)[..., None, :]
     blocked = np.any(clearance_np(maze, pts, bounds) <= 0.0, axis=-1)
     steps = np.linalg.norm(dst_xy - src_xy, axis=-1) / move_scale

@@ -17,6 +17,9 @@ from ebt_jax.hrl import planner
 
 # Value of a segment that crosses a wall (far below clip_v = -38: the edge is cut).
 BLOCKED = -1000.0
+# Points checked along a segment: dense enough that one clipping a wall corner is seen blocked
+# (0.2 apart over 13 units, the maze's longest free segment).
+LINE_SAMPLES = 65
 
 
 def _steer(move_scale, params, obs, subgoal):
@@ -36,8 +39,7 @@ def _towards(reach, params, obs, target):
 
 
 def _line_value(clearance, move_scale, params, src_obs, src_xy, dst_xy):
-    # dense enough that a segment clipping a wall corner is seen blocked (0.2 apart over 13)
-    s = jnp.linspace(0.0, 1.0, 65)
+    s = jnp.linspace(0.0, 1.0, LINE_SAMPLES)
     pts = src_xy[..., None, :] + s[:, None] * (dst_xy - src_xy)[..., None, :]
     # point clearance is 0 inside a wall (and on its boundary)
     blocked = jnp.any(clearance(pts) <= 0.0, axis=-1)
@@ -67,4 +69,4 @@ def scripted_components(
     )
 
 
-__all__ = ["BLOCKED", "scripted_components"]
+__all__ = ["BLOCKED", "LINE_SAMPLES", "scripted_components"]
