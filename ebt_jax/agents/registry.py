@@ -57,6 +57,8 @@ class AgentEntry:
             raise ValueError(f"make must be a callable or 'module:function', got {self.make!r}")
         if not (isinstance(self.config, type) and issubclass(self.config, AgentConfig)):
             raise TypeError(f"config must be AgentConfig or a subclass, got {self.config!r}")
+        if self.executor == "tree" and not self.tree_executable:
+            raise ValueError("an agent executed by the tree must be tree_executable")
 
 
 def _paper_row(violations: tuple, timesteps: tuple) -> dict:
@@ -179,6 +181,13 @@ def check_tree_agent(name: str) -> None:
             f"the Fig. 3 tree executes {' or '.join(tree_agents())} checkpoints (the safe agents' "
             f"learned components); this run trained {name!r}: use the policy executor"
         )
+
+
+def executor_of(name: str) -> str:
+    """The executor of agent ``name``'s episodes ("policy" | "tree")."""
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(AGENTS)}")
+    return AGENTS[name].executor
 
 
 def make_agent(cfg, env):

@@ -87,6 +87,9 @@ PresetName = Literal[tuple(PRESETS)]
 # time, so an agent registered after import is accepted too).
 AgentName = Literal[agent_names()]
 
+# The name of a row's "+ shield" twin under Table1Config.shield: "<agent>_shield".
+SHIELD_SUFFIX = "_shield"
+
 Executor = Callable[..., dict]
 
 
@@ -173,6 +176,9 @@ class Table1Config:
     protocol_runs_root: str | None = None
     # with a protocol: score the runs' best-evaluation checkpoints (the labelled secondary table)
     protocol_best: bool = False
+    # add a row "<agent> + shield" for every row: the same runs and episode starts, every move
+    # through the safety shield (ebt_jax.agents.ebt.shield), the only change
+    shield: bool = False
 
     def __post_init__(self):
         # one run may be given as a plain string (Python callers)
@@ -356,23 +362,31 @@ def run_table1(
         for run in rs:
             run.trainer.env.check_goals(goals)
     records, labels = {}, {}
-    for agent in cfg.agents:
-        exec_name = AGENTS[agent].executor
-        fn = execs[exec_name]
+    jobs = [(agent, agent, AGENTS[agent].executor, None) for agent in cfg.agents]
+    if cfg.shield:
+        from ebt_jax.agents.ebt import shielded_executor
+
+        jobs += [
+            (f"{agent}{SHIELD_SUFFIX}", agent, AGENTS[agent].executor, shielded_executor)
+            for agent in cfg.agents
+        ]
+    for name, agent, exec_name, shielded in jobs:
+        fn = execs[exec_name] if shielded is None else shielded(exec_name)
         reports, wall = [], 0.0
         for run in rows[agent]:
             t0 = time.perf_counter()
             reports.append(fn(run.trainer, run.state, goals, cfg.episodes_per_goal, cfg.eval_seed))
             wall += time.perf_counter() - t0
-        records[agent] = tab1.records_from_report(pool_reports(reports))
-        labels[agent] = {
+        records[name] = tab1.records_from_report(pool_reports(reports))
+        labels[name] = {
             **merged[agent],
+            "shield": shielded is not None,
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
         }
-        r = tab1.row(records[agent])
-        log(f"== {agent}: {records[agent]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
+        r = tab1.row(records[name])
+        log(f"== {name}: {records[name]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
             f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
     meta = {
         "device": cfg.device or device_kind(),

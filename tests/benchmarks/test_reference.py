@@ -78,7 +78,9 @@ def _fig3_by_hand() -> py_trees.behaviour.Behaviour:
             leaf("SafeMoveTo"),
         ],
     )
-    switch = seq("SwitchLk", memory=True, children=[leaf("LkClose?"), leaf("GetLk")])
+    # GetLk replans when the landmark is reached or cannot be reached (no progress towards it)
+    done = sel("LkDone", memory=False, children=[leaf("LkClose?"), leaf("LkUnreachable?")])
+    switch = seq("SwitchLk", memory=True, children=[done, leaf("GetLk")])
     navigate = sel("Navigate", memory=False, children=[switch, follow])
     return seq(
         "root",
@@ -139,12 +141,13 @@ def test_numpy_comp_lk_graph_equals_ebt_jax(which):
     for seed, goal in enumerate(GOALS + [(9.5, 9.5), (-1.0, 7.0)]):
         s0 = env.reset(jax.random.PRNGKey(seed), goal=jnp.asarray(goal))
         b = graph(comp, ebt_tree.init_blackboard(comp, s0))
-        nodes, succ, first = ref.comp_lk_graph_np(
+        nodes, succ, first, to_goal = ref.comp_lk_graph_np(
             nc, np.asarray(goal, np.float32), np.asarray(s0.obs)
         )
         np.testing.assert_array_equal(nodes, np.asarray(b.nodes))
         np.testing.assert_array_equal(succ, np.asarray(b.successor))
         assert first == int(b.landmark)
+        np.testing.assert_allclose(to_goal, np.asarray(b.to_goal), rtol=1e-6)
 
 
 def test_unknown_components_are_refused():
