@@ -331,7 +331,8 @@ def solver_trips(env: PointMaze, s: Steps, batch: int = 4, samples: int = 500) -
     """Mean trip count of the batched solver loop: over ``samples`` random batches of ``batch``
     replayed steps and every solve of a step (RK4: 4), the largest iteration count in the batch
     (a vmapped while loop runs until its slowest world stops). 0 when the solver is not a loop."""
-    if env.backend != "mjx" or env.mj_model.opt.iterations <= 1:
+    solver = PHYSICS[env.config.physics].solver
+    if env.backend != "mjx" or solver != "mjx" or env.mj_model.opt.iterations <= 1:
         return 0.0
     sink: list = []
     with solver_iterations(sink):

@@ -132,7 +132,7 @@ class PointMazeConfig:
     obs_velocity: str = "displacement"
     # walls="higl" physics on MJX: a variant of HIGL's model in envs.maze.PHYSICS, scored
     # against MuJoCo C on "exact" (HIGL's model as it is) by benchmarks/physics_fidelity.py
-    physics: str = "newton1"
+    physics: str = "rk4_shared_contacts"
     # walls="higl" physics: overrides of the variant's Newton caps (iterations, line-search
     # iterations); None: the variant's own
     solver_iterations: int | None = None

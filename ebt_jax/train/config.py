@@ -165,13 +165,10 @@ def _paper(agent: str) -> TrainConfig:
 
 
 def _cpu(agent: str) -> TrainConfig:
-    """HIGL's schedule on a 2-core CPU: the kinematic twin (HIGL's wall model, no contact
-    solver) and 128-128 nets instead of 300-300; every other value is the paper's."""
-    return TrainConfig(
-        agent=agent_config(agent, hidden=(128, 128)),
-        env=dataclasses.replace(TRAIN_ENV, backend="kinematic"),
-        total_steps=300_000,
-    )
+    """HIGL's schedule on a 2-core CPU: the paper's physics (MJX, the variant the fidelity
+    report chose) with 128-128 nets instead of 300-300 and a 300k budget; every other value is
+    the paper's."""
+    return TrainConfig(agent=agent_config(agent, hidden=(128, 128)), total_steps=300_000)
 
 
 def _quick(agent: str) -> TrainConfig:

@@ -76,12 +76,11 @@ def test_every_preset_validates_for_every_agent():
         for agent in AGENTS:
             preset(name, agent).validate()
     cpu, paper = preset("cpu", "higl_safe"), preset("paper", "higl_safe")
-    # the cpu preset is the paper's schedule on the kinematic twin with narrower nets
-    assert (cpu.env.backend, cpu.agent.hidden) == ("kinematic", (128, 128))
+    # the cpu preset is the paper's schedule and physics with narrower nets and its own budget
+    assert (cpu.env.backend, cpu.agent.hidden) == ("mjx", (128, 128))
     same = dataclasses.replace(
         cpu,
         agent=dataclasses.replace(cpu.agent, hidden=paper.agent.hidden),
-        env=dataclasses.replace(cpu.env, backend=paper.env.backend),
         total_steps=paper.total_steps,
     )
     assert same == paper
