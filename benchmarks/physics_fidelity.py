@@ -51,8 +51,9 @@ import numpy as np
 import tyro
 
 from benchmarks._common import row, write_results
+from ebt_jax.agents.registry import executor_of, shipped_agents
 from ebt_jax.envs import PointMaze
-from ebt_jax.envs.maze import PHYSICS
+from ebt_jax.envs.maze import HIGL_WALLS, PHYSICS
 from ebt_jax.envs.reference import CPointMaze
 
 THRESHOLDS = {
@@ -80,7 +81,9 @@ class Args:
     # scored in MuJoCo C (c_exact_replay)
     variants: tuple[str, ...] = ("merged", "newton1", "euler_newton1", "rk4_shared_contacts")
     # shipped agents whose policies drive the second workload
-    policy_agents: tuple[str, ...] = ("higl", "higl_safe")
+    policy_agents: tuple[str, ...] = tuple(
+        a for a in shipped_agents() if executor_of(a) == "policy"
+    )
     # batch of the speed measurement
     speed_batch: int = 1024
     # seed of the workloads
@@ -374,8 +377,8 @@ def steps_per_s(env: PointMaze, batch: int) -> float:
 def make_env(variant: str) -> PointMaze:
     """The env of one variant (``"twin"``: the kinematic twin), HIGL's obs, sensors off."""
     if variant == "twin":
-        return PointMaze(backend="kinematic", walls="higl")
-    return PointMaze(backend="mjx", walls="higl", physics=variant)
+        return PointMaze(backend="kinematic", walls=HIGL_WALLS)
+    return PointMaze(backend="mjx", walls=HIGL_WALLS, physics=variant)
 
 
 def main(args: Args) -> dict:

@@ -17,6 +17,7 @@ import dataclasses
 import tyro
 
 from benchmarks._common import row, time_steady_chunk, write_results
+from ebt_jax.agents.registry import tree_agents
 from ebt_jax.train import Trainer, preset
 
 
@@ -26,8 +27,8 @@ class Args:
 
     # training preset (its physics variant is the one timed on MJX)
     preset: str = "cpu"
-    # agent trained
-    agent: str = "higl_safe"
+    # agent trained (default: the first the tree can execute, a safe agent with sensors)
+    agent: str = tree_agents()[0]
     # env steps per timed chunk (None: the preset's eval_every_steps)
     chunk_steps: int | None = 1000
     # consecutive chunks timed per backend (the fastest counts)

@@ -31,8 +31,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax import bt
+from ebt_jax.agents.ebt import execute
+from ebt_jax.agents.ebt.evaluate import LANDMARK_STREAM, check_tree_agent, seed_components
+from ebt_jax.agents.ebt.tree import ExecConfig
+from ebt_jax.envs.point_maze import PointMaze
 from ebt_jax.evaluate import PAPER_GOALS
 from ebt_jax.evolve import operators as op
+from ebt_jax.results.experiments import device_kind, load_source, run_config
 
 STATE_FORMAT = "ebt-jax-evolve/1"
 
@@ -51,7 +56,7 @@ class EvolveConfig:
     # generations in all (a resumed run continues up to this many)
     generations: int = 20
     # node budget of every tree (Fig. 3 has 15 nodes)
-    max_nodes: int = 16
+    max_nodes: int = 20
     # episodes per goal and individual (the same starts for every individual)
     episodes: int = 2
     # execution goals (paper Fig. 4)
@@ -89,8 +94,9 @@ class EvolveConfig:
             raise ValueError(f"population must be >= 2, got {self.population}")
         if self.generations < 1:
             raise ValueError(f"generations must be >= 1, got {self.generations}")
-        if self.max_nodes < 15:
-            raise ValueError(f"max_nodes must be >= 15 (Fig. 3's size), got {self.max_nodes}")
+        fig3 = bt.complexity(execute.fig3_structure())["nodes"]
+        if self.max_nodes < fig3:
+            raise ValueError(f"max_nodes must be >= {fig3} (Fig. 3's size), got {self.max_nodes}")
         if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
         if self.episodes < 1 or self.final_episodes < 1:
@@ -107,7 +113,6 @@ class EvolveConfig:
 
 def fig3_genome(max_nodes: int) -> op.Genome:
     """Fig. 3's genome over the structure table with budget `max_nodes`."""
-    from ebt_jax.agents.ebt import execute
 
     return op.from_program(execute.fig3_structure(max_nodes))
 
@@ -115,8 +120,6 @@ def fig3_genome(max_nodes: int) -> op.Genome:
 def make_evaluator(components: Any, env: Any, goals: np.ndarray, cfg: EvolveConfig):
     """`evaluate(genomes [P, N], key) -> stats {success, violations, steps, stalls} [G, P, E]`,
     pure: every individual runs the same E starts per goal (one lax.map over goals)."""
-    from ebt_jax.agents.ebt import execute
-    from ebt_jax.agents.ebt.tree import ExecConfig
 
     table = execute.structure_table()
     exec_cfg = ExecConfig(max_ticks_per_step=cfg.max_ticks_per_step, end_on_stall=True)
@@ -152,8 +155,6 @@ def fitness_of(stats: dict, genomes: op.Genome, cfg: EvolveConfig) -> dict:
 def load_components(cfg: EvolveConfig):
     """(components, env) of the run's first seed with the paper's landmarks, as the Fig. 3
     evaluation draws them (`ebt_jax.agents.ebt.evaluate`)."""
-    from ebt_jax.agents.ebt.evaluate import LANDMARK_STREAM, check_tree_agent, seed_components
-    from ebt_jax.results.experiments import load_source, run_config
 
     check_tree_agent(run_config(cfg.run).agent.name)
     run = load_source(cfg.run, backend=cfg.backend)
@@ -169,14 +170,12 @@ def search_env(env: Any, cfg: EvolveConfig) -> Any:
     """The env of the search: `env` with `cfg.episode_length` steps per episode."""
     if cfg.episode_length is None or cfg.episode_length == env.episode_length:
         return env
-    from ebt_jax.envs.point_maze import PointMaze
 
     return PointMaze.from_config(dataclasses.replace(env.config, episode_length=cfg.episode_length))
 
 
 def genome_program(g: op.Genome) -> bt.Program:
     """One genome (host) as a named program over the structure table (for display and files)."""
-    from ebt_jax.agents.ebt import execute
 
     return op.to_program(op.host(g), execute.structure_table())
 
@@ -198,7 +197,6 @@ def genome_json(g: op.Genome, **extra: Any) -> dict:
 
 def genome_from_json(d: dict, max_nodes: int) -> op.Genome:
     """Inverse of `genome_json` (checked by `bt.assemble`)."""
-    from ebt_jax.agents.ebt import execute
 
     enc = d["encoding"]
     count = len(enc["kind"])
@@ -246,7 +244,6 @@ def load_state(path: str, cfg: EvolveConfig) -> tuple[op.Genome, np.ndarray, jax
             f"{path}: population of shape {g.kind.shape}, this run wants "
             f"({cfg.population}, {cfg.max_nodes}) (population, max_nodes)"
         )
-    from ebt_jax.agents.ebt import execute
 
     table = execute.structure_table()
     for i in range(g.kind.shape[0]):  # a corrupt file fails here, naming the individual
@@ -280,7 +277,6 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
         )
     components, env, run = load_components(cfg)
     env.check_goals(goals)
-    from ebt_jax.agents.ebt import execute
 
     table = execute.structure_table()
     alphabet = op.Alphabet.of(table, max_children=cfg.max_children)
@@ -422,8 +418,6 @@ def _final_comparison(evaluate, best: op.Genome, cfg: EvolveConfig) -> dict:
 
 
 def _summary(cfg, history, fig3_fit, best_doc, final, wall, run) -> dict:
-    from ebt_jax.agents.ebt import execute
-    from ebt_jax.results.experiments import device_kind
 
     fig3_program = execute.fig3_structure()
     return {
@@ -474,8 +468,6 @@ def _write_results(cfg, summary, history, fig3_fit, best_g) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ebt_jax.agents.ebt import execute
 
     base = os.path.splitext(cfg.results)[0]
     os.makedirs(os.path.dirname(cfg.results) or ".", exist_ok=True)

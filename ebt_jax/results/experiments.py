@@ -39,6 +39,7 @@ from ebt_jax.agents.registry import (
 )
 from ebt_jax.evaluate import PAPER_GOALS
 from ebt_jax.results import figure5 as fig5
+from ebt_jax.results import protocol as proto
 from ebt_jax.results import table1 as tab1
 from ebt_jax.runs import (
     SHIPPED_PREFIX,
@@ -116,9 +117,7 @@ def _tree_complexity(executor: str) -> dict | None:
     """{"nodes", "depth"} of the tree an executor runs (Fig. 3 for "tree"; None for "policy")."""
     if executor != "tree":
         return None
-    from ebt_jax.agents.ebt.execute import fig3_structure
-
-    return bt.complexity(fig3_structure())
+    return bt.complexity(ebt.execute.fig3_structure())
 
 
 def _common(values: Mapping[str, Any]):
@@ -288,8 +287,6 @@ def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
 def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Table1Config:
     """The Table I config of ``cfg.protocol``: exactly its rows and runs (each checked against the
     protocol: a missing, mismatched or unfinished run is an error), episodes, goals and key."""
-    from ebt_jax.results import protocol as proto
-
     if cfg.run or cfg.shipped:
         raise ValueError("table1 --protocol reads the protocol's runs: leave out --run/--shipped")
     p = proto.get(cfg.protocol, cfg.protocol_runs_root)
@@ -364,10 +361,8 @@ def run_table1(
     records, labels = {}, {}
     jobs = [(agent, agent, AGENTS[agent].executor, None) for agent in cfg.agents]
     if cfg.shield:
-        from ebt_jax.agents.ebt import shielded_executor
-
         jobs += [
-            (f"{agent}{SHIELD_SUFFIX}", agent, AGENTS[agent].executor, shielded_executor)
+            (f"{agent}{SHIELD_SUFFIX}", agent, AGENTS[agent].executor, ebt.shielded_executor)
             for agent in cfg.agents
         ]
     for name, agent, exec_name, shielded in jobs:
@@ -481,8 +476,6 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
     Returns ``{"result": dict, "paths": {"json", "png"}}``.
     """
     if cfg.protocol is not None:
-        from ebt_jax.results import protocol as proto
-
         if cfg.from_run:
             raise ValueError("figure5 --protocol reads the protocol's runs: leave out --from-run")
         p = proto.get(cfg.protocol, cfg.protocol_runs_root)

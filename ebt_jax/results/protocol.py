@@ -20,6 +20,7 @@ import json
 import os
 from typing import Any
 
+from ebt_jax.agents.registry import AGENTS, agent_names
 from ebt_jax.train.config import PRESETS, TrainConfig, config_json, preset
 
 PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
@@ -37,15 +38,12 @@ class Protocol:
     seeds: int
     # environment steps per seed (the budget; the final checkpoint at this step is scored)
     total_steps: int
-    # agents trained, one run directory (one compiled sweep of all seeds) each
-    trained: tuple[str, ...] = ("higl", "higl_safe")
+    # agents trained, one run directory (one compiled sweep of all seeds) each: the registered
+    # agents whose rows have no run of their own to fall back on
+    trained: tuple[str, ...] = tuple(a for a in agent_names() if AGENTS[a].row_from is None)
     # Table I rows -> the trained agent whose runs the row executes (the EBT row: HIGL Safe's
-    # runs through the Fig. 3 tree)
-    rows: tuple[tuple[str, str], ...] = (
-        ("higl", "higl"),
-        ("higl_safe", "higl_safe"),
-        ("ebt", "higl_safe"),
-    )
+    # runs through the Fig. 3 tree, its registry entry's row_from)
+    rows: tuple[tuple[str, str], ...] = tuple((a, AGENTS[a].row_from or a) for a in agent_names())
     # base seed of every run
     base_seed: int = 0
     # scored checkpoint: "latest" (= the final one, at total_steps); "best" only as secondary

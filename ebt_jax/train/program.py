@@ -25,6 +25,8 @@ import numpy as np
 from flax import struct
 
 from ebt_jax.agents import make_agent
+from ebt_jax.agents.ebt.components import from_higl_replay
+from ebt_jax.agents.ebt.execute import execute_tree
 from ebt_jax.agents.registry import executor_of
 from ebt_jax.agents.types import AgentState
 from ebt_jax.envs import GoalEnv
@@ -93,8 +95,6 @@ def make_train(cfg: TrainConfig, env: GoalEnv | None = None) -> Program:
         landmarks drawn from its replay buffer), so an EBT's Fig. 5 curve is the tree's."""
         if executor_of(cfg.agent.name) == "policy":
             return evaluate(agent_state, key)[0]
-        from ebt_jax.agents.ebt.components import from_higl_replay
-        from ebt_jax.agents.ebt.execute import execute_tree
 
         k_landmarks, k_episodes = jax.random.split(key)
         with jax.named_scope("evaluation"):

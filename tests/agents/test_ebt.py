@@ -298,7 +298,7 @@ def test_components_from_a_replay_buffer_keep_delta_clearance():
 def _structure(tree_fn):
     table = execute.structure_table()
     leaf = {x.name: x for x in table.leaves}
-    return bt.compile(tree_fn(leaf), max_nodes=16, leaves=table)
+    return bt.compile(tree_fn(leaf), max_nodes=20, leaves=table)
 
 
 def _direct(leaf):
@@ -339,7 +339,7 @@ def test_executor_runs_given_and_mixed_structures_as_each_alone():
     given = jax.device_get(run(keys, execute.fig3_structure()))
     for a, b in zip(jax.tree.leaves(default), jax.tree.leaves(given), strict=True):
         np.testing.assert_array_equal(a, b)
-    fig3 = execute.fig3_structure(16)
+    fig3 = execute.fig3_structure(20)
     # one structure per episode: each episode as its structure executes it alone
     structures = [fig3, _structure(_direct), _structure(_stuck)]
     mixed = jax.device_get(run(keys, bt.stack(structures)))

@@ -158,7 +158,8 @@ def test_unknown_components_are_refused():
 
 
 def test_reference_agrees_with_tree_executor_on_mjx():
-    env = PointMaze(backend="mjx", sensors=True, episode_length=LENGTH)
+    # a pure-MJX physics variant: MuJoCo C steps the same MJCF the same way
+    env = PointMaze(backend="mjx", sensors=True, episode_length=LENGTH, physics="merged")
     comp = scripted_components(env, U_LANDMARKS)
     successes = []
     for i, goal in enumerate(GOALS):

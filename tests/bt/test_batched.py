@@ -8,6 +8,7 @@ from jax import lax
 
 from ebt_jax import bt
 from ebt_jax.agents.ebt.demo import fig3_tree, stub_blackboard, stub_leaves
+from ebt_jax.agents.ebt.tree import ACTIONS, CONDITIONS
 
 TICKS = 8
 # One compiled traced tick for every program of the same shapes (structure is data).
@@ -84,8 +85,8 @@ def test_scan_stacks_traces(fig3, fig3_step):
 def _variants():
     """Different structures over the Fig. 3 leaf table."""
     lv = stub_leaves()
-    c = {n: bt.Condition(n, lv[n]) for n in ("LkGraph?", "Done?", "LkClose?", "NotReadyForSG?")}
-    a = {n: bt.Action(n, lv[n]) for n in ("CompLkGraph", "GetLk", "SafeGetSG", "SafeMoveTo")}
+    c = {n: bt.Condition(n, lv[n]) for n in CONDITIONS}
+    a = {n: bt.Action(n, lv[n]) for n in ACTIONS}
     table = bt.LeafTable([*c.values(), *a.values()])
     fig3 = fig3_tree(lv)
     flat = bt.Sequence(

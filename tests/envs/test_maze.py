@@ -174,8 +174,9 @@ def test_every_layout_builds_a_valid_mujoco_model(name):
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     assert bool(maze.is_free(jnp.asarray(maze.start), margin=1.0))
     # HIGL's physics: floor + walls + sphere + arrow, RK4, default solver, HIGL's body mass.
-    higl = mujoco.MjModel.from_xml_string(maze.to_mjcf(walls="higl"))
-    assert higl.ngeom == maze.num_boxes + 3 and higl.nsensor == 8
+    higl = mujoco.MjModel.from_xml_string(maze.to_mjcf(walls="higl", physics="exact"))
+    # HIGL's model: a box per wall cell, the floor, the sphere and the arrow
+    assert higl.ngeom == int(maze.walls.sum()) + 3 and higl.nsensor == 8
     assert (higl.geom_rgba[:, 3] > 0).all()
     assert higl.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert higl.opt.iterations == 100 and higl.opt.timestep == 0.02

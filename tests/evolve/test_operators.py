@@ -128,7 +128,7 @@ def test_device_programs_equal_host_assembly(population, table):
 def test_fig3_genome_round_trips(table):
     g = search.fig3_genome(20)
     doc = search.genome_json(g)
-    assert doc["nodes"] == 15 and doc["depth"] == 6  # root to NotReadyForSG?
+    assert doc["nodes"] == 17 and doc["depth"] == 6  # root to NotReadyForSG?
     back = search.genome_from_json(doc, 20)
     for x, y in zip(back.fields().values(), g.fields().values(), strict=True):
         np.testing.assert_array_equal(x, y)
@@ -140,7 +140,7 @@ def test_fig3_genome_round_trips(table):
 
 
 def test_bad_configs_and_alphabets_raise():
-    with pytest.raises(ValueError, match="max_nodes must be >= 15"):
+    with pytest.raises(ValueError, match="max_nodes must be >= 17"):
         search.EvolveConfig(max_nodes=10)
     with pytest.raises(ValueError, match="elites"):
         search.EvolveConfig(population=4, breeding=op.Breeding(elites=4))

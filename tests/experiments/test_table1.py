@@ -123,7 +123,7 @@ def test_table1_json_keys_and_labels(tiny_table1):
     assert runs["ebt"]["run_dir"] == runs["higl_safe"]["run_dir"]
     assert runs["ebt"]["agent_trained"] == "higl_safe"
     # every tree of the table reports its complexity; the policy rows run no tree
-    assert table["agents"]["ebt"]["tree"] == {"nodes": 15, "depth": 6}
+    assert table["agents"]["ebt"]["tree"] == {"nodes": 17, "depth": 6}
     assert table["agents"]["higl"]["tree"] is None
 
 
@@ -250,14 +250,14 @@ def test_tree_complexity_is_an_extra_key_and_a_markdown_section():
         "higl": _records([4, 6], [30, 40], [1, 1], [0, 0]),
     }
     plain = t1.compute_table1(recs, [[0, 8]])
-    trees = {"ebt": {"nodes": 15, "depth": 6}, "higl": None}
+    trees = {"ebt": {"nodes": 17, "depth": 6}, "higl": None}
     table = t1.compute_table1(recs, [[0, 8]], trees=trees)
-    assert table["agents"]["ebt"]["tree"] == {"nodes": 15, "depth": 6}
+    assert table["agents"]["ebt"]["tree"] == {"nodes": 17, "depth": 6}
     assert table["agents"]["higl"]["tree"] is None
     for a in recs:  # the existing keys are unchanged
         assert {k: v for k, v in table["agents"][a].items() if k != "tree"} == plain["agents"][a]
     md = t1.format_markdown(table)
-    assert "| ebt | tree | 15 | 6 |" in md and "| higl | policy | n/a | n/a |" in md
+    assert "| ebt | tree | 17 | 6 |" in md and "| higl | policy | n/a | n/a |" in md
     assert "Tree complexity" not in t1.format_markdown(plain)
     with pytest.raises(ValueError, match="'ppo' is not an agent"):
         t1.compute_table1(recs, [[0, 8]], trees={"ppo": None})
@@ -389,8 +389,7 @@ def test_shield_rows_come_from_the_same_runs_with_zero_violations(tiny_table1, t
     out = ex.run_table1(
         ex.Table1Config(
             agents=("higl", "ebt"),
-            higl_run=runs["higl"]["run_dir"],
-            ebt_run=runs["ebt"]["run_dir"],
+            run=(f"higl={runs['higl']['run_dir']}", f"ebt={runs['ebt']['run_dir']}"),
             episodes_per_goal=cfg.episodes_per_goal,
             goals=cfg.goals,
             out_dir=str(tmp_path),

@@ -375,12 +375,12 @@ def test_row_passes_pad_and_drop():
 
 
 def test_value_pass_rows_validated():
-    from ebt_jax.agents import agent_config
+    from ebt_jax.agents import PerfConfig
 
     for bad in (0, -3, 2.5, "fast", True):
         with pytest.raises(ValueError, match="value_pass_rows"):
             PlannerConfig(value_pass_rows=bad)
         with pytest.raises(ValueError, match="network_pass_rows"):
-            agent_config("higl", network_pass_rows=bad)
+            PerfConfig(network_pass_rows=bad)
     assert PlannerConfig(value_pass_rows=None).pass_rows() is None
     assert PlannerConfig(value_pass_rows=64).pass_rows() == 64

@@ -171,9 +171,9 @@ def test_paired_passes_must_be_true_false_or_auto():
         td3.TD3Config(paired_passes="yes")
     with pytest.raises(ValueError, match="paired_passes"):
         td3.TD3Config(paired_passes=1)
-    from ebt_jax.agents import agent_config
+    from ebt_jax.agents.config import PerfConfig
 
     with pytest.raises(ValueError, match="paired_passes"):
-        agent_config("higl", paired_passes=None)
+        PerfConfig(paired_passes=None)
     # "auto" follows the backend traced for: separate passes on this CPU
     assert networks.resolve_paired("auto") is (jax.default_backend() != "cpu")

@@ -40,6 +40,7 @@ from ebt_jax import bt
 from ebt_jax.agents.ebt import execute
 from ebt_jax.agents.ebt.components import Components
 from ebt_jax.agents.ebt.tree import MOVE, ExecConfig
+from ebt_jax.envs.render import plot_maze
 
 # Action leaves whose ticks are events of their own in the summary (the landmark changes).
 PLANNING = ("CompLkGraph", "GetLk")
@@ -362,8 +363,6 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ebt_jax.envs.render import plot_maze
 
     xy = np.array([records[0]["xy"]] + [r["next_xy"] for r in records]) if records else None
     planned, visited = None, []
