@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ebt_jax.bt.compiler import (
+    KIND_NAMES,
     PAR_SUCCESS_ON_ALL_SYNC,
     PAR_SUCCESS_ON_ONE,
     Kind,
@@ -25,20 +26,9 @@ UNICODE_MARKS = {
 }
 ASCII_MARKS = {Status.SUCCESS: "o", Status.FAILURE: "x", Status.INVALID: "-", Status.RUNNING: "*"}
 
+# decorator kinds' display names: the compiler's names of every non-composite, non-leaf kind
 _DECORATOR_NAMES = {
-    Kind.INVERTER: "Inverter",
-    Kind.SUCCESS_IS_RUNNING: "SuccessIsRunning",
-    Kind.SUCCESS_IS_FAILURE: "SuccessIsFailure",
-    Kind.FAILURE_IS_SUCCESS: "FailureIsSuccess",
-    Kind.FAILURE_IS_RUNNING: "FailureIsRunning",
-    Kind.RUNNING_IS_FAILURE: "RunningIsFailure",
-    Kind.RUNNING_IS_SUCCESS: "RunningIsSuccess",
-    Kind.PASS_THROUGH: "PassThrough",
-    Kind.REPEAT: "Repeat",
-    Kind.RETRY: "Retry",
-    Kind.REPEAT_UNTIL_N: "RepeatUntilNSuccesses",
-    Kind.TIMEOUT: "Timeout",
-    Kind.ONESHOT: "OneShot",
+    k: v for k, v in KIND_NAMES.items() if k not in (Kind.SEQUENCE, Kind.SELECTOR, Kind.PARALLEL)
 }
 
 
