@@ -392,7 +392,7 @@ def run_table1(
         "runs": labels,
     }  # fmt: skip
     records = {a: records[a] for a in table_order(records)}
-    trees = {a: _tree_complexity(AGENTS[a].executor) for a in records}
+    trees = {name: _tree_complexity(labels[name]["executor"]) for name in records}
     out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1(), trees)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out

@@ -12,7 +12,7 @@ from ebt_jax.evolve import search
 
 TINY = [
     "--population", "6", "--episodes", "1", "--episode-length", "12", "--final-episodes", "1",
-    "--goals", "8", "4", "--breeding.elites", "2", "--max-nodes", "15",
+    "--goals", "8", "4", "--breeding.elites", "2", "--max-nodes", "17",
 ]  # fmt: skip
 
 
@@ -24,7 +24,7 @@ def test_evolve_writes_every_generation_resumes_and_summarises(tmp_path, capsys)
         assert os.path.exists(os.path.join(out, name)), name
     with open(os.path.join(out, "best.json")) as f:
         best = json.load(f)
-    genome = search.genome_from_json(best, 15)  # the saved tree is a valid tree
+    genome = search.genome_from_json(best, 17)  # the saved tree is a valid tree
     assert bt.complexity(search.genome_program(genome))["nodes"] == best["nodes"]
     # a second run into the same directory needs --resume
     with pytest.raises(SystemExit, match="--resume"):
@@ -37,7 +37,7 @@ def test_evolve_writes_every_generation_resumes_and_summarises(tmp_path, capsys)
     assert summary["population"] == 6 and summary["generations"] == 2
     assert [h["generation"] for h in summary["history"]] == [0, 1]
     assert summary["history"][1]["wall_s"] > summary["history"][0]["wall_s"]
-    assert summary["fig3"]["nodes"] == 15 and summary["fig3"]["depth"] == 6
+    assert summary["fig3"]["nodes"] == 17 and summary["fig3"]["depth"] == 6
     best_fit = max(h["best_fitness"] for h in summary["history"])
     assert summary["best"]["fitness"] == pytest.approx(best_fit)
     assert summary["best_ge_fig3"] == (best_fit >= summary["fig3"]["fitness"])
@@ -45,12 +45,12 @@ def test_evolve_writes_every_generation_resumes_and_summarises(tmp_path, capsys)
         assert os.path.exists(summary[key])
     assert set(summary["final_comparison"]) >= {"best", "fig3", "episodes_per_goal"}
     # the saved population must fit the configuration it resumes
-    with pytest.raises(SystemExit, match=r"population of shape \(6, 15\)"):
+    with pytest.raises(SystemExit, match=r"population of shape \(6, 17\)"):
         main(["evolve", *TINY[2:], "--population", "8", "--out-dir", out, "--resume"])
     np.testing.assert_equal(
         search.load_state(
             os.path.join(out, "population.npz"),
-            search.EvolveConfig(population=6, max_nodes=15, breeding=search.op.Breeding(elites=2)),
+            search.EvolveConfig(population=6, max_nodes=17, breeding=search.op.Breeding(elites=2)),
         )[3],
         2,
     )
