@@ -21,6 +21,7 @@ import os
 from typing import Any
 
 from ebt_jax.agents.registry import AGENTS, agent_names
+from ebt_jax.train import read_history
 from ebt_jax.train.config import PRESETS, TrainConfig, config_json, preset
 
 PAPER_GOALS = ((-1.0, 7.0), (0.0, 8.0), (3.0, 6.5), (9.5, 9.5), (8.0, 4.0))
@@ -159,12 +160,5 @@ def check_run(protocol: Protocol, agent: str, final: bool = True) -> str:
 
 def steps_done(run_dir: str) -> int:
     """Environment steps per seed in the run's metrics (0 without any)."""
-    path = os.path.join(run_dir, "metrics_seed0.jsonl")
-    if not os.path.exists(path):
-        return 0
-    steps = 0
-    with open(path) as f:
-        for line in f:
-            if line.strip():
-                steps = max(steps, int(json.loads(line)["steps"]))
-    return steps
+    history = read_history(run_dir, 1)
+    return int(history[-1]["steps"]) if history else 0

@@ -110,11 +110,24 @@ def evaluate_tree(
     episode_keys = jax.random.split(base, S)
     landmark_keys = jax.random.split(jax.random.fold_in(base, LANDMARK_STREAM), S)
     names = ("success", "violations", "steps", "ticks", "stalls")
+    return _execute_seeds(
+        "tree", trainer, state, goals, episodes, episode_keys, landmark_keys, num_landmarks,
+        config, names,
+    )  # fmt: skip
+
+
+def _execute_seeds(
+    executor, trainer, state, goals, episodes, episode_keys, landmark_keys, num_landmarks,
+    config, names,
+) -> dict:  # fmt: skip
+    """Every seed s of ``state`` executed by ``executor`` on each goal from ``episode_keys[s]``
+    (its Components' landmarks drawn with ``landmark_keys[s]``): ``{name: [G, S, E]}`` + goals."""
+    S = len(episode_keys)
     out = {n: np.zeros((len(goals), S, episodes), np.float32) for n in names}
     for s in range(S):
         components = seed_components(trainer, state, s, landmark_keys[s], num_landmarks)
         for g, goal in enumerate(goals):
-            ex = run("tree", components, trainer.env, goal, episode_keys[s], episodes, config)
+            ex = run(executor, components, trainer.env, goal, episode_keys[s], episodes, config)
             stats = jax.device_get(ex.stats)
             for n in names:
                 out[n][g, s] = np.asarray(stats[n])
@@ -141,17 +154,10 @@ def evaluate_policy(
     S = num_seeds_of(state)
     episode_keys = jax.random.split(jax.random.PRNGKey(seed), S)
     names = ("success", "violations", "steps")
-    out = {n: np.zeros((len(goals), S, episodes), np.float32) for n in names}
-    for s in range(S):
-        # no landmarks: the policy executor conditions on the goal alone
-        components = seed_components(trainer, state, s, episode_keys[s], 0)
-        for g, goal in enumerate(goals):
-            ex = run("policy", components, trainer.env, goal, episode_keys[s], episodes, config)
-            stats = jax.device_get(ex.stats)
-            for n in names:
-                out[n][g, s] = np.asarray(stats[n])
-    out["goals"] = goals
-    return out
+    # no landmarks: the policy executor conditions on the goal alone
+    return _execute_seeds(
+        "policy", trainer, state, goals, episodes, episode_keys, episode_keys, 0, config, names
+    )
 
 
 def shielded_executor(executor: str, shield: ShieldConfig | None = None):
