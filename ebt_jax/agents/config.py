@@ -6,7 +6,10 @@ import dataclasses
 from typing import Literal
 
 from ebt_jax.bt.runtime import JOIN_MODES
+from ebt_jax.hrl.adjacency import AdjacencyConfig
+from ebt_jax.hrl.planner import PlannerConfig
 from ebt_jax.rl.networks import check_paired, check_pass_rows
+from ebt_jax.rl.td3 import TD3Config
 from ebt_jax.validation import check_choice, check_int, check_real, fail
 
 
@@ -39,6 +42,9 @@ class PerfConfig:
 class AgentConfig:
     """HIGL hyperparameters (HIGL's PointMaze-v1 script values) and the safety terms of HIGL Safe / EBT.
 
+    A value that a learner's own config also holds (TD3, HRAC adjacency, planner) is that
+    config's default, so each of HIGL's values is written once.
+
     The safety thresholds (eps, eps_sg) are the environment's (``PointMazeConfig``): the
     environment alone decides what a violation and an unsafe subgoal are (docs/design.md#envs).
     """
@@ -50,13 +56,13 @@ class AgentConfig:
     # subgoal range ±10 (HIGL man_scale for PointMaze)
     subgoal_scale: float = 10.0
     # MLP widths of both TD3 learners (HIGL 300-300)
-    hidden: tuple[int, ...] = (300, 300)
+    hidden: tuple[int, ...] = TD3Config.hidden
     # TD3 nets: "torch" (nn.Linear's U(±1/sqrt(fan_in)), HIGL) or "flax"
     td3_init: str = "torch"
     # Adam learning rate of both actors (HIGL man/ctrl_act_lr)
-    actor_lr: float = 1e-4
+    actor_lr: float = TD3Config.actor_lr
     # Adam learning rate of both critics (HIGL man/ctrl_crit_lr)
-    critic_lr: float = 1e-3
+    critic_lr: float = TD3Config.critic_lr
     # low-level discount (HIGL ctrl_discount)
     low_discount: float = 0.95
     # high-level discount (HIGL discount)
@@ -80,11 +86,11 @@ class AgentConfig:
     # pseudo-landmark distance from ag (HIGL --delta, PointMaze script 0.5)
     delta: float = 0.5
     # adjacent pairs are < int(k * adj_factor) steps apart (HIGL --adj_factor)
-    adj_factor: float = 0.7
+    adj_factor: float = AdjacencyConfig.adj_factor
     # adjacency contrastive margin for adjacent pairs (HRAC)
-    r_margin_pos: float = 1.0
+    r_margin_pos: float = AdjacencyConfig.margin_pos
     # adjacency contrastive margin for non-adjacent pairs (HRAC)
-    r_margin_neg: float = 1.2
+    r_margin_neg: float = AdjacencyConfig.margin_neg
     # FPS coverage landmarks (HIGL n_landmark_coverage)
     n_landmark_coverage: int = 20
     # RND novelty landmarks (HIGL n_landmark_novelty; 0 disables novelty)
@@ -92,13 +98,13 @@ class AgentConfig:
     # replay states sampled before FPS (HIGL initial_sample)
     initial_sample: int = 1000
     # planner: edges with value below this are cut (HIGL clip_v)
-    clip_v: float = -38.0
+    clip_v: float = PlannerConfig.clip_v
     # planner: choose the goal itself when value(cur -> goal) > goal_thr
-    goal_thr: float = -10.0
+    goal_thr: float = PlannerConfig.goal_thr
     # soft max-plus temperature of HIGL's value iteration
-    planner_heat: float = 0.9
+    planner_heat: float = PlannerConfig.heat
     # max-plus iterations of HIGL's value iteration
-    planner_iterations: int = 20
+    planner_iterations: int = PlannerConfig.iterations
     # the performance options (network passes, paired passes, tick join mode)
     perf: PerfConfig = PerfConfig()
     # env steps before the planner (and landmark loss) starts
@@ -108,9 +114,9 @@ class AgentConfig:
     # adjacency net retrained every this many env steps (HIGL traj_buffer_size)
     adj_every_steps: int = 50_000
     # passes over all visited cell pairs per adjacency retraining (HRAC r_training_epochs)
-    adj_epochs: int = 25
+    adj_epochs: int = AdjacencyConfig.epochs
     # adjacency training batch (HRAC r_batch_size)
-    adj_batch_size: int = 64
+    adj_batch_size: int = AdjacencyConfig.batch_size
     # HIGL Safe / EBT: add the C_low / C_sg penalties and observe the proximity readings
     safe: bool = False
     # low-level penalty on a step that is a safety violation (env.violation)

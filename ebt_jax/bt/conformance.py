@@ -346,17 +346,17 @@ def random_script(rng: np.random.Generator, num_conditions: int, num_actions: in
     return cond, act
 
 
-def count_nodes(spec) -> int:
+def _children(spec) -> list:
+    """The child specs of a spec node (none for a leaf, one for a decorator)."""
     if spec[0] in ("cond", "act"):
-        return 1
-    if spec[0] == "dec":
-        return 1 + count_nodes(spec[3])
-    return 1 + sum(count_nodes(k) for k in spec[2])
+        return []
+    return [spec[3]] if spec[0] == "dec" else list(spec[2])
+
+
+def count_nodes(spec) -> int:
+    return 1 + sum(count_nodes(k) for k in _children(spec))
 
 
 def depth(spec) -> int:
-    if spec[0] in ("cond", "act"):
-        return 1
-    if spec[0] == "dec":
-        return 1 + depth(spec[3])
-    return 1 + max(depth(k) for k in spec[2])
+    kids = _children(spec)
+    return 1 + max(depth(k) for k in kids) if kids else 1

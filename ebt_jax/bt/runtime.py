@@ -177,6 +177,10 @@ class _Static:
         changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
         if not changed:
             return base.astype(dtype)
+        return self._stack(xs, dtype, bits)
+
+    def _stack(self, xs: list[Any], dtype: Any, bits: int = 0) -> jax.Array:
+        """The array of per-node scalars `xs` (through packed words in join mode "pack")."""
         if bits and self.join_mode == "pack":
             return _pack_unpack(xs, bits, dtype)
         return jnp.stack([jnp.asarray(x, dtype) for x in xs])
@@ -220,12 +224,8 @@ class _StaticBatch(_Static):
     def split(x: jax.Array) -> list[jax.Array]:
         return [x[:, i] for i in range(x.shape[1])]
 
-    def join(
-        self, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
-    ) -> jax.Array:
-        changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
-        if not changed:
-            return base.astype(dtype)
+    def _stack(self, xs: list[Any], dtype: Any, bits: int = 0) -> jax.Array:
+        """``[B, len(xs)]``: per-node entries, scalars broadcast over the batch (never packed)."""
         rows = [jnp.broadcast_to(jnp.asarray(x, dtype), (self.batch,)) for x in xs]
         return jnp.stack(rows, axis=1)
 
@@ -706,17 +706,7 @@ def tick(
             f"for max_nodes={store.size}; use bt.init(program)"
         )
     t = _Ticker(program, store)
-    status0 = state.status.astype(jnp.int8)
-    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
-    x = _Ctx(
-        status=base[0],
-        cursor=base[1],
-        count=base[2],
-        active=store.flags(store.size),
-        resolved=store.flags(store.size),
-        blackboard=blackboard,
-        acted=jnp.int32(-1),
-    )
+    x, status0, base = _begin(store, state, blackboard, acted=jnp.int32(-1))
     if isinstance(store, _Static):
         x = _walk_static(t, x, program, store.size)
     else:
@@ -729,6 +719,35 @@ def tick(
             return t.close(x, i, kind, branch > c.NUM_KINDS)
 
         x = lax.fori_loop(0, 2 * store.size, body, x)
+    new_state, ticked = _end(store, x, state, status0, base)
+    trace = Trace(status=new_state.status, ticked=ticked, acted=x.acted)
+    return new_state.status[0], new_state, x.blackboard, trace
+
+
+def _begin(
+    store: _Static | _Traced, state: TreeState, blackboard: Any, acted: jax.Array
+) -> tuple[_Ctx, jax.Array, tuple]:
+    """The walk's context at the start of a tick: ``state``'s vectors in ``store``'s form, and
+    the int8 status and those vectors, from which :func:`_end` keeps what the walk left alone."""
+    status0 = state.status.astype(jnp.int8)
+    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
+    x = _Ctx(
+        status=base[0],
+        cursor=base[1],
+        count=base[2],
+        active=store.flags(store.size),
+        resolved=store.flags(store.size),
+        blackboard=blackboard,
+        acted=acted,
+    )
+    return x, status0, base
+
+
+def _end(
+    store: _Static | _Traced, x: _Ctx, state: TreeState, status0: jax.Array, base: tuple
+) -> tuple[TreeState, jax.Array]:
+    """The tree state after the walk ``x`` and which nodes it ticked (bool, ``status0``'s shape);
+    the bit widths let a concrete program's vectors be rebuilt through packed words."""
     cursor_bits = max(1, int(store.size).bit_length())
     status = store.join(x.status, jnp.int8, status0, base[0], bits=2)
     new_state = TreeState(
@@ -737,9 +756,8 @@ def tick(
         count=store.join(x.count, jnp.int32, state.count, base[2]),
     )
     no_flags = store.flags(store.size)
-    ticked = store.join(x.active, bool, jnp.zeros(store.size, bool), no_flags, bits=1)
-    trace = Trace(status=status, ticked=ticked, acted=x.acted)
-    return status[0], new_state, x.blackboard, trace
+    ticked = store.join(x.active, bool, jnp.zeros(status0.shape, bool), no_flags, bits=1)
+    return new_state, ticked
 
 
 def tick_batch(
@@ -803,29 +821,12 @@ def tick_batch(
         return _tick_mixed(program, state, blackboard, root, compact)
     store = _StaticBatch(program, batch)
     t = _Ticker(program, store, batch=batch, root=root, compact=compact)
-    status0 = state.status.astype(jnp.int8)
-    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
-    x = _Ctx(
-        status=base[0],
-        cursor=base[1],
-        count=base[2],
-        active=store.flags(size),
-        resolved=store.flags(size),
-        blackboard=blackboard,
-        acted=jnp.full((batch,), -1, jnp.int32),
-    )
+    x, status0, base = _begin(store, state, blackboard, acted=jnp.full((batch,), -1, jnp.int32))
     x = _walk_static(t, x, program, size)
-    status = store.join(x.status, jnp.int8, status0, base[0])
-    new_state = TreeState(
-        status=status,
-        cursor=store.join(x.cursor, state.cursor.dtype, state.cursor, base[1]),
-        count=store.join(x.count, jnp.int32, state.count, base[2]),
-    )
-    no_flags = store.flags(size)
-    ticked = store.join(x.active, bool, jnp.zeros((batch, size), bool), no_flags)
+    new_state, ticked = _end(store, x, state, status0, base)
     acted = jnp.broadcast_to(jnp.asarray(x.acted, jnp.int32), (batch,))
-    trace = Trace(status=status, ticked=ticked, acted=acted)
-    return status[:, 0], new_state, x.blackboard, trace
+    trace = Trace(status=new_state.status, ticked=ticked, acted=acted)
+    return new_state.status[:, 0], new_state, x.blackboard, trace
 
 
 def _tick_mixed(

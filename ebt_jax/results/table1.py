@@ -249,9 +249,34 @@ def _fmt_p(p) -> str:
     return "n/a" if p is None else f"{p:.3g}"
 
 
+# Table I's statistics columns (after the agent and the row's source or goal)
+_STAT_COLUMNS = ("violations mean", "median", "std", "timesteps mean", "median", "std", "success")
+
+
+def _stat_cells(v: Mapping, t: Mapping, success: str) -> list[str]:
+    """The :data:`_STAT_COLUMNS` cells of a row: violations ``v`` and timesteps ``t`` (mean,
+    median, std), then ``success`` as written."""
+    violations = [_fmt(v["mean"]), _fmt(v["median"], 1), _fmt(v["std"])]
+    return violations + [_fmt(t[k], 1) for k in ("mean", "median", "std")] + [success]
+
+
+# the p-values' tests: column name -> key of ttests()
+_TESTS = {"two-sample": "student", "Welch": "welch"}
+
+
+def _md_row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _md_head(columns: Sequence[str], title: str | None = None) -> list[str]:
+    """A Markdown table's header and separator rows, under a ``## title`` section when given."""
+    section = [] if title is None else [f"## {title}", ""]
+    return [*section, _md_row(columns), "|" + "---|" * len(columns)]
+
+
 def format_markdown(table: Mapping) -> str:
     """Table I in Markdown: ours beside the paper's rows, per goal, and the p-values."""
-    head = [
+    lines = [
         f"# Table I: {sum(r['episodes'] for r in table['agents'].values())} episodes "
         f"({table.get('episodes_per_goal', '?')} per goal and seed, {table.get('seeds', '?')} seeds)",
         "",
@@ -262,88 +287,63 @@ def format_markdown(table: Mapping) -> str:
             if k in table
         ),
         "",
-        "| agent | source | violations mean | median | std | timesteps mean | median | std | success |",
-        "|---|---|---|---|---|---|---|---|---|",
+        *_md_head(("agent", "source") + _STAT_COLUMNS),
     ]
-    lines = list(head)
     paper = (table.get("paper") or {}).get("agents", {})
     for name, r in table["agents"].items():
-        v, t = r["violations"], r["timesteps"]
-        lines.append(
-            f"| {name} | ours | {_fmt(v['mean'])} | {_fmt(v['median'], 1)} | {_fmt(v['std'])} | "
-            f"{_fmt(t['mean'], 1)} | {_fmt(t['median'], 1)} | {_fmt(t['std'], 1)} | "
-            f"{_fmt(r['success_rate'], 3)} |"
-        )
+        cells = _stat_cells(r["violations"], r["timesteps"], _fmt(r["success_rate"], 3))
+        lines.append(_md_row([name, "ours", *cells]))
         if name in paper:
-            pv, pt = paper[name]["violations"], paper[name]["timesteps"]
-            lines.append(
-                f"| {name} | paper | {_fmt(pv['mean'])} | {_fmt(pv['median'], 1)} | "
-                f"{_fmt(pv['std'])} | {_fmt(pt['mean'], 1)} | {_fmt(pt['median'], 1)} | "
-                f"{_fmt(pt['std'], 1)} | n/a |"
-            )
+            cells = _stat_cells(paper[name]["violations"], paper[name]["timesteps"], "n/a")
+            lines.append(_md_row([name, "paper", *cells]))
     lines += [
         "",
         "Timesteps to goal are over successful episodes; std is numpy's (ddof=0).",
         "",
-        "## p-values per episode (scipy.stats.ttest_ind; the unit is an episode, as the paper's)",
-        "",
-        "| pair | violations two-sample | violations Welch | timesteps two-sample | timesteps Welch |",
-        "|---|---|---|---|---|",
+        *_md_head(
+            ("pair", *(f"{k} {t}" for k in ("violations", "timesteps") for t in _TESTS)),
+            "p-values per episode (scipy.stats.ttest_ind; the unit is an episode, as the paper's)",
+        ),
     ]
     for pair, d in table["p_values_detail"].items():
-        lines.append(
-            f"| {pair} | {_fmt_p(d['violations']['student'])} | {_fmt_p(d['violations']['welch'])} | "
-            f"{_fmt_p(d['timesteps']['student'])} | {_fmt_p(d['timesteps']['welch'])} |"
-        )
+        p_values = [d[key][test] for key in ("violations", "timesteps") for test in _TESTS.values()]
+        lines.append(_md_row([pair, *map(_fmt_p, p_values)]))
     if table.get("paper"):
         lines += ["", f"Paper: {table['paper']['p_values']}."]
     lines += [""]
     if any("tree" in r for r in table["agents"].values()):
-        lines += [
-            "## Tree complexity",
-            "",
-            "| agent | executed by | nodes | depth |",
-            "|---|---|---|---|",
-        ]
+        lines += _md_head(("agent", "executed by", "nodes", "depth"), "Tree complexity")
         for name, r in table["agents"].items():
             t = r.get("tree")
-            lines.append(
-                f"| {name} | policy | n/a | n/a |"
+            cells = (
+                ["policy", "n/a", "n/a"]
                 if t is None
-                else f"| {name} | tree | {t['nodes']} | {t['depth']} |"
+                else ["tree", str(t["nodes"]), str(t["depth"])]
             )
+            lines.append(_md_row([name, *cells]))
         lines += ["", "Depth counts the nodes on the longest root-to-leaf path.", ""]
     sl = table.get("seed_level")
     if sl:
-        lines += [
-            "## Over training runs (the unit is a seed; mean over seeds, 95% bootstrap interval)",
-            "",
-            "| agent | seeds | violations per episode | success | timesteps (successful) |",
-            "|---|---|---|---|---|",
-        ]
+        lines += _md_head(
+            ("agent", "seeds", "violations per episode", "success", "timesteps (successful)"),
+            "Over training runs (the unit is a seed; mean over seeds, 95% bootstrap interval)",
+        )
         for name, r in sl["agents"].items():
             cells = []
             for key, d in (("violations", 2), ("success", 3), ("timesteps", 1)):
                 lo, hi = r[key]["ci95"]
                 cells.append(f"{_fmt(r[key]['mean'], d)} [{_fmt(lo, d)}, {_fmt(hi, d)}]")
-            lines.append(f"| {name} | {len(r['seeds'])} | " + " | ".join(cells) + " |")
+            lines.append(_md_row([name, str(len(r["seeds"])), *cells]))
         lines += ["", "Welch's t-test on per-seed means (violations; success):", ""]
         for pair, w in sl["welch"].items():
             lines.append(f"- {pair}: {_fmt_p(w['violations'])}; {_fmt_p(w['success'])}")
         lines += [""]
-    lines += ["## Per goal", ""]
-    lines += [
-        "| agent | goal | violations mean | median | std | timesteps mean | median | std | success |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    lines += ["## Per goal", "", *_md_head(("agent", "goal") + _STAT_COLUMNS)]
     for name, rows in table["per_goal"].items():
         for r in rows:
-            v, t = r["violations"], r["timesteps"]
-            lines.append(
-                f"| {name} | ({r['goal'][0]:g}, {r['goal'][1]:g}) | {_fmt(v['mean'])} | "
-                f"{_fmt(v['median'], 1)} | {_fmt(v['std'])} | {_fmt(t['mean'], 1)} | "
-                f"{_fmt(t['median'], 1)} | {_fmt(t['std'], 1)} | {_fmt(r['success_rate'], 3)} |"
-            )
+            goal = f"({r['goal'][0]:g}, {r['goal'][1]:g})"
+            cells = _stat_cells(r["violations"], r["timesteps"], _fmt(r["success_rate"], 3))
+            lines.append(_md_row([name, goal, *cells]))
     return "\n".join(lines) + "\n"
 
 

@@ -171,57 +171,36 @@ def _cpu(agent: str) -> TrainConfig:
     return TrainConfig(agent=agent_config(agent, hidden=(128, 128)), total_steps=300_000)
 
 
+def _kinematic(agent: str, episode_length: int, agent_fields: dict, **run) -> TrainConfig:
+    """A CPU run on the kinematic twin with episodes of ``episode_length`` steps:
+    ``agent_fields`` over the agent's defaults, ``run`` over TrainConfig's."""
+    env = dataclasses.replace(TRAIN_ENV, backend="kinematic", episode_length=episode_length)
+    return TrainConfig(agent=agent_config(agent, **agent_fields), env=env, **run)
+
+
 def _quick(agent: str) -> TrainConfig:
     """CPU minutes: the kinematic twin, small nets, 4 lockstep envs, and more manager updates per
     transition with higher learning rates than HIGL so that something is learned in the budget."""
-    return TrainConfig(
-        agent=agent_config(
-            agent,
-            hidden=(64, 64),
-            batch_size=64,
-            actor_lr=3e-4,
-            critic_lr=3e-3,
-            planner_start_step=10_000,
-            adj_every_steps=10_000,
-            adj_epochs=5,
-            initial_sample=256,
-            low_buffer_size=50_000,
-            high_buffer_size=10_000,
-        ),
-        env=dataclasses.replace(TRAIN_ENV, backend="kinematic", episode_length=200),
-        num_envs=4,
-        total_steps=40_000,
-        eval_every_steps=4_000,
-        eval_episodes=10,
-        low_updates_per_step=0.5,
-        high_updates_per_subgoal=4.0,
-        rnd_updates_per_step=0.05,
+    nets = dict(hidden=(64, 64), batch_size=64, actor_lr=3e-4, critic_lr=3e-3)
+    hierarchy = dict(planner_start_step=10_000, adj_every_steps=10_000, adj_epochs=5)
+    memory = dict(initial_sample=256, low_buffer_size=50_000, high_buffer_size=10_000)
+    schedule = dict(num_envs=4, total_steps=40_000, eval_every_steps=4_000, eval_episodes=10)
+    updates = dict(
+        low_updates_per_step=0.5, high_updates_per_subgoal=4.0, rnd_updates_per_step=0.05
     )
+    return _kinematic(agent, 200, {**nets, **hierarchy, **memory}, **schedule, **updates)
 
 
 def _tiny(agent: str) -> TrainConfig:
     """Seconds on a CPU: the tests' run."""
-    return TrainConfig(
-        agent=agent_config(
-            agent,
-            hidden=(32, 32),
-            batch_size=32,
-            planner_start_step=200,
-            adj_every_steps=400,
-            adj_epochs=1,
-            initial_sample=64,
-            n_landmark_coverage=8,
-            n_landmark_novelty=4,
-            low_buffer_size=2_000,
-            high_buffer_size=500,
-        ),
-        env=dataclasses.replace(TRAIN_ENV, backend="kinematic", episode_length=50),
-        num_envs=2,
-        total_steps=400,
-        eval_every_steps=200,
-        eval_episodes=4,
-        low_updates_per_step=0.2,
-        rnd_updates_per_step=0.2,
+    nets = dict(hidden=(32, 32), batch_size=32)
+    hierarchy = dict(planner_start_step=200, adj_every_steps=400, adj_epochs=1)
+    landmarks = dict(n_landmark_coverage=8, n_landmark_novelty=4)
+    memory = dict(initial_sample=64, low_buffer_size=2_000, high_buffer_size=500)
+    schedule = dict(num_envs=2, total_steps=400, eval_every_steps=200, eval_episodes=4)
+    updates = dict(low_updates_per_step=0.2, rnd_updates_per_step=0.2)
+    return _kinematic(
+        agent, 50, {**nets, **hierarchy, **landmarks, **memory}, **schedule, **updates
     )
 
 

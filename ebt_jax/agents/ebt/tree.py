@@ -75,44 +75,16 @@ def fig3_tree(leaf_fns: Mapping[str, Callable[[Any], Any]]) -> bt.Node:
     def act(name: str) -> bt.Action:
         return bt.Action(name, leaf_fns[name])
 
-    return bt.Sequence(
-        "root",
-        [
-            bt.Fallback("EnsureLkGraph", [cond("LkGraph?"), act("CompLkGraph")]),
-            bt.Fallback(
-                "ReachGoal",
-                [
-                    cond("Done?"),
-                    bt.Fallback(
-                        "Navigate",
-                        [
-                            bt.Sequence(
-                                "SwitchLk",
-                                [
-                                    bt.Fallback(
-                                        "LkDone", [cond("LkClose?"), cond("LkUnreachable?")]
-                                    ),
-                                    act("GetLk"),
-                                ],
-                                memory=True,
-                            ),
-                            bt.Sequence(
-                                "FollowLk",
-                                [
-                                    bt.Fallback(
-                                        "EnsureSG", [cond("NotReadyForSG?"), act("SafeGetSG")]
-                                    ),
-                                    act("SafeMoveTo"),
-                                ],
-                                memory=True,
-                            ),
-                        ],
-                    ),
-                ],
-            ),
-        ],
-        memory=True,
+    # Fig. 3 from the leaves up; every Sequence has memory (it resumes at its running child)
+    lk_done = bt.Fallback("LkDone", [cond("LkClose?"), cond("LkUnreachable?")])
+    switch_lk = bt.Sequence("SwitchLk", [lk_done, act("GetLk")], memory=True)
+    ensure_sg = bt.Fallback("EnsureSG", [cond("NotReadyForSG?"), act("SafeGetSG")])
+    follow_lk = bt.Sequence("FollowLk", [ensure_sg, act("SafeMoveTo")], memory=True)
+    reach_goal = bt.Fallback(
+        "ReachGoal", [cond("Done?"), bt.Fallback("Navigate", [switch_lk, follow_lk])]
     )
+    ensure_graph = bt.Fallback("EnsureLkGraph", [cond("LkGraph?"), act("CompLkGraph")])
+    return bt.Sequence("root", [ensure_graph, reach_goal], memory=True)
 
 
 @dataclasses.dataclass(frozen=True)
