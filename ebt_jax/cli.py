@@ -1,9 +1,9 @@
 """``ebt-jax`` command line (docs/design.md#commands): one tyro CLI, every subcommand from :data:`COMMANDS`.
 
     ebt-jax train [PRESET-AGENT] [--num-seeds 4 --env.backend kinematic ...] [--resume]
-    ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy]
-    ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR]
-    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --run higl=DIR higl_safe=DIR ...]
+    ebt-jax eval RUN_DIR [--goals X Y ...] [--episodes N] [--executor tree|policy] [--tree FILE]
+    ebt-jax explain RUN_DIR|shipped:AGENT --goal X Y [--executor tree|policy] [--seed N] [--out DIR] [--tree FILE]
+    ebt-jax table1 [--preset quick --seeds 2 | --shipped | --run higl=DIR higl_safe=DIR ...] [--tree FILE]
     ebt-jax figure5 [--preset quick --seeds 2 | --from-run DIR ...]
     ebt-jax sweep [--presets quick tiny --agents higl ebt --seeds 2 --set agent.critic_lr=1e-3,3e-3 ...]
     ebt-jax evolve [--run shipped:higl_safe --population 256 --generations 20 --resume ...]
@@ -118,6 +118,7 @@ def eval(  # noqa: A001 (the subcommand's name)
     seed: int = 1234,
     executor: Literal["tree", "policy"] | None = None,
     out: str | None = None,
+    tree: str | None = None,
 ) -> None:
     """Evaluate the newest (or best) checkpoint of a run directory on the paper's five goals (or --goals),
     every seed, deterministic episodes; writes eval.json and trajectory.png into it (tree
@@ -132,11 +133,14 @@ def eval(  # noqa: A001 (the subcommand's name)
         executor: policy (HIGL's evaluation) or tree (the Fig. 3 EBT; higl_safe / ebt runs);
             default: the agent's own (policy for higl and higl_safe, tree for ebt).
         out: write the JSON here instead of into the run directory.
+        tree: a user-defined tree over the Fig. 3 leaves, BehaviorTree.CPP XML (as `ebt-jax
+            evolve` writes it), executed instead of Fig. 3: eval_tree_<stem>.json and
+            eval_tree_<stem>/.
     """
     from ebt_jax import evaluate
 
     try:
-        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor, out)
+        out = evaluate.evaluate_run_dir(run_dir, goals, episodes, seed, executor, out, tree)
     except (FileNotFoundError, ValueError) as e:
         raise CommandError(str(e)) from None
     print(out["read"])
@@ -153,6 +157,7 @@ def explain(
     key: int = 0,
     backend: Literal["mjx", "kinematic"] | None = None,
     shield: bool = False,
+    tree: str | None = None,
 ) -> None:
     """Explain one episode of a trained agent: per-step records (JSONL), the tree with
     statuses at chosen steps, the segment summary (printed) and a PNG over the maze.
@@ -164,10 +169,13 @@ def explain(
         executor: tree (the Fig. 3 EBT; higl_safe / ebt runs) or policy (HIGL's evaluation: the
             same records without tree fields); default: tree where the run allows it.
         seed: which seed of the run (sweep index) is explained.
-        out: where the files go (default: <run>/explain_<executor>).
+        out: where the files go (default: <run>/explain_<executor>; with --tree
+            <run>/explain_tree_<stem>).
         key: the episode's start jitter and the tree's landmark draw.
         backend: execute on this physics backend instead of the one the agent trained on.
         shield: every move passes the safety shield (its interventions are explained).
+        tree: a user-defined tree over the Fig. 3 leaves, BehaviorTree.CPP XML (as `ebt-jax
+            evolve` writes it), executed and explained instead of Fig. 3.
     """
     from ebt_jax.agents import ebt
     from ebt_jax.agents.registry import tree_agents
@@ -179,25 +187,29 @@ def explain(
         # every check on the config alone, before any checkpoint is read or anything compiles
         cfg = experiments.run_config(run)
         if executor is None:
-            executor = "tree" if cfg.agent.name in tree_agents() else "policy"
+            executor = "tree" if tree is not None or cfg.agent.name in tree_agents() else "policy"
+        if tree is not None and executor != "tree":
+            raise ValueError(f"--tree is executed by the tree executor, not {executor!r}")
         if executor == "tree":
             ebt.check_tree_agent(cfg.agent.name)
+        program = None if tree is None else ebt.read_tree(tree)
+        label = executor if tree is None else f"tree_{ebt.tree_stem(tree)}"
         make_env(cfg).check_goals(np.asarray([goal], np.float32))
         if not 0 <= seed < cfg.num_seeds:
             raise ValueError(f"seed index {seed} is outside the run's {cfg.num_seeds} seeds")
         if out is None:
             if run.startswith(experiments.SHIPPED_PREFIX):
-                out = os.path.join("runs", run.replace(":", "_"), f"explain_{executor}")
+                out = os.path.join("runs", run.replace(":", "_"), f"explain_{label}")
             else:
                 run_dir, which = split_source(run)
                 tail = "" if which == "latest" else f"_{which}"
-                out = os.path.join(run_dir, f"explain_{executor}{tail}")
+                out = os.path.join(run_dir, f"explain_{label}{tail}")
         loaded = experiments.load_source(run, backend)
     except (FileNotFoundError, ValueError, ShippedAgentError) as e:
         raise CommandError(str(e)) from None
     shown = ebt.explain_trained(
         loaded.trainer, loaded.state, goal, out, executor=executor, seed_index=seed, key=key,
-        shield=shield,
+        shield=shield, program=program,
     )  # fmt: skip
     on = loaded.trainer.cfg.env.backend
     print(f"{run}: {cfg.agent.name}, seed {seed}, {loaded.steps} env steps per seed, "

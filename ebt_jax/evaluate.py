@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ebt_jax import bt
 from ebt_jax.agents import ebt
 from ebt_jax.agents.registry import check_agent
 from ebt_jax.envs.render import plot_maze
@@ -51,6 +52,7 @@ def evaluate_run_dir(
     seed: int = 1234,
     executor: str | None = None,
     out: str | None = None,
+    tree: str | None = None,
 ) -> dict:
     """Evaluate the newest checkpoint of a run directory (which may have been moved) on ``goals``
     (default: the paper's five), executed by ``executor``: ``"policy"`` (HIGL's evaluation) or
@@ -58,7 +60,9 @@ def evaluate_run_dir(
     and higl_safe, tree for ebt). Writes ``eval.json`` and ``trajectory.png`` (policy) or
     ``eval_tree.json`` and ``eval_tree/`` (tree: one explained episode to the first goal,
     ``episode.png`` among its files) into the run directory; ``out``: the JSON goes there
-    instead (e.g. ``experiments/results/ebt_execution.json``).
+    instead (e.g. ``experiments/results/ebt_execution.json``). ``tree``: a BehaviorTree.CPP XML
+    file of a user-defined tree over the Fig. 3 leaves (``ebt.execute.read_tree``), executed
+    instead of Fig. 3 (tree executor): ``eval_tree_<stem>.json`` and ``eval_tree_<stem>/``.
 
     Returns ``{"text": report table, "json": path, "png": path, "result": the JSON content,
     "read": which checkpoint was read (one line)}``.
@@ -74,20 +78,27 @@ def evaluate_run_dir(
         if len(goals) % 2:
             raise ValueError(f"goals are x y pairs, got {len(goals)} numbers")
         goals = tuple(zip(goals[::2], goals[1::2], strict=True))
-    executor = check_agent(cfg.agent.name).executor if executor is None else executor
+    if executor is None:
+        executor = "tree" if tree is not None else check_agent(cfg.agent.name).executor
     if executor not in ("policy", "tree"):
         raise ValueError(f"unknown executor {executor!r}; choose policy or tree")
+    if tree is not None and executor != "tree":
+        raise ValueError(f"--tree is executed by the tree executor, not {executor!r}")
     if executor == "tree":
         ebt.check_tree_agent(cfg.agent.name)
+    program = None if tree is None else ebt.read_tree(tree)
     make_env(cfg).check_goals(np.asarray(goals, np.float32))  # a goal in a wall fails here
     run = load_run(run_dir)
     trainer, state, which, run_dir = run.trainer, run.state, run.checkpoint, run.run_dir
     chunk = run.steps // cfg.eval_every_steps
     if executor == "tree":
-        report = ebt.evaluate_tree(trainer, state, goals, episodes=episodes, seed=seed)
+        report = ebt.evaluate_tree(
+            trainer, state, goals, episodes=episodes, seed=seed, program=program
+        )
     else:
         report = evaluate_trainer(trainer, state, goals, episodes=episodes, seed=seed)
-    head = (f"{run_dir}: {cfg.agent.name} executed by the {executor}, {cfg.num_seeds} seeds, "
+    by = executor if tree is None else f"tree of {tree}"
+    head = (f"{run_dir}: {cfg.agent.name} executed by the {by}, {cfg.num_seeds} seeds, "
             f"{which} checkpoint after chunk {chunk} ({chunk * cfg.eval_every_steps} env steps per seed)")  # fmt: skip
     result = {
         "run_dir": run_dir,
@@ -109,7 +120,10 @@ def evaluate_run_dir(
     }
     if executor == "tree":
         result["stalls"] = int(np.sum(report["stalls"]))
-    name = "eval.json" if executor == "policy" else f"eval_{executor}.json"
+        shown = ebt.execute.fig3_structure() if program is None else program
+        result["tree"] = {"file": tree, **bt.complexity(shown)}
+    label = executor if tree is None else f"tree_{ebt.tree_stem(tree)}"
+    name = "eval.json" if executor == "policy" else f"eval_{label}.json"
     path = os.path.join(run_dir, name) if out is None else out
     if os.path.dirname(path):
         os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -117,8 +131,9 @@ def evaluate_run_dir(
         json.dump(result, f, indent=1)
     if executor == "tree":
         shown = ebt.explain_trained(
-            trainer, state, goals[0], os.path.join(run_dir, "eval_tree"), executor="tree"
-        )
+            trainer, state, goals[0], os.path.join(run_dir, f"eval_{label}"), executor="tree",
+            program=program,
+        )  # fmt: skip
         png = shown["paths"]["episode.png"]
     else:
         png = plot_eval_trajectory(

@@ -151,3 +151,79 @@ def test_help_lists_the_experiment_subcommands():
         text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"},
     ).stdout  # fmt: skip
     assert "--episodes-per-goal" in table_help and "--shipped" in table_help
+
+
+def _fig3_xml(path) -> str:
+    from ebt_jax import bt
+
+    path.write_text(bt.to_btcpp_xml(execute.fig3_structure()))
+    return str(path)
+
+
+def test_eval_tree_file_of_fig3_is_fig3_bit_for_bit(safe_run, tmp_path, capsys):
+    """`eval --tree FILE` with Fig. 3's own XML: the same numbers as the Fig. 3 executor (exact
+    equality), written beside it as eval_tree_<stem>.json, the tree's complexity recorded."""
+    tree = _fig3_xml(tmp_path / "fig3.xml")
+    args = ["eval", safe_run, "--episodes", "2", "--goals", "0", "8", "3", "6.5", "--seed", "7"]
+    cli.main([*args, "--executor", "tree"])
+    plain = json.loads(open(os.path.join(safe_run, "eval_tree.json")).read())
+    cli.main([*args, "--tree", tree])  # the tree executor, from --tree
+    printed = capsys.readouterr().out
+    mine = json.loads(open(os.path.join(safe_run, "eval_tree_fig3.json")).read())
+    assert mine["per_goal"] == plain["per_goal"] and mine["all"] == plain["all"]
+    assert mine["stalls"] == plain["stalls"] and mine["executor"] == "tree"
+    assert (
+        mine["tree"] == {"file": tree, "nodes": 17, "depth": 6} == {**plain["tree"], "file": tree}
+    )
+    assert os.path.exists(os.path.join(safe_run, "eval_tree_fig3", "episode.png"))
+    assert f"executed by the tree of {tree}" in printed
+
+
+def test_explain_a_user_tree_records_its_own_nodes(tmp_path, capsys):
+    """`explain shipped:higl_safe --tree FILE` on the tree `ebt-jax evolve` wrote: records carry
+    that tree's nodes, the summary covers every step once, the trees show it."""
+    tree = os.path.join(ROOT, "experiments", "results", "evolve_best.xml")
+    out = tmp_path / "explained"
+    cli.main(["explain", "shipped:higl_safe", "--backend", "kinematic", "--tree", tree,
+              "--goal", "0", "8", "--out", str(out)])  # fmt: skip
+    records = _read(out / "records.jsonl")
+    names = list(execute.read_tree(tree).node_names)
+    assert set(records[0]["statuses"]) == set(names) != set(execute.node_names())
+    summary = (out / "summary.txt").read_text()
+    assert sorted(_covered(summary)) == list(range(len(records)))
+    assert (out / "trees.txt").read_text().startswith("step 0 (acting tick):\n/_/ Parallel")
+    assert summary.strip() in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["explain", "shipped:higl", "--tree", "T"], "tree executes higl_safe or ebt"),
+        (["explain", "shipped:higl_safe", "--executor", "policy", "--tree", "T"],
+         "--tree is executed by the tree executor"),
+        (["explain", "shipped:higl_safe", "--tree", "BAD"], "BAD: <Action ID='Fly'> (root): unknown leaf 'Fly'"),
+        (["explain", "shipped:higl_safe", "--tree", "TXT"], "TXT: not BehaviorTree.CPP XML"),
+    ],
+)  # fmt: skip
+def test_bad_tree_options_are_refused_before_anything_compiles(
+    tmp_path, monkeypatch, capsys, argv, message
+):
+    good = _fig3_xml(tmp_path / "fig3.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text(
+        '<root BTCPP_format="4"><BehaviorTree ID="T"><Action ID="Fly" /></BehaviorTree></root>'
+    )
+    txt = os.path.join(ROOT, "experiments", "results", "evolve_best.txt")
+    paths = {"T": good, "BAD": str(bad), "TXT": txt}
+    argv = [paths.get(a, a) for a in argv]
+    message = message.replace("BAD", str(bad)).replace("TXT", txt)
+
+    def no_compile(*a, **k):
+        raise AssertionError("compiled before refusing")
+
+    monkeypatch.setattr(jax, "jit", no_compile)
+    with pytest.raises(SystemExit) as e:
+        cli.main([*argv, "--out", str(tmp_path / "out")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err

@@ -21,6 +21,8 @@ leaves)` turns them into a program with pure array code, so a population of diff
 `jax.vmap(bt.tick)`, or under `bt.tick_batch` with the stacked program (one structure per batch
 element), where each leaf is still computed only on steps where some member ticks it. A leaf
 entry may be used by several nodes. `bt.complexity` gives a tree's nodes and depth.
+`bt.read_btcpp_xml` / `bt.read_tree_file` read a tree over a leaf table back from the
+BehaviorTree.CPP XML that `bt.to_btcpp_xml` writes.
 
 Semantics are py_trees 2.6.0's, node for node, with these documented choices: Timeout counts
 ticks (py_trees' wall-clock rule with one tick per second); RepeatUntilNSuccesses (the paper's
@@ -72,6 +74,7 @@ from ebt_jax.bt.nodes import (
     SuccessOnOne,
     Timeout,
 )
+from ebt_jax.bt.read import TreeFileError, read_btcpp_xml, read_tree_file
 from ebt_jax.bt.runtime import Trace, TreeState, init, tick, tick_batch
 
 __all__ = [
@@ -104,6 +107,7 @@ __all__ = [
     "SuccessOnOne",
     "Timeout",
     "Trace",
+    "TreeFileError",
     "TreeState",
     "assemble",
     "check_structure",
@@ -112,6 +116,8 @@ __all__ = [
     "encoding",
     "index",
     "init",
+    "read_btcpp_xml",
+    "read_tree_file",
     "stack",
     "structure_arrays",
     "tick",

@@ -11,6 +11,7 @@ import numpy as np
 
 from ebt_jax.bt.compiler import (
     KIND_NAMES,
+    PAR_SUCCESS_ON_ALL,
     PAR_SUCCESS_ON_ALL_SYNC,
     PAR_SUCCESS_ON_ONE,
     Kind,
@@ -27,7 +28,7 @@ UNICODE_MARKS = {
 ASCII_MARKS = {Status.SUCCESS: "o", Status.FAILURE: "x", Status.INVALID: "-", Status.RUNNING: "*"}
 
 # decorator kinds' display names: the compiler's names of every non-composite, non-leaf kind
-_DECORATOR_NAMES = {
+DECORATOR_NAMES = {
     k: v for k, v in KIND_NAMES.items() if k not in (Kind.SEQUENCE, Kind.SELECTOR, Kind.PARALLEL)
 }
 
@@ -51,6 +52,7 @@ class _Tree:
         for i in range(1, count):
             self.kids[int(parent[i])].append(i)
             self.depth[i] = self.depth[int(parent[i])] + 1
+        self.leaf = [int(j) for j in np.asarray(program.leaf)[:count]]
         self.leaves = program.leaves
 
 
@@ -131,8 +133,8 @@ def dot_tree(program: Program, status: Any = None) -> str:
         k = tree.kind[i]
         shape = _DOT_SHAPES.get(k, "ellipse")
         label = name
-        if k in _DECORATOR_NAMES:
-            label = f"{name}\n({_DECORATOR_NAMES[k]})"
+        if k in DECORATOR_NAMES:
+            label = f"{name}\n({DECORATOR_NAMES[k]})"
         attrs = [f"label={_dot_quote(label)}", f"shape={shape}"]
         if k == Kind.CONDITION:
             attrs.append("style=dashed")
@@ -232,7 +234,7 @@ def to_py_trees(
                 else py_trees.common.OneShotPolicy.ON_SUCCESSFUL_COMPLETION
             )
             return d.OneShot(name, child, policy=policy)
-        return getattr(d, _DECORATOR_NAMES[k])(name=name, child=child)
+        return getattr(d, DECORATOR_NAMES[k])(name=name, child=child)
 
     return build(0)
 
@@ -241,10 +243,29 @@ def to_py_trees(
 # BehaviorTree.CPP v4
 
 # BT.CPP v4 built-ins with the same semantics; other decorators are declared custom nodes.
-_BTCPP_DECORATORS = {
+BTCPP_DECORATORS = {
     Kind.INVERTER: "Inverter",
     Kind.FAILURE_IS_SUCCESS: "ForceSuccess",  # BT.CPP ForceSuccess: FAILURE -> SUCCESS
     Kind.SUCCESS_IS_FAILURE: "ForceFailure",  # BT.CPP ForceFailure: SUCCESS -> FAILURE
+}
+# Sequence / Fallback by memory flag: memory ones resume at the running child (BT.CPP's plain
+# Sequence / Fallback), memoryless ones restart every tick (BT.CPP's Reactive*).
+BTCPP_COMPOSITES = {
+    (Kind.SEQUENCE, 1): "Sequence",
+    (Kind.SEQUENCE, 0): "ReactiveSequence",
+    (Kind.SELECTOR, 1): "Fallback",
+    (Kind.SELECTOR, 0): "ReactiveFallback",
+}
+# py_trees' SuccessOnAll(synchronise=False) re-ticks children that already succeeded, which
+# BT.CPP's Parallel (it skips completed children, i.e. synchronised) does not: a custom control.
+BTCPP_PARALLEL_UNSYNCHRONISED = "ParallelSuccessOnAll"
+# Custom decorators' port: the parameter's attribute name by kind.
+BTCPP_PORTS = {
+    Kind.REPEAT: "n",
+    Kind.RETRY: "n",
+    Kind.REPEAT_UNTIL_N: "n",
+    Kind.TIMEOUT: "ticks",
+    Kind.ONESHOT: "policy",
 }
 
 
@@ -252,10 +273,13 @@ def to_btcpp_xml(program: Program, tree_id: str = "MainTree") -> str:
     """BehaviorTree.CPP v4 XML (`BTCPP_format="4"`), loadable in Groot2.
 
     Memory Sequence/Fallback -> Sequence/Fallback, memoryless -> ReactiveSequence/
-    ReactiveFallback, Parallel -> Parallel with success_count/failure_count; decorators without
-    a BT.CPP equivalent of py_trees semantics (Repeat and Retry complete once per tick in
-    py_trees, BT.CPP loops inside one tick) are custom nodes declared in TreeNodesModel.
-    Leaves are `<Condition ID=…>` / `<Action ID=…>` (leaf names like "LkGraph?" are not XML tags).
+    ReactiveFallback; Parallel SuccessOnOne -> Parallel success_count="1", SuccessOnAll
+    (synchronised) -> Parallel success_count=<children>, both failure_count="1"; SuccessOnAll
+    unsynchronised -> the custom control `ParallelSuccessOnAll`; decorators without a BT.CPP
+    equivalent of py_trees semantics (Repeat and Retry complete once per tick in py_trees,
+    BT.CPP loops inside one tick) are custom nodes declared in TreeNodesModel. Leaves are
+    `<Condition ID=…>` / `<Action ID=…>` with ID the leaf-table entry and name the node's
+    (leaf names like "LkGraph?" are not XML tags). `bt.read_btcpp_xml` reads it back.
     """
     tree = _Tree(program)
     root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=tree_id)
@@ -266,34 +290,35 @@ def to_btcpp_xml(program: Program, tree_id: str = "MainTree") -> str:
         k, p, name = tree.kind[i], tree.param[i], tree.names[i]
         if k in (Kind.CONDITION, Kind.ACTION):
             tag = "Condition" if k == Kind.CONDITION else "Action"
-            ET.SubElement(parent, tag, ID=name, name=name)
-            model[(tag, name)] = {}
+            entry = tree.leaves.leaves[tree.leaf[i]].name
+            ET.SubElement(parent, tag, ID=entry, name=name)
+            model[(tag, entry)] = {}
             return
-        if k == Kind.SEQUENCE:
-            el = ET.SubElement(parent, "Sequence" if p else "ReactiveSequence", name=name)
-        elif k == Kind.SELECTOR:
-            el = ET.SubElement(parent, "Fallback" if p else "ReactiveFallback", name=name)
+        if (k, p) in BTCPP_COMPOSITES:
+            el = ET.SubElement(parent, BTCPP_COMPOSITES[(k, p)], name=name)
+        elif k == Kind.PARALLEL and p == PAR_SUCCESS_ON_ALL:
+            el = ET.SubElement(parent, "Control", ID=BTCPP_PARALLEL_UNSYNCHRONISED, name=name)
+            model[("Control", BTCPP_PARALLEL_UNSYNCHRONISED)] = {}
         elif k == Kind.PARALLEL:
             count = len(tree.kids[i])
             success = "1" if p == PAR_SUCCESS_ON_ONE else str(count)
             el = ET.SubElement(
                 parent, "Parallel", name=name, success_count=success, failure_count="1"
             )
-        elif k in _BTCPP_DECORATORS:
-            el = ET.SubElement(parent, _BTCPP_DECORATORS[k], name=name)
+        elif k in BTCPP_DECORATORS:
+            el = ET.SubElement(parent, BTCPP_DECORATORS[k], name=name)
         else:
-            custom = _DECORATOR_NAMES[k]
+            custom = DECORATOR_NAMES[k]
             attrs = {"name": name}
             ports: dict[str, str] = {}
-            if k in (Kind.REPEAT, Kind.RETRY, Kind.REPEAT_UNTIL_N):
-                attrs["n"] = str(p)
-                ports["n"] = "int"
-            elif k == Kind.TIMEOUT:
-                attrs["ticks"] = str(p)
-                ports["ticks"] = "int"
-            elif k == Kind.ONESHOT:
-                attrs["policy"] = OneShotPolicy(p).name.lower()
-                ports["policy"] = "string"
+            if k in BTCPP_PORTS:
+                port = BTCPP_PORTS[k]
+                if k == Kind.ONESHOT:
+                    attrs[port] = OneShotPolicy(p).name.lower()
+                    ports[port] = "string"
+                else:
+                    attrs[port] = str(p)
+                    ports[port] = "int"
             el = ET.SubElement(parent, "Decorator", ID=custom, **attrs)
             model[("Decorator", custom)] = ports
         for j in tree.kids[i]:

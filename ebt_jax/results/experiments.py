@@ -90,6 +90,8 @@ AgentName = Literal[agent_names()]
 
 # The name of a row's "+ shield" twin under Table1Config.shield: "<agent>_shield".
 SHIELD_SUFFIX = "_shield"
+# The name of a tree-executed row's twin under Table1Config.tree: "<agent>_tree_<stem>".
+TREE_INFIX = "_tree_"
 
 Executor = Callable[..., dict]
 
@@ -113,11 +115,12 @@ def split_row_run(item: str) -> tuple[str, str]:
     return agent, run_dir
 
 
-def _tree_complexity(executor: str) -> dict | None:
-    """{"nodes", "depth"} of the tree an executor runs (Fig. 3 for "tree"; None for "policy")."""
+def _tree_complexity(executor: str, program: bt.Program | None = None) -> dict | None:
+    """{"nodes", "depth"} of the tree an executor runs (``program``, else Fig. 3 for "tree";
+    None for "policy")."""
     if executor != "tree":
         return None
-    return bt.complexity(ebt.execute.fig3_structure())
+    return bt.complexity(ebt.execute.fig3_structure() if program is None else program)
 
 
 def _common(values: Mapping[str, Any]):
@@ -178,6 +181,10 @@ class Table1Config:
     # add a row "<agent> + shield" for every row: the same runs and episode starts, every move
     # through the safety shield (ebt_jax.agents.ebt.shield), the only change
     shield: bool = False
+    # a user-defined tree over the Fig. 3 leaves (BehaviorTree.CPP XML, as `ebt-jax evolve`
+    # writes it): every tree-executed row gets a twin "<agent>_tree_<stem>" executed by it on
+    # the same runs and episode starts; the files are <name>_tree_<stem>.* unless --name is given
+    tree: str | None = None
 
     def __post_init__(self):
         # one run may be given as a plain string (Python callers)
@@ -213,6 +220,13 @@ class Table1Config:
                 raise ValueError(f"the {row} row names a run directory twice: {given}")
             for d in self.row_runs(row):
                 self._check_run(row, d)
+        if self.tree is not None:
+            if not any(AGENTS[a].executor == "tree" for a in self.agents):
+                raise ValueError(
+                    f"--tree: no row of {list(self.agents)} is executed by the tree; add one of "
+                    f"{[a for a, e in AGENTS.items() if e.executor == 'tree']}"
+                )
+            ebt.read_tree(self.tree)  # a bad tree file fails here, before anything is trained
 
     def _check_run(self, row: str, d: str) -> None:
         """Run directory `d` exists and trained an agent the `row` row can execute."""
@@ -321,6 +335,9 @@ def run_table1(
     if cfg.protocol is not None:
         cfg = protocol_table1(cfg, log)
     cfg.validate()
+    program = None if cfg.tree is None else ebt.read_tree(cfg.tree)
+    if cfg.tree is not None and cfg.name == Table1Config.name:
+        cfg = dataclasses.replace(cfg, name=f"{cfg.name}{TREE_INFIX}{ebt.tree_stem(cfg.tree)}")
     execs = {**default_executors(), **(executors or {})}
     goals = np.asarray(cfg.goals, np.float32)
     if not cfg.shipped:
@@ -358,15 +375,25 @@ def run_table1(
     for rs in rows.values():
         for run in rs:
             run.trainer.env.check_goals(goals)
-    records, labels = {}, {}
-    jobs = [(agent, agent, AGENTS[agent].executor, None) for agent in cfg.agents]
-    if cfg.shield:
+    records, labels, trees = {}, {}, {}
+    # (row name, agent, executor name, shielded, user tree)
+    jobs = [(agent, agent, AGENTS[agent].executor, False, None) for agent in cfg.agents]
+    if program is not None:
+        stem = ebt.tree_stem(cfg.tree)
         jobs += [
-            (f"{agent}{SHIELD_SUFFIX}", agent, AGENTS[agent].executor, ebt.shielded_executor)
+            (f"{agent}{TREE_INFIX}{stem}", agent, "tree", False, program)
             for agent in cfg.agents
+            if AGENTS[agent].executor == "tree"
         ]
-    for name, agent, exec_name, shielded in jobs:
-        fn = execs[exec_name] if shielded is None else shielded(exec_name)
+    if cfg.shield:
+        jobs += [(f"{n}{SHIELD_SUFFIX}", a, e, True, p) for n, a, e, _, p in jobs]
+    for name, agent, exec_name, shielded, tree in jobs:
+        if tree is not None:
+            fn = ebt.tree_executor(tree, shield=shielded)
+        elif shielded:
+            fn = ebt.shielded_executor(exec_name)
+        else:
+            fn = execs[exec_name]
         reports, wall = [], 0.0
         for run in rows[agent]:
             t0 = time.perf_counter()
@@ -375,11 +402,15 @@ def run_table1(
         records[name] = tab1.records_from_report(pool_reports(reports))
         labels[name] = {
             **merged[agent],
-            "shield": shielded is not None,
+            "shield": shielded,
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
         }
+        if tree is not None:
+            labels[name]["tree_file"] = cfg.tree
+            labels[name]["label"] = f"{AGENTS[agent].label} (tree: {ebt.tree_stem(cfg.tree)})"
+        trees[name] = _tree_complexity(exec_name, tree)
         r = tab1.row(records[name])
         log(f"== {name}: {records[name]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
             f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
@@ -392,7 +423,7 @@ def run_table1(
         "runs": labels,
     }  # fmt: skip
     records = {a: records[a] for a in table_order(records)}
-    trees = {name: _tree_complexity(labels[name]["executor"]) for name in records}
+    trees = {name: trees[name] for name in records}
     out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1(), trees)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out

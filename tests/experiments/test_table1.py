@@ -421,3 +421,55 @@ def test_shield_rows_come_from_the_same_runs_with_zero_violations(tiny_table1, t
     for f in t1.RECORD_FIELDS:
         keep = ~started_done if f == "steps" else slice(None)
         np.testing.assert_array_equal(again[f][keep], first["higl"][f][keep])
+
+
+def test_tree_rows_execute_the_users_tree_on_the_same_runs(tiny_table1, tmp_path):
+    """`--tree FILE`: the tree-executed row gets a twin "<agent>_tree_<stem>" executed by the
+    file's tree from the same runs and episode starts, with that tree's complexity; files are
+    labelled with the stem. The tree here is Fig. 3 under a PassThrough decorator: one node
+    and one level more, the same behaviour, so its row is the EBT row episode by episode."""
+    from ebt_jax import bt
+    from ebt_jax.agents.ebt import execute
+
+    fig3 = bt.to_btcpp_xml(execute.fig3_structure())
+    body = fig3.split('<BehaviorTree ID="MainTree">')[1].split("</BehaviorTree>")[0]
+    wrapped = fig3.replace(body, f'<Decorator ID="PassThrough" name="wrap">{body}</Decorator>')
+    tree = tmp_path / "wrapped fig3.xml"
+    tree.write_text(wrapped)
+    cfg = tiny_table1["cfg"]
+    runs = tiny_table1["table"]["runs"]
+    out = ex.run_table1(
+        ex.Table1Config(
+            agents=("ebt",),
+            run=(f"ebt={runs['ebt']['run_dir']}",),
+            episodes_per_goal=cfg.episodes_per_goal,
+            goals=cfg.goals,
+            out_dir=str(tmp_path),
+            tree=str(tree),
+        ),
+        log=lambda s: None,
+    )
+    assert out["paths"]["json"] == str(tmp_path / "table1_tree_wrapped_fig3.json")
+    first, _ = t1.load_records(tiny_table1["paths"]["records"])
+    records, _ = t1.load_records(out["paths"]["records"])
+    assert set(records) == {"ebt", "ebt_tree_wrapped_fig3"}
+    for f in t1.RECORD_FIELDS:
+        np.testing.assert_array_equal(records["ebt_tree_wrapped_fig3"][f], first["ebt"][f])
+    agents = out["table"]["agents"]
+    fig3_size = bt.complexity(execute.fig3_structure())
+    assert agents["ebt"]["tree"] == fig3_size
+    assert agents["ebt_tree_wrapped_fig3"]["tree"] == {
+        "nodes": fig3_size["nodes"] + 1,
+        "depth": fig3_size["depth"] + 1,
+    }
+    label = out["table"]["runs"]["ebt_tree_wrapped_fig3"]
+    assert label["label"] == "EBT (tree: wrapped_fig3)" and label["tree_file"] == str(tree)
+
+
+def test_tree_option_errors_come_before_training(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<root><BehaviorTree ID='T'><Sequence name='s' /></BehaviorTree></root>")
+    with pytest.raises(ValueError, match="empty composite"):
+        ex.Table1Config(tree=str(bad)).validate()
+    with pytest.raises(ValueError, match="no row of \\['higl'\\] is executed by the tree"):
+        ex.Table1Config(agents=("higl",), tree=str(bad)).validate()

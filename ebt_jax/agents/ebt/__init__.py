@@ -5,7 +5,7 @@
 - `scripted`: hand-written components (no model) for tests and demos;
 - `tree`: the Fig. 3 tree (`fig3_tree`, `execution_tree`), its `Blackboard` and real leaves;
 - `execute`: batched execution by the tree or by the policies alone (`run`, `execute_tree`,
-  `execute_policy`);
+  `execute_policy`), and user-defined trees read from BehaviorTree.CPP XML (`read_tree`);
 - `evaluate`: a trained run executed by the tree on goals (`evaluate_tree`, the EBT row of
   Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`), one seed's components
   (`seed_components`) and one explained episode of a run (`explain_trained`);
@@ -28,6 +28,7 @@ from ebt_jax.agents.ebt.evaluate import (
     explain_trained,
     seed_components,
     shielded_executor,
+    tree_executor,
 )
 from ebt_jax.agents.ebt.execute import (
     EXECUTORS,
@@ -37,7 +38,9 @@ from ebt_jax.agents.ebt.execute import (
     execute_policy,
     execute_tree,
     node_names,
+    read_tree,
     run,
+    tree_stem,
 )
 from ebt_jax.agents.ebt.tree import (
     ACTIONS,
@@ -74,8 +77,11 @@ __all__ = [
     "from_higl_replay",
     "init_blackboard",
     "node_names",
+    "read_tree",
     "replay_states",
     "seed_components",
     "shielded_executor",
     "run",
+    "tree_executor",
+    "tree_stem",
 ]

@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from ebt_jax import bt
 from ebt_jax.agents.ebt import explain
 from ebt_jax.agents.ebt.components import Components, from_higl_replay
 from ebt_jax.agents.ebt.execute import run
@@ -86,8 +87,11 @@ def evaluate_tree(
     seed: int = 1234,
     config: ExecConfig | None = None,
     num_landmarks: int | None = None,
+    program: bt.Program | None = None,
 ) -> dict:
-    """Execute every seed of ``state`` by the Fig. 3 tree on each goal, ``episodes`` per goal.
+    """Execute every seed of ``state`` by the Fig. 3 tree (or ``program``, a user-defined tree
+    over ``execute.structure_table()``, e.g. ``execute.read_tree``'s) on each goal,
+    ``episodes`` per goal.
 
     trainer: an ``ebt_jax.train.Trainer`` (its ``agent``, ``env`` and ``cfg`` are read);
     state: its ``TrainState`` with a leading seed axis S; goals: ``[G, 2]`` (x, y);
@@ -112,13 +116,13 @@ def evaluate_tree(
     names = ("success", "violations", "steps", "ticks", "stalls")
     return _execute_seeds(
         "tree", trainer, state, goals, episodes, episode_keys, landmark_keys, num_landmarks,
-        config, names,
+        config, names, program,
     )  # fmt: skip
 
 
 def _execute_seeds(
     executor, trainer, state, goals, episodes, episode_keys, landmark_keys, num_landmarks,
-    config, names,
+    config, names, program=None,
 ) -> dict:  # fmt: skip
     """Every seed s of ``state`` executed by ``executor`` on each goal from ``episode_keys[s]``
     (its Components' landmarks drawn with ``landmark_keys[s]``): ``{name: [G, S, E]}`` + goals."""
@@ -127,7 +131,10 @@ def _execute_seeds(
     for s in range(S):
         components = seed_components(trainer, state, s, landmark_keys[s], num_landmarks)
         for g, goal in enumerate(goals):
-            ex = run(executor, components, trainer.env, goal, episode_keys[s], episodes, config)
+            ex = run(
+                executor, components, trainer.env, goal, episode_keys[s], episodes, config,
+                program=program,
+            )  # fmt: skip
             stats = jax.device_get(ex.stats)
             for n in names:
                 out[n][g, s] = np.asarray(stats[n])
@@ -178,6 +185,19 @@ def shielded_executor(executor: str, shield: ShieldConfig | None = None):
     return fn
 
 
+def tree_executor(program: bt.Program, shield: bool = False):
+    """The Table I executor ``(trainer, state, goals, episodes, seed) -> report`` of a
+    user-defined tree (``evaluate_tree`` with ``program``), its moves through the safety
+    shield if ``shield``: the row of that tree on the same runs and episode starts as Fig. 3's."""
+    config = ExecConfig(shield=ShieldConfig() if shield else None)
+
+    def fn(trainer, state, goals, episodes, seed):
+        return evaluate_tree(trainer, state, goals, episodes, seed, config=config, program=program)
+
+    fn.__qualname__ = "tree_executor" + ("(shield)" if shield else "")
+    return fn
+
+
 def explain_trained(
     trainer: Any,
     state: Any,
@@ -187,25 +207,31 @@ def explain_trained(
     seed_index: int = 0,
     key: int = 0,
     shield: bool = False,
+    program: bt.Program | None = None,
 ) -> dict:
     """Explain one episode of seed ``seed_index`` of a trained run to ``goal`` (x, y):
     ``ebt_jax.explain.explain`` on the seed's Components, into ``out_dir``.
 
     executor "tree" (higl_safe / ebt runs) or "policy" (any run). ``key``: the episode's start
-    and landmarks (split); ``shield``: every move passes the safety shield. Returns ``{"summary": text, "paths": {name: path}}``. A bad goal,
-    executor or seed index raises ``ValueError`` before anything is compiled.
+    and landmarks (split); ``shield``: every move passes the safety shield; ``program``: a
+    user-defined tree instead of Fig. 3 (tree executor; ``execute.read_tree``). Returns
+    ``{"summary": text, "paths": {name: path}}``. A bad goal, executor or seed index raises
+    ``ValueError`` before anything is compiled.
     """
     if executor not in ("tree", "policy"):
         raise ValueError(f"unknown executor {executor!r}; choose tree or policy")
     goal = check_goals(trainer, [goal])[0]
     if executor == "tree":
         check_tree_agent(trainer.cfg.agent.name)
+    elif program is not None:
+        raise ValueError("a tree is executed by the tree executor, not the policy executor")
     k_landmarks, k_episode = jax.random.split(jax.random.PRNGKey(key))
     components = seed_components(trainer, state, seed_index, k_landmarks)
     config = ExecConfig(shield=ShieldConfig() if shield else None)
     summary = explain.explain(
-        components, trainer.env, goal, k_episode, out_dir, executor=executor, config=config
-    )
+        components, trainer.env, goal, k_episode, out_dir, executor=executor, config=config,
+        program=program,
+    )  # fmt: skip
     names = ["records.jsonl", "summary.txt", "stats.json", "episode.png"]
     if executor == "tree":
         names += ["trees.txt", "trees_py_trees.txt"]

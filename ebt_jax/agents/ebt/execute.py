@@ -21,6 +21,8 @@ trainer's per-episode statistics (`success`, `violations`, `steps`, float32 [E])
 from __future__ import annotations
 
 import functools
+import os
+import re
 from typing import Any
 
 import jax
@@ -143,6 +145,28 @@ def fig3_structure(max_nodes: int | None = None) -> bt.Program:
     table = structure_table()
     leaves = {leaf.name: leaf.fn for leaf in table.leaves}
     return bt.compile(fig3_tree(leaves), max_nodes, leaves=table)
+
+
+# The node budget of a tree read from a file (`read_tree`): room for hand-written trees well
+# beyond Fig. 3's size; a larger file is refused before compiling (every recorded step of an
+# explanation carries [ticks, nodes] statuses, and the tick's code grows with the nodes).
+MAX_TREE_NODES = 40
+
+
+def read_tree(path: str, max_nodes: int = MAX_TREE_NODES) -> bt.Program:
+    """A user-defined execution tree: the BehaviorTree.CPP XML file at `path` (as
+    `bt.to_btcpp_xml` and `ebt-jax evolve` write it) over `structure_table()`, exactly its
+    nodes, for `run(..., program=)`. Any problem (malformed XML, an unknown node kind or leaf,
+    a decorator without one child, an empty composite, more than `max_nodes` nodes) is a
+    `bt.TreeFileError` (ValueError) naming the file, before anything compiles."""
+    return bt.read_tree_file(path, structure_table(), max_nodes)
+
+
+def tree_stem(path: str) -> str:
+    """The label of a tree file in output names and table rows: its base name without the
+    extension, characters other than letters, digits, '-' and '_' as '_'."""
+    stem = os.path.splitext(os.path.basename(path))[0]
+    return re.sub(r"[^A-Za-z0-9_-]", "_", stem) or "tree"
 
 
 def _bind(program: bt.Program, table: bt.LeafTable) -> bt.Program:
@@ -407,10 +431,38 @@ def execute_policy(
     return Execution(stats=stats, records=records, start_xy=env0.obs[:, :2])
 
 
-@functools.partial(jax.jit, static_argnames=("executor", "env", "num_episodes", "config", "record"))
-def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record):
+def _structure_key(program: bt.Program) -> tuple:
+    """A static, hashable form of one program over `structure_table()` (its encoding and node
+    names), so that `_run_jit` specialises to the structure as it does to Fig. 3."""
+    if program.leaves is not structure_table():
+        raise ValueError(
+            "run: program must be compiled or assembled over "
+            "ebt_jax.agents.ebt.execute.structure_table() (see read_tree)"
+        )
+    if np.ndim(program.kind) != 1:
+        raise ValueError("run: program must be one structure (arrays [N]), not a stack")
+    enc = bt.encoding(program)
+    count = program.num_nodes
+    arrays = tuple(
+        tuple(int(x) for x in np.asarray(enc[f])) for f in ("kind", "param", "leaf", "arity")
+    )
+    return arrays + (tuple(program.node_names[:count]),)
+
+
+@functools.cache
+def _structure_program(key: tuple) -> bt.Program:
+    *arrays, names = key
+    kind, param, leaf, arity = (np.asarray(a, np.int32) for a in arrays)
+    return bt.assemble(kind, param, leaf, arity, structure_table(), node_names=names)
+
+
+@functools.partial(
+    jax.jit, static_argnames=("executor", "env", "num_episodes", "config", "record", "structure")
+)
+def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record, structure):
     if executor == "tree":
-        return execute_tree(components, env, goal, key, num_episodes, config, record)
+        program = None if structure is None else _structure_program(structure)
+        return execute_tree(components, env, goal, key, num_episodes, config, record, program)
     return execute_policy(components, env, goal, key, num_episodes, record, config.shield)
 
 
@@ -423,13 +475,17 @@ def run(
     num_episodes: int,
     config: ExecConfig | None = None,
     record: bool = False,
+    program: bt.Program | None = None,
 ) -> Execution:
     """`execute_tree` or `execute_policy` (`executor` in "tree" | "policy"), jitted, after host
     checks: an unknown executor, a goal of the wrong shape, inside a wall or out of bounds raise
-    ValueError before anything compiles."""
+    ValueError before anything compiles. program: the tree executor's structure (one program
+    over `structure_table()`, e.g. `read_tree`'s; None: Fig. 3), compiled specialised to it."""
     config = ExecConfig() if config is None else config
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
+    if program is not None and executor != "tree":
+        raise ValueError(f"a tree structure is executed by the tree executor, not {executor!r}")
     g = np.asarray(goal, np.float32)
     if g.shape != (2,):
         raise ValueError(f"goal must be one (x, y) point, got shape {g.shape}")
@@ -445,4 +501,5 @@ def run(
         num_episodes=num_episodes,
         config=config,
         record=record,
+        structure=None if program is None else _structure_key(program),
     )

@@ -47,6 +47,53 @@ PLANNING = ("CompLkGraph", "GetLk")
 
 
 @dataclasses.dataclass(frozen=True)
+class TreeView:
+    """What an explanation reads of the executed tree: node names in pre-order, kinds, and each
+    leaf node's leaf-table entry (Fig. 3's leaf nodes are named after their entries; a
+    user-defined tree may name them otherwise or use one entry at several nodes). Records
+    key statuses by node name; sentences find a leaf's node through `status`."""
+
+    names: tuple[str, ...]
+    kinds: tuple[int, ...]
+    # leaf node name -> its leaf-table entry's name
+    leaf_of: dict[str, str]
+
+    @classmethod
+    def of(cls, program: bt.Program) -> TreeView:
+        """The view of one (unstacked) program."""
+        names = tuple(program.node_names)
+        kinds = tuple(int(k) for k in np.asarray(program.kind)[: len(names)])
+        leaf = np.asarray(program.leaf)
+        table = program.leaves.leaves
+        leaf_of = {
+            n: table[int(leaf[i])].name
+            for i, n in enumerate(names)
+            if kinds[i] in (bt.Kind.CONDITION, bt.Kind.ACTION)
+        }
+        return cls(names, kinds, leaf_of)
+
+    def leaf(self, node: str) -> str | None:
+        """The leaf-table entry of node `node` (None: not a leaf)."""
+        return self.leaf_of.get(node)
+
+    def is_action(self, node: str) -> bool:
+        return self.kinds[self.names.index(node)] == bt.Kind.ACTION
+
+    def status(self, tick: dict, leaf: str) -> str | None:
+        """The status in `tick` ({node: status}) of the first node of entry `leaf` it ticked."""
+        return next((st for node, st in tick.items() if self.leaf_of.get(node) == leaf), None)
+
+    def ran(self, nodes, leaf: str) -> bool:
+        """Whether a node of entry `leaf` is among `nodes`."""
+        return any(self.leaf_of.get(node) == leaf for node in nodes)
+
+
+def fig3_view() -> TreeView:
+    """The view of the Fig. 3 tree (`execute.display_program()`)."""
+    return TreeView.of(execute.display_program())
+
+
+@dataclasses.dataclass(frozen=True)
 class Segment:
     """Steps `first`..`last` (inclusive) of an episode and what the agent did in them."""
 
@@ -80,7 +127,9 @@ def _tick_dicts(names, status: np.ndarray, ticked: np.ndarray, count: int) -> li
     ]
 
 
-def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[dict]:
+def _host_records(
+    ex: execute.Execution, env: Any, executor: str, goal, view: TreeView
+) -> list[dict]:
     """Records of episode 0 as JSON-ready dicts, one per env step (valid slots only)."""
     r = jax.tree.map(lambda x: np.asarray(x)[0], ex.records)
     valid = np.flatnonzero(r.valid)
@@ -88,8 +137,7 @@ def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[
     next_clearance = np.asarray(env.clearance(jnp.asarray(r.next_xy[valid])))
     move_scale = float(env.config.move_scale)
     out = []
-    names = execute.node_names()
-    kinds = np.asarray(execute.display_program().kind)
+    names, kinds = view.names, view.kinds
     nodes = None if ex.nodes is None else np.asarray(ex.nodes)[0]
     successor = None if ex.successor is None else np.asarray(ex.successor)[0]
     for n, t in enumerate(valid):
@@ -134,7 +182,7 @@ def _host_records(ex: execute.Execution, env: Any, executor: str, goal) -> list[
                 for i in np.flatnonzero(r.tick_ticked[t, k])
                 if kinds[i] == bt.Kind.ACTION
             ]
-            if any(x in PLANNING for x in rec["leaves"]):
+            if any(view.ran(rec["leaves"], x) for x in PLANNING):
                 rec["graph"] = {
                     "nodes": int(nodes.shape[0]),
                     "planned_path": _planned_path(successor, lk),
@@ -191,61 +239,63 @@ def _shield_text(records: Sequence[dict]) -> str:
     return "".join("; " + p for p in parts)
 
 
-def _event_text(records: Sequence[dict], n: int) -> str:
+def _event_text(records: Sequence[dict], n: int, view: TreeView) -> str:
     """What happened in step n's slot, whose ticks ran CompLkGraph or GetLk."""
     rec = records[n]
     lk, parts = rec["landmark"], []
+
+    def st(tick: dict, leaf: str) -> str:
+        return view.status(tick, leaf) or "not ticked"
+
     for tick in rec["ticks"]:
-        if "CompLkGraph" in tick:
+        if view.status(tick, "CompLkGraph") is not None:
             graph = rec["graph"]
             path = " → ".join(str(i) for i in graph["planned_path"])
             parts.append(
-                f"LkGraph? {tick['LkGraph?']}, CompLkGraph {tick['CompLkGraph']}: a graph of "
-                f"{graph['nodes']} nodes, planned path {path}; first landmark: {_landmark_name(lk)}"
+                f"LkGraph? {st(tick, 'LkGraph?')}, CompLkGraph {st(tick, 'CompLkGraph')}: a graph "
+                f"of {graph['nodes']} nodes, planned path {path}; first landmark: "
+                f"{_landmark_name(lk)}"
             )
-        if "GetLk" in tick:
+        if view.status(tick, "GetLk") is not None and n > 0:
             prev = records[n - 1]
             old, bb = _landmark_name(prev["landmark"]), prev["blackboard"]
-            if tick.get("LkClose?") == "SUCCESS":
+            if view.status(tick, "LkClose?") == "SUCCESS":
                 d = float(np.linalg.norm(np.subtract(rec["xy"], prev["landmark"]["xy"])))
                 why = f"LkClose? SUCCESS ({d:.2f} from {old})"
             else:
                 why = (
-                    f"LkClose? {tick['LkClose?']}, LkUnreachable? {tick['LkUnreachable?']} (no "
-                    f"progress towards {old} for {bb['stalled']} moves, closest {bb['best_dist']:.2f})"
+                    f"LkClose? {st(tick, 'LkClose?')}, LkUnreachable? "
+                    f"{st(tick, 'LkUnreachable?')} (no progress towards {old} for "
+                    f"{bb['stalled']} moves, closest {bb['best_dist']:.2f})"
                 )
             same = lk["index"] == prev["landmark"]["index"]
             chose = f"kept {_landmark_name(lk)}" if same else f"chose {_landmark_name(lk)}"
             path = " → ".join(str(i) for i in rec["graph"]["planned_path"])
-            parts.append(f"{why}; GetLk {tick['GetLk']}, {chose} (planned path {path})")
-        if MOVE in tick:
-            acting = [x for x in tick if x not in PLANNING and execute_kind(x) == bt.Kind.ACTION]
+            parts.append(f"{why}; GetLk {st(tick, 'GetLk')}, {chose} (planned path {path})")
+        elif view.status(tick, "GetLk") is not None:  # the first step: no landmark before it
+            parts.append(f"GetLk {st(tick, 'GetLk')}, {_landmark_name(lk)}")
+        if view.status(tick, MOVE) is not None:
+            acting = [x for x in tick if view.is_action(x) and view.leaf(x) not in PLANNING]
             parts.append("then " + _statuses_text(tick, acting))
     if rec["violation"]:
         parts.append("a safety violation")
     return "; ".join(parts) + _shield_text([rec])
 
 
-def execute_kind(name: str) -> int:
-    """The node kind (bt.Kind) of a Fig. 3 node by name."""
-    program = execute.display_program()
-    return int(np.asarray(program.kind)[program.node_index(name)])
-
-
-def _run_text(records: Sequence[dict], first: int, last: int) -> str:
+def _run_text(records: Sequence[dict], first: int, last: int, view: TreeView) -> str:
     """What happened in steps first..last, none of whose slots ran CompLkGraph or GetLk."""
     run = records[first : last + 1]
     lk = _landmark_name(run[0]["landmark"])
-    moves = [r["ticks"][-1].get(MOVE) for r in run]
+    moves = [view.status(r["ticks"][-1], MOVE) for r in run]
     counts = {s: moves.count(s) for s in ("RUNNING", "SUCCESS") if moves.count(s)}
     text = (
         f"towards {lk}: {MOVE} ticked {len(run)} times ("
         + ", ".join(f"{s} {c}" for s, c in counts.items())
         + ")"
     )
-    sg = [r["step"] for r in run if "SafeGetSG" in r["ticks"][-1]]
+    sg = [r["step"] for r in run if view.status(r["ticks"][-1], "SafeGetSG") is not None]
     if sg:
-        nr = {r["ticks"][-1].get("NotReadyForSG?") for r in run if r["step"] in sg}
+        nr = {view.status(r["ticks"][-1], "NotReadyForSG?") for r in run if r["step"] in sg}
         text += f"; SafeGetSG at step{'s' if len(sg) > 1 else ''} {_steps_text(sg)}"
         text += f" (NotReadyForSG? {'/'.join(sorted(x for x in nr if x))})"
     d0, d1 = run[0]["blackboard"]["dist"], run[-1]["blackboard"]["dist"]
@@ -256,7 +306,7 @@ def _run_text(records: Sequence[dict], first: int, last: int) -> str:
     return text + _shield_text(run)
 
 
-def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
+def segments(records: Sequence[dict], k: int = 10, view: TreeView | None = None) -> list[Segment]:
     """The segment summary: every step in exactly one segment, every sentence read from records.
 
     Tree records: a step whose slot ran CompLkGraph or GetLk is a segment of its own (the
@@ -264,7 +314,9 @@ def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
     planned path); the steps between are one segment per landmark followed (SafeMoveTo's
     statuses, the steps where SafeGetSG ran and NotReadyForSG?'s status there, the distance to
     the landmark, violations). Policy records (no tree fields): one segment per subgoal period k.
+    view: the executed tree (None: Fig. 3).
     """
+    view = fig3_view() if view is None else view
     out: list[Segment] = []
     if not records:
         return out
@@ -277,51 +329,57 @@ def segments(records: Sequence[dict], k: int = 10) -> list[Segment]:
         return out
     start = 0
     for n, rec in enumerate(records):
-        if not any(x in PLANNING for x in rec["leaves"]):
+        if not any(view.ran(rec["leaves"], x) for x in PLANNING):
             continue
         if n > start:
-            out.append(Segment(start, n - 1, _run_text(records, start, n - 1)))
-        out.append(Segment(n, n, _event_text(records, n)))
+            out.append(Segment(start, n - 1, _run_text(records, start, n - 1, view)))
+        out.append(Segment(n, n, _event_text(records, n, view)))
         start = n + 1
     if start < len(records):
-        out.append(Segment(start, len(records) - 1, _run_text(records, start, len(records) - 1)))
+        last = len(records) - 1
+        out.append(Segment(start, last, _run_text(records, start, last, view)))
     return out
 
 
-def reached(records: Sequence[dict]) -> bool:
+def reached(records: Sequence[dict], view: TreeView | None = None) -> bool:
     """Whether the records' episode ended by Done? (tree) or within reach of the goal (policy:
     the last step's position; the env's success is recorded by `stats.json`)."""
+    view = fig3_view() if view is None else view
     end = records[-1].get("end_ticks") if records else None
-    return bool(end) and any(t.get("Done?") == "SUCCESS" for t in end)
+    return bool(end) and any(view.status(t, "Done?") == "SUCCESS" for t in end)
 
 
 def summarize(
-    records: Sequence[dict], executor: str, success: bool | None = None, k: int = 10
+    records: Sequence[dict],
+    executor: str,
+    success: bool | None = None,
+    k: int = 10,
+    view: TreeView | None = None,
 ) -> str:
     """The summary text of an episode from its records alone (tree); `success` (the env's) is
-    read for policy episodes, whose records carry no tree; k: their subgoal period."""
+    read for policy episodes, whose records carry no tree; k: their subgoal period; view: the
+    executed tree (None: Fig. 3)."""
+    view = fig3_view() if view is None else view
     steps, viol = len(records), sum(r["violation"] for r in records)
     goal = records[0]["goal"] if records else None
-    ok = reached(records) if executor == "tree" else bool(success)
+    # a tree without Done? (e.g. an evolved one) ends at the horizon: the env's success decides
+    by_done = executor == "tree" and "Done?" in view.leaf_of.values()
+    ok = reached(records, view) if by_done else bool(success)
     verdict = "reached the goal" if ok else "did not reach the goal"
     head = (
         f"{executor} execution to goal {goal}: {verdict} in {steps} steps, {viol} safety violations"
     )
-    lines = [head] + [s.line() for s in segments(records, k)]
+    lines = [head] + [s.line() for s in segments(records, k, view)]
     if executor == "tree" and records:
         end = records[-1]["end_ticks"]
         last = len(records) - 1
         if end:
-            ticks = [", ".join(f"{x} {s}" for x, s in t.items() if _shown(x)) for t in end]
+            shown = [x for x in view.names if x == view.names[0] or view.leaf(x) is not None]
+            ticks = [", ".join(f"{x} {s}" for x, s in t.items() if x in shown) for t in end]
             lines.append(f"after step {last}: " + "; ".join(ticks))
         else:
             lines.append(f"after step {last}: no tick left (the episode's step limit)")
     return "\n".join(lines) + "\n"
-
-
-def _shown(name: str) -> bool:
-    """Nodes a tick's sentence names: the leaves and the root (the tree's result)."""
-    return name == "root" or execute_kind(name) in (bt.Kind.CONDITION, bt.Kind.ACTION)
 
 
 def _chosen_steps(records: Sequence[dict], segs: Sequence[Segment], limit: int = 8) -> list[int]:
@@ -331,9 +389,8 @@ def _chosen_steps(records: Sequence[dict], segs: Sequence[Segment], limit: int =
     return steps
 
 
-def _trees_text(records, steps, end_status, py_trees_render: bool) -> str:
-    program = execute.display_program()
-    names = execute.node_names()
+def _trees_text(records, steps, end_status, py_trees_render: bool, program: bt.Program) -> str:
+    names = list(program.node_names)
     parts = []
     for n in steps:
         status = [int(bt.Status[records[n]["statuses"][name]]) for name in names]
@@ -359,7 +416,7 @@ def _preorder_status(program: bt.Program, root, status) -> list[int]:
     return [by_name[node.name] for node in root.iterate()]
 
 
-def _picture(path, env, records, ex, executor, goal, title, k) -> str:
+def _picture(path, env, records, ex, executor, goal, title, k, view: TreeView) -> str:
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -368,10 +425,10 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
     planned, visited = None, []
     if executor == "tree":
         task = [r["landmark"]["index"] for r in records]
-        subgoals = [r["subgoal"] for r in records if "SafeGetSG" in r["leaves"]]
+        subgoals = [r["subgoal"] for r in records if view.ran(r["leaves"], "SafeGetSG")]
         nodes = np.asarray(ex.nodes)[0]
         landmarks = nodes[:-1]
-        first = next((r for r in records if "CompLkGraph" in r["leaves"]), None)
+        first = next((r for r in records if view.ran(r["leaves"], "CompLkGraph")), None)
         if first is not None:  # the path the graph planned from the start
             planned = np.array(
                 [records[0]["xy"]] + [nodes[i] for i in first["graph"]["planned_path"]]
@@ -380,7 +437,9 @@ def _picture(path, env, records, ex, executor, goal, title, k) -> str:
         visited = [
             records[i - 1]["landmark"]
             for i, r in enumerate(records)
-            if i and "GetLk" in r["leaves"] and r["ticks"][0].get("LkClose?") == "SUCCESS"
+            if i
+            and view.ran(r["leaves"], "GetLk")
+            and view.status(r["ticks"][0], "LkClose?") == "SUCCESS"
         ]
     else:
         task = [n // k for n in range(len(records))]
@@ -434,11 +493,13 @@ def explain(
     out_dir: str,
     executor: str = "tree",
     config: ExecConfig | None = None,
+    program: bt.Program | None = None,
 ) -> str:
     """Execute one episode to `goal` (x, y) and write its explanation to `out_dir` (module doc).
 
-    executor: "tree" (the Fig. 3 EBT) or "policy" (HIGL's evaluation: records without tree
-    fields). A goal of the wrong shape, inside a wall or out of bounds raises ValueError before
+    executor: "tree" (the Fig. 3 EBT, or `program`: a user-defined tree over
+    `execute.structure_table()`) or "policy" (HIGL's evaluation: records without tree fields).
+    A goal of the wrong shape, inside a wall or out of bounds raises ValueError before
     anything compiles. Returns the summary text (also in `out_dir/summary.txt`).
     """
     if executor not in execute.EXECUTORS:
@@ -448,11 +509,16 @@ def explain(
         raise ValueError(f"goal must be one (x, y) point, got shape {g.shape}")
     env.check_goals(g[None])
     os.makedirs(out_dir, exist_ok=True)
-    ex = execute.run(executor, components, env, g, key, 1, config=config, record=True)
-    records = _host_records(ex, env, executor, g.tolist())
+    shown = execute.display_program() if program is None else program
+    view = TreeView.of(shown)
+    ex = execute.run(
+        executor, components, env, g, key, 1, config=config, record=True, program=program
+    )
+    records = _host_records(ex, env, executor, g.tolist(), view)
     stats = {n: float(np.asarray(v)[0]) for n, v in ex.stats.items()}
-    summary = summarize(records, executor, success=stats["success"] > 0, k=components.k)
-    segs = segments(records, components.k)
+    success = stats["success"] > 0
+    summary = summarize(records, executor, success=success, k=components.k, view=view)
+    segs = segments(records, components.k, view)
     with open(os.path.join(out_dir, "records.jsonl"), "w") as f:
         for rec in records:
             f.write(json.dumps(rec) + "\n")
@@ -465,7 +531,7 @@ def explain(
         end_status = np.asarray(ex.end_status)[0]
         for name, py in (("trees.txt", False), ("trees_py_trees.txt", True)):
             with open(os.path.join(out_dir, name), "w") as f:
-                f.write(_trees_text(records, steps, end_status, py))
+                f.write(_trees_text(records, steps, end_status, py, shown))
     _picture(
         os.path.join(out_dir, "episode.png"),
         env,
@@ -475,5 +541,6 @@ def explain(
         g,
         summary.split(":")[0],
         components.k,
+        view,
     )
     return summary
