@@ -16,6 +16,9 @@ compiled and run one after another. A run's seeds are one program, vmapped
 compiled in (the keys are the program's input), so runs whose configs are identical up to the seed
 (a ``--set seed=0,100`` axis) form one group: one program compiled once, run for each of them in
 turn (:meth:`~ebt_jax.train.Trainer.with_seed`). More seeds in one vmapped run: raise ``--seeds``.
+With ``--one-program``, runs whose configs differ only in their agent's values (HIGL, HIGL Safe
+and the EBT: :mod:`ebt_jax.train.joint`) are one program instead, their runs x seeds vmapped
+together, each run still written to its own directory.
 
 **Values.** ``FIELD`` is a dotted TrainConfig field path (``agent.critic_lr``, ``env.backend``,
 ``total_steps``, ``seed``); values are separated by commas and parsed to the field's type (ints
@@ -61,6 +64,7 @@ from ebt_jax.train import (
     TrainConfig,
     Trainer,
     config_json,
+    joint,
     make_env,
     preset,
     read_history,
@@ -104,6 +108,10 @@ class SweepConfig:
     summary_only: bool = False
     # build and validate the grid, print the runs and programs, train nothing
     dry_run: bool = False
+    # runs that differ only in their agent's values (HIGL, HIGL Safe, the EBT: penalties,
+    # landmark clearance, readings, executor) train as one compiled program, all their seeds
+    # vmapped together (ebt_jax.train.joint); seed ids are shared across the agents
+    one_program: bool = False
 
     def validate(self) -> None:
         """Fail before anything is built on options that cannot run."""
@@ -369,11 +377,17 @@ def _program_key(config: Mapping) -> str:
     return json.dumps({**config, "seed": 0}, sort_keys=True, default=str)
 
 
-def group_runs(runs: Sequence[RunSpec]) -> list[list[RunSpec]]:
-    """Runs grouped by config up to the base seed (one compiled program per group), in grid order."""
+def group_runs(runs: Sequence[RunSpec], one_program: bool = False) -> list[list[RunSpec]]:
+    """Runs grouped by config up to the base seed (one compiled program per group), in grid
+    order; ``one_program``: by config up to the agent's per-run values instead (one joint
+    program per group, its runs trained together; :mod:`ebt_jax.train.joint`)."""
     groups: dict[str, list[RunSpec]] = {}
     for r in runs:
-        groups.setdefault(_program_key(dataclasses.asdict(r.cfg)), []).append(r)
+        if one_program:
+            key = json.dumps([joint.program_fields(r.cfg), r.cfg.seed], sort_keys=True, default=str)
+        else:
+            key = _program_key(dataclasses.asdict(r.cfg))
+        groups.setdefault(key, []).append(r)
     return list(groups.values())
 
 
@@ -475,7 +489,13 @@ def run_sweep(cfg: SweepConfig, log: Callable[[str], None] = print) -> dict:
         return write_summary(cfg.out_dir, log)
 
     runs = expand_grid(cfg)
-    groups = group_runs(runs)
+    groups = group_runs(runs, cfg.one_program)
+    if cfg.one_program:
+        for g in groups:
+            try:
+                joint.check_joinable([r.cfg for r in g])
+            except ValueError as e:
+                raise ValueError(f"--one-program: {e}") from None
     envs: dict = {}
     for r in runs:  # every env built (and checked) once, before anything trains
         if r.cfg.env not in envs:
@@ -492,6 +512,8 @@ def run_sweep(cfg: SweepConfig, log: Callable[[str], None] = print) -> dict:
         return {"runs": runs, "groups": groups}
     manifest = _record_runs(cfg.out_dir, runs)
     device = device_kind()
+    if cfg.one_program:
+        return _run_joint(cfg, groups, manifest, device, log)
     t0, index, started = time.perf_counter(), 0, False
     for gi, group in enumerate(groups, 1):
         program = None  # compiled for the group's first run that trains, then reused
@@ -524,6 +546,49 @@ def run_sweep(cfg: SweepConfig, log: Callable[[str], None] = print) -> dict:
                 log(f"{head} stopped: {e}")
                 _note_run(cfg.out_dir, manifest, r.name, device=device, error=str(e))
                 continue
+            _note_run(cfg.out_dir, manifest, r.name, device=device)
+    return write_summary(cfg.out_dir, log)
+
+
+def _run_joint(
+    cfg: SweepConfig,
+    groups: Sequence[Sequence[RunSpec]],
+    manifest: dict,
+    device: str,
+    log: Callable[[str], None],
+) -> dict:
+    """Train each group as one joint program (``--one-program``), then write the summary."""
+    t0 = time.perf_counter()
+    for gi, group in enumerate(groups, 1):
+        left = None
+        if cfg.time_budget_s is not None:
+            left = cfg.time_budget_s - (time.perf_counter() - t0)
+            if left <= 0 and gi > 1:
+                log(f"time budget of {cfg.time_budget_s:.0f}s spent: stopping before program "
+                    f"{gi}/{len(groups)} (--resume continues the sweep)")  # fmt: skip
+                break
+        todo = [r for r in group if not cfg.resume or
+                _chunks_done(os.path.join(cfg.out_dir, r.name), r.cfg) < r.cfg.num_chunks]  # fmt: skip
+        if not todo:
+            log(f"== program {gi}/{len(groups)}: complete, not retrained")
+            continue
+        log(f"== program {gi}/{len(groups)}: {', '.join(r.name for r in todo)} as one program, "
+            f"{todo[0].cfg.num_seeds} seeds each")  # fmt: skip
+        runs = [
+            (
+                r.cfg,
+                HostConfig(out_dir=os.path.join(cfg.out_dir, r.name), checkpoint=cfg.checkpoint),
+            )
+            for r in todo
+        ]
+        try:
+            joint.JointTrainer(runs, log=log).fit(resume=cfg.resume, time_budget_s=left)
+        except NonFiniteError as e:
+            log(f"program {gi} stopped: {e}")
+            for r in todo:
+                _note_run(cfg.out_dir, manifest, r.name, device=device, error=str(e))
+            continue
+        for r in todo:
             _note_run(cfg.out_dir, manifest, r.name, device=device)
     return write_summary(cfg.out_dir, log)
 

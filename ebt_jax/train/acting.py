@@ -34,6 +34,27 @@ class GoalWrapper(Wrapper):
         return self.env.reset(rng, self.goal)
 
 
+class ObsMask(Wrapper):
+    """``env`` whose observations are multiplied by ``mask [O]`` (1 keeps a dimension, 0 zeroes
+    it): runs of the joint program (:mod:`ebt_jax.train.joint`) that observe fewer dimensions
+    than the program's env see theirs, the rest zero. ``evaluation``: ``env``'s
+    :func:`evaluation_env`, when built already (outside a trace, so that its arrays are not
+    created while a program is traced)."""
+
+    def __init__(self, env: GoalEnv, mask: jax.Array, evaluation: GoalEnv | None = None):
+        super().__init__(env)
+        self.mask = mask
+        self.evaluation = evaluation
+
+    def reset(self, rng: jax.Array, goal: jax.Array | None = None):
+        state = self.env.reset(rng, goal)
+        return state.replace(obs=state.obs * self.mask)
+
+    def step(self, state, action: jax.Array):
+        state = self.env.step(state, action)
+        return state.replace(obs=state.obs * self.mask)
+
+
 def scan_records(step: Callable, carry: Any, xs: Any, lead: int) -> tuple[Any, Any]:
     """``jax.lax.scan(step, carry, xs)`` whose per-step float32 records travel as one row
     ``[*lead_shape, K]`` (their concatenation) and are split back after the loop: one buffer
@@ -82,7 +103,11 @@ def _join_bits(parts: list[jax.Array]) -> jax.Array:
 
 
 def evaluation_env(env: GoalEnv) -> GoalEnv:
-    """The env of evaluation episodes: ``env``'s class and config, episodes end on success."""
+    """The env of evaluation episodes: ``env``'s class and config, episodes end on success (an
+    :class:`ObsMask` keeps its mask)."""
+    if isinstance(env, ObsMask):
+        inner = env.evaluation if env.evaluation is not None else evaluation_env(env.env)
+        return ObsMask(inner, env.mask)
     return type(env).from_config(dataclasses.replace(env.config, terminate_on_success=True))
 
 

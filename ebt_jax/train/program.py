@@ -56,6 +56,10 @@ class Program(NamedTuple):
     agent: Any
 
 
+# the chunk evaluation's per-episode statistics (the eval/... metrics)
+EVAL_METRICS = ("success", "violations", "steps")
+
+
 def make_env(cfg: TrainConfig) -> GoalEnv:
     """The run's environment (its config is ``cfg.env``)."""
     return make_named_env(cfg.env_name, cfg.env)
@@ -67,14 +71,26 @@ def _chunk_metrics(ep_metrics: dict, ev: dict, nonfinite: jax.Array) -> dict:
     metrics = {
         n: jnp.nanmean(v) if n == "adjacency/loss" else v.mean() for n, v in ep_metrics.items()
     }
-    metrics.update({f"eval/{n}": ev[n].mean() for n in ("success", "violations", "steps")})
+    metrics.update({f"eval/{n}": ev[n].mean() for n in EVAL_METRICS})
     metrics["nonfinite_params"] = nonfinite
     return metrics
 
 
-def make_train(cfg: TrainConfig, env: GoalEnv | None = None) -> Program:
-    """Build the pure per-seed training functions for ``cfg`` (validated before anything compiles)."""
-    cfg.validate()
+def make_train(
+    cfg: TrainConfig,
+    env: GoalEnv | None = None,
+    *,
+    checked: bool = False,
+    tree_eval: jax.Array | None = None,
+) -> Program:
+    """Build the pure per-seed training functions for ``cfg`` (validated before anything compiles).
+
+    For the joint program of :mod:`ebt_jax.train.joint`: ``checked`` (the caller validated the
+    run configs this one stands for; ``cfg`` may hold traced per-run values) and ``tree_eval``
+    (a traced bool []: the chunk evaluation runs both executors and keeps the tree's where it
+    is true; None: the agent's own executor, the only one that runs)."""
+    if not checked:
+        cfg.validate()
     env = env if env is not None else make_env(cfg)
     env.check_goals(np.asarray([cfg.env.eval_goal], np.float32))
     agent = make_agent(cfg, env)
@@ -93,14 +109,23 @@ def make_train(cfg: TrainConfig, env: GoalEnv | None = None) -> Program:
         """The evaluation at the end of a chunk, by the agent's executor (the agent registry):
         the policy's episodes, or the Fig. 3 tree's over the agent's components (its coverage
         landmarks drawn from its replay buffer), so an EBT's Fig. 5 curve is the tree's."""
-        if executor_of(cfg.agent.name) == "policy":
-            return evaluate(agent_state, key)[0]
+        if tree_eval is None:
+            if executor_of(cfg.agent.name) == "policy":
+                return policy_evaluation(agent_state, key)
+            return tree_evaluation(agent_state, key)
+        policy, tree = policy_evaluation(agent_state, key), tree_evaluation(agent_state, key)
+        return jax.tree.map(lambda p, t: jnp.where(tree_eval, t, p), policy, tree)
 
+    def policy_evaluation(agent_state, key) -> dict:
+        ev = evaluate(agent_state, key)[0]
+        return {n: ev[n] for n in EVAL_METRICS}
+
+    def tree_evaluation(agent_state, key) -> dict:
         k_landmarks, k_episodes = jax.random.split(key)
         with jax.named_scope("evaluation"):
             components = from_higl_replay(agent, agent_state, k_landmarks)
             ex = execute_tree(components, env, eval_goal, k_episodes, cfg.eval_episodes)
-        return {n: ex.stats[n] for n in ("success", "violations", "steps")}
+        return {n: ex.stats[n] for n in EVAL_METRICS}
 
     def episode(ts: TrainState, index: jax.Array):
         key, k_roll, k_learn = jax.random.split(ts.key, 3)

@@ -199,57 +199,23 @@ class Trainer:
         resumable): the time budget skips the next chunk when the slowest chunk so far would not
         fit in what is left of it.
         """
-        cfg, host = self.cfg, self.host
+        cfg = self.cfg
         state, start, history = self._start(resume)
-        ckpts = self.checkpoints() if host.checkpoint else None
-        best = self.checkpoints("best") if host.checkpoint and host.keep_best else None
-        best_success = _best_success(best, history)
-        writers = _Writers(cfg, host, truncate_after=start)
+        run_log = RunLog(self, start, history)
         end = cfg.num_chunks if max_chunks is None else min(cfg.num_chunks, start + max_chunks)
         t0 = time.perf_counter()
-        wall0 = float(history[-1].get("wall_s", [0.0])[0]) if history else 0.0
         slowest = 0.0
         for chunk in range(start, end):
-            elapsed = time.perf_counter() - t0
-            if time_budget_s is not None and chunk > start and elapsed + slowest > time_budget_s:
-                self.log(
-                    f"time budget of {time_budget_s:.0f}s reached: stopping before chunk {chunk}"
-                )
+            if stop_for_budget(self.log, time_budget_s, t0, slowest, chunk, start):
                 break
             tc = time.perf_counter()
             state, metrics = self._run_chunk(state, jnp.int32(chunk))
             metrics = jax.device_get(metrics)
-            steps = (chunk + 1) * cfg.eval_every_steps
-            check_finite(metrics, steps)
-            record = {
-                "chunk": chunk,
-                "steps": steps,
-                **{n: np.asarray(v).tolist() for n, v in metrics.items()},
-                # wall-clock seconds of the whole run so far (resumed runs continue the count)
-                "wall_s": [wall0 + time.perf_counter() - t0] * cfg.num_seeds,
-            }
-            history.append(record)
-            writers.write(record, metrics, steps)
-            if ckpts is not None:
-                ckpts.save(chunk + 1, state)
-            success = float(np.mean(metrics["eval/success"]))
-            if best is not None and success > best_success:
-                best.save(chunk + 1, state)
-                best_success = success
+            run_log.record(chunk, metrics, state, time.perf_counter() - t0)
             slowest = max(slowest, time.perf_counter() - tc) if chunk > start else 0.0
-            elapsed, done = time.perf_counter() - t0, chunk + 1 - start
-            self.progress(
-                Progress(
-                    chunk=chunk + 1,
-                    num_chunks=cfg.num_chunks,
-                    steps=steps,
-                    steps_per_s=done * cfg.eval_every_steps * cfg.num_seeds / elapsed,
-                    eta_s=(end - chunk - 1) * elapsed / done,
-                    metrics=metrics,
-                )
-            )
-        writers.close()
-        return state, history
+            self.progress(run_log.progress(chunk, start, end, metrics, time.perf_counter() - t0))
+        run_log.close()
+        return state, run_log.history
 
     def _start(self, resume: bool) -> tuple[TrainState, int, list[dict]]:
         """``(state, first chunk, history so far)``: from the newest intact checkpoint when
@@ -281,6 +247,77 @@ class Trainer:
             self.log(f"moved damaged checkpoint {step} to {ckpts.set_aside(step)}")
         ckpts.close()
         return restored
+
+
+def stop_for_budget(
+    log: Callable[[str], None],
+    time_budget_s: float | None,
+    t0: float,
+    slowest: float,
+    chunk: int,
+    start: int,
+) -> bool:
+    """True (and one log line) when the next chunk would not fit in what is left of the time
+    budget: the slowest chunk so far is the estimate; the first chunk always runs."""
+    elapsed = time.perf_counter() - t0
+    if time_budget_s is None or chunk == start or elapsed + slowest <= time_budget_s:
+        return False
+    log(f"time budget of {time_budget_s:.0f}s reached: stopping before chunk {chunk}")
+    return True
+
+
+class RunLog:
+    """What a run directory keeps while its run trains: the per-chunk history, the metrics
+    JSONL (and TensorBoard) files, the latest checkpoints and the best evaluation's."""
+
+    def __init__(self, trainer: Trainer, start: int, history: list[dict]):
+        """``history``: the records of the chunks before ``start`` (a resumed run's)."""
+        host = trainer.host
+        self.cfg, self.history = trainer.cfg, history
+        self.ckpts = trainer.checkpoints() if host.checkpoint else None
+        self.best = trainer.checkpoints("best") if host.checkpoint and host.keep_best else None
+        self.best_success = _best_success(self.best, history)
+        self.writers = _Writers(trainer.cfg, host, truncate_after=start)
+        # wall-clock of the run before this fit (a resumed run continues the count)
+        self.wall0 = float(history[-1].get("wall_s", [0.0])[0]) if history else 0.0
+
+    def record(self, chunk: int, metrics: dict, state: Any, elapsed: float) -> None:
+        """Check and write chunk ``chunk``'s ``metrics`` (host numpy, per seed), then checkpoint
+        ``state`` (and keep it as the best when its evaluation is the best so far);
+        ``elapsed``: seconds of this fit so far."""
+        cfg = self.cfg
+        steps = (chunk + 1) * cfg.eval_every_steps
+        check_finite(metrics, steps)
+        record = {
+            "chunk": chunk,
+            "steps": steps,
+            **{n: np.asarray(v).tolist() for n, v in metrics.items()},
+            # wall-clock seconds of the whole run so far (resumed runs continue the count)
+            "wall_s": [self.wall0 + elapsed] * cfg.num_seeds,
+        }
+        self.history.append(record)
+        self.writers.write(record, metrics, steps)
+        if self.ckpts is not None:
+            self.ckpts.save(chunk + 1, state)
+        success = float(np.mean(metrics["eval/success"]))
+        if self.best is not None and success > self.best_success:
+            self.best.save(chunk + 1, state)
+            self.best_success = success
+
+    def progress(self, chunk: int, start: int, end: int, metrics: dict, elapsed: float) -> Progress:
+        """The progress report after chunk ``chunk`` of a fit that runs chunks ``start..end-1``."""
+        cfg, done = self.cfg, chunk + 1 - start
+        return Progress(
+            chunk=chunk + 1,
+            num_chunks=cfg.num_chunks,
+            steps=(chunk + 1) * cfg.eval_every_steps,
+            steps_per_s=done * cfg.eval_every_steps * cfg.num_seeds / elapsed,
+            eta_s=(end - chunk - 1) * elapsed / done,
+            metrics=metrics,
+        )
+
+    def close(self) -> None:
+        self.writers.close()
 
 
 # Config fields a resumed run may change: the chunk program never reads the budget, so a run
