@@ -5,8 +5,9 @@
     python experiments/protocol.py status --protocol cpu        # steps reached per run
     python experiments/protocol.py estimate --protocol paper    # expected wall-clock on an H100
 
-``train`` trains each agent's run (all S seeds in one compiled sweep) into
-``<runs_root>/<name>/<agent>``, resuming from its checkpoints, until the protocol's budget or the
+``train`` trains the agents' runs into ``<runs_root>/<name>/<agent>`` as one compiled program
+(every agent x S seeds vmapped, ``ebt_jax.train.joint``; ``--no-one-program``: each agent's S
+seeds in turn), resuming from their checkpoints, until the protocol's budget or the
 time budget (stopping at a chunk boundary: run it again to continue). A run directory that exists
 but does not match the protocol is refused (one line), never overwritten. Then:
 ``ebt-jax table1 --protocol cpu`` and ``ebt-jax figure5 --protocol cpu``.
@@ -42,6 +43,9 @@ class Args:
     agents: tuple[str, ...] | None = None
     # wall-clock budget of this invocation, all agents together (None: until done)
     time_budget_s: float | None = None
+    # train the agents as one compiled program, their runs x seeds vmapped together
+    # (ebt_jax.train.joint; the runs must stand at the same chunk); off: one after another
+    one_program: bool = True
 
 
 RESULTS = os.path.join(
@@ -89,15 +93,29 @@ def main(args: Args) -> None:
             print(f"{a}: {proto.steps_done(d)} / {p.total_steps} steps ({d})")
         return
     from ebt_jax.train import HostConfig, Trainer
+    from ebt_jax.train.joint import JointTrainer
 
-    t0 = time.perf_counter()
+    todo = []
     for a in agents:
         d = p.run_dir(a)
         if os.path.exists(os.path.join(d, "config.json")):
             proto.check_run(p, a, final=False)
         if proto.steps_done(d) >= p.total_steps:
             print(f"{a}: done ({d})")
-            continue
+        else:
+            todo.append(a)
+    if args.one_program and len(todo) > 1:
+        print(f"== protocol {p.name}: {', '.join(todo)} as one program, {p.seeds} seeds each, "
+              f"{p.total_steps} steps -> {p.runs_root}/{p.name}/")  # fmt: skip
+        runs = [(p.config(a), HostConfig(out_dir=p.run_dir(a))) for a in todo]
+        try:
+            JointTrainer(runs).fit(resume=True, time_budget_s=args.time_budget_s)
+        except ValueError as e:
+            raise SystemExit(f"{e} (or train them one after another: --no-one-program)") from None
+        return
+    t0 = time.perf_counter()
+    for a in todo:
+        d = p.run_dir(a)
         left = (
             None if args.time_budget_s is None else args.time_budget_s - (time.perf_counter() - t0)
         )

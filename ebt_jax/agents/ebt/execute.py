@@ -459,7 +459,7 @@ def _structure_program(key: tuple) -> bt.Program:
 @functools.partial(
     jax.jit, static_argnames=("executor", "env", "num_episodes", "config", "record", "structure")
 )
-def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record, structure):
+def _run_jit(components, goal, key, *, executor, env, num_episodes, config, record, structure=None):
     if executor == "tree":
         program = None if structure is None else _structure_program(structure)
         return execute_tree(components, env, goal, key, num_episodes, config, record, program)
