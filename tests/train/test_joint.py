@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from ebt_jax.agents.registry import agent_names
-from ebt_jax.train import HostConfig, Trainer, preset
-from ebt_jax.train import joint
+from ebt_jax.train import HostConfig, Trainer, joint, preset
 
 # per-run equality: the joint program's dot products over the 15-wide observation (zeros where a
 # run observes fewer dimensions) may round differently from the run's own 7-wide ones
@@ -30,8 +29,9 @@ def joint_and_alone(tmp_path_factory):
     # alone first: the standalone EBT program traced after a joint one in the same process
     # fails at its second chunk (a constant cached across traces; see docs/design.md#training)
     alone = [
-        Trainer(c, HostConfig(out_dir=str(root / "alone" / c.agent.name)), log=lambda s: None)
-        .fit()[1]
+        Trainer(
+            c, HostConfig(out_dir=str(root / "alone" / c.agent.name)), log=lambda s: None
+        ).fit()[1]
         for c in cfgs
     ]
     runs = [(c, HostConfig(out_dir=str(root / "joint" / c.agent.name))) for c in cfgs]
