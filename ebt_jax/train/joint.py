@@ -212,8 +212,8 @@ def _resize_state(state: Any, like: Any, split: int) -> Any:
         fields = {}
         for params, opt in _FLAT_ADAM[type(x)]:
             small, big = getattr(x, params), plain(getattr(x, params), getattr(target, params))
-            n_small = ravel_pytree(small)[0].size
-            _, unravel = ravel_pytree(small)
+            flat, unravel = ravel_pytree(small)
+            n_small = flat.size
 
             def moment(leaf, t, unravel=unravel, big=big, n_small=n_small):
                 if leaf.ndim != 1 or leaf.size != n_small or leaf.shape == t.shape:
@@ -254,14 +254,13 @@ def pad_state(state: Any, like: Any, obs_size: int) -> Any:
     """``state`` (``[S]`` seeds) of a run observing ``obs_size`` dimensions in the shapes of
     ``like`` (one seed's, the joint program's): zeros inserted after the first ``obs_size``
     entries of every observation axis (observations and network inputs start with the
-    observation; replay rows are rebuilt from their items)."""
+    observation; replay rows are rebuilt from their items). The same call with ``like`` one
+    seed's state of the run's own program removes them again (:data:`unpad_state`)."""
     return jax.vmap(lambda s: _resize_state(s, like, obs_size))(state)
 
 
-def unpad_state(state: Any, like: Any, obs_size: int) -> Any:
-    """The inverse of :func:`pad_state`: ``state`` in the shapes of ``like`` (one seed's of the
-    run's own program)."""
-    return jax.vmap(lambda s: _resize_state(s, like, obs_size))(state)
+# the inverse of pad_state: resizing to the run's own shapes removes the inserted entries
+unpad_state = pad_state
 
 
 def make_joint_train(cfgs: Sequence[TrainConfig]):
