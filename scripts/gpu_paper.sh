@@ -4,6 +4,7 @@
 #   device tool, carry .whl:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
 #                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
+#   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240)
 # A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
 # results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
 set -u
@@ -14,6 +15,9 @@ fi
 export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 PROTOCOL=${PROTOCOL:-paper}; PIECE=${PIECE:-train}; BUDGET=${BUDGET:-240}; RUNS=${RUNS:-runs/protocol}
+# compiled programs kept on the machine between pieces (a piece then starts training at once)
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-${RUNS%/}_xla_cache}
+export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS:-1}
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 log="$OUT/gpu_paper_${PIECE}.log"
 python3 experiments/protocol.py estimate --protocol "$PROTOCOL" 2>&1 | tee -a "$log"
@@ -35,4 +39,7 @@ if [ "$PIECE" = figure5 ] || [ "$PIECE" = all ]; then
     --out "$OUT" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
 fi
 echo "piece $PIECE: $(( $(date +%s) - t0 )) s wall-clock" | tee -a "$log"
+# PACK=1: everything in $OUT but the logs goes into one archive (few files come back from a device)
+[ "${PACK:-0}" = 1 ] && ( cd "$OUT" && find . -mindepth 1 -maxdepth 1 ! -name "*.log" ! -name gpu.txt ! -name "*.tgz" -printf "%P\n" \
+  | tar czf "results_${PIECE}_$(date +%H%M%S).tgz" -T - --remove-files )
 tail -n 30 "$log"
