@@ -12,11 +12,17 @@ import numpy as np  # noqa: E402
 
 
 def curve_arrays(history: list[dict]) -> dict[str, np.ndarray]:
-    """Per-chunk history (values are per-seed lists) -> steps [C], success/violations [C, S]."""
+    """Per-chunk history (values are per-seed lists) -> steps [C], success/violations [C, S]
+    (evaluation), and train_violations [C, S] (per training episode) when recorded."""
     steps = np.asarray([h["steps"] for h in history])
     succ = np.asarray([np.atleast_1d(h["eval/success"]) for h in history], dtype=float)
     viol = np.asarray([np.atleast_1d(h["eval/violations"]) for h in history], dtype=float)
-    return {"steps": steps, "success": succ, "violations": viol}
+    out = {"steps": steps, "success": succ, "violations": viol}
+    if history and all("train/violations" in h for h in history):
+        out["train_violations"] = np.asarray(
+            [np.atleast_1d(h["train/violations"]) for h in history], dtype=float
+        )
+    return out
 
 
 def plot_curves(ax_succ, ax_viol, curves: dict[str, dict[str, np.ndarray]]) -> None:

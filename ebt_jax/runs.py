@@ -112,17 +112,28 @@ def load_source(source: str, backend: str | None = None) -> LoadedRun:
     return on_backend(run, backend)
 
 
-def on_backend(run: LoadedRun, backend: str | None) -> LoadedRun:
+def on_backend(run: LoadedRun, backend: str | None, physics: str | None = None) -> LoadedRun:
     """``run`` executed on another physics backend (``"mjx"`` | ``"kinematic"``; None: its own):
-    the same learned state, a trainer whose env differs only in ``env.backend``. Labels record
-    the executed backend and ``trained_backend``."""
+    the same learned state, a trainer whose env differs only in ``env.backend``. ``physics``:
+    on MJX, also this ``walls="higl"`` variant of ``envs.maze.PHYSICS`` with its own Newton caps
+    (the run's cap overrides dropped; None: the run's physics). Labels record the executed
+    backend and physics and ``trained_backend``."""
     cfg = run.trainer.cfg
-    if backend is None or backend == cfg.env.backend:
+    target = cfg.env.backend if backend is None else backend
+    if physics is not None and target != "mjx":
+        raise ValueError(f"physics={physics!r} is MJX physics; the run executes on {target!r}")
+    env = cfg.env
+    if physics is not None:
+        env = dataclasses.replace(
+            env, physics=physics, solver_iterations=None, solver_ls_iterations=None
+        )
+    if target == cfg.env.backend and env == cfg.env:
         return run
-    # an unknown backend is refused by the env the Trainer builds
-    moved = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, backend=backend))
+    # an unknown backend or physics is refused by the env the Trainer builds
+    moved = dataclasses.replace(cfg, env=dataclasses.replace(env, backend=target))
     trainer = Trainer(moved, run.trainer.host, log=run.trainer.log)
-    return dataclasses.replace(run, trainer=trainer, trained_backend=cfg.env.backend)
+    trained = run.trained_backend or cfg.env.backend
+    return dataclasses.replace(run, trainer=trainer, trained_backend=trained)
 
 
 def train_run(
@@ -187,6 +198,19 @@ def device_kind() -> str:
     return jax.devices()[0].device_kind
 
 
+def physics_of(cfg) -> dict | None:
+    """A run config's MJX physics, ``{"physics", "solver_iterations", "solver_ls_iterations"}``
+    (None: the kinematic twin, or an env without these fields)."""
+    env = cfg.env
+    if env.backend != "mjx" or not hasattr(env, "physics"):
+        return None
+    return {
+        "physics": env.physics,
+        "solver_iterations": env.solver_iterations,
+        "solver_ls_iterations": env.solver_ls_iterations,
+    }
+
+
 def run_labels(run: LoadedRun) -> dict:
     """What a result made from ``run`` is labelled with."""
     cfg = run.trainer.cfg
@@ -197,6 +221,8 @@ def run_labels(run: LoadedRun) -> dict:
         "steps": run.steps,
         "checkpoint": run.checkpoint,
         "backend": cfg.env.backend,
+        # the MJX physics executed (None on the kinematic twin: it has no physics variants)
+        "physics": physics_of(cfg),
         "trained_backend": run.trained_backend or cfg.env.backend,
         "walls": walls_of(cfg),
         "seeds": cfg.num_seeds,

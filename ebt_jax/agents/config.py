@@ -130,6 +130,10 @@ class AgentConfig:
     # (the subgoal proposed when acting, penalty fixed into the stored reward; runs before
     # this field)
     subgoal_penalty: str = "relabelled"
+    # beyond the paper: every env step of training (exploration and the chunk evaluations)
+    # takes the low-level action through the safety shield (ebt_jax.agents.ebt.shield, its
+    # default ShieldConfig), and the replay stores the action taken
+    shield: bool = False
 
     def inert_fields(self) -> tuple[str, ...]:
         """Fields that cannot change this agent's training (a run's preset label ignores them):
@@ -145,6 +149,7 @@ class AgentConfig:
         check_choice(f"{p}subgoal_penalty", self.subgoal_penalty, ("relabelled", "stored"))
         check_choice(f"{p}td3_init", self.td3_init, ("torch", "flax"))
         check_choice(f"{p}safe", self.safe, (False, True))
+        check_choice(f"{p}shield", self.shield, (False, True))
         for name in (
             "k",
             "batch_size",

@@ -37,6 +37,7 @@ from ebt_jax.agents.registry import (
     row_checkpoints,
     table_order,
 )
+from ebt_jax.envs.maze import PHYSICS
 from ebt_jax.evaluate import PAPER_GOALS
 from ebt_jax.results import figure5 as fig5
 from ebt_jax.results import protocol as proto
@@ -171,6 +172,10 @@ class Table1Config:
     # execute every agent on this physics backend instead of the one it trained on (e.g. the
     # kinematic twin for a quick table on a CPU); the table records both
     backend: Literal["mjx", "kinematic"] | None = None
+    # with --backend mjx: execute in this walls="higl" physics variant (envs.maze.PHYSICS) with
+    # its own Newton caps, e.g. rk4_shared_contacts for runs recorded before the variants
+    # (None: each run's own physics)
+    physics: Literal[tuple(PHYSICS)] | None = None
     # a pre-registered protocol (ebt_jax.results.protocol.PROTOCOLS): its rows, its runs (each
     # checked against it), episodes, goals and evaluation key; run/shipped/preset unused
     protocol: str | None = None
@@ -185,6 +190,8 @@ class Table1Config:
     # writes it): every tree-executed row gets a twin "<agent>_tree_<stem>" executed by it on
     # the same runs and episode starts; the files are <name>_tree_<stem>.* unless --name is given
     tree: str | None = None
+    # a sentence saying how the table was made (e.g. a reduced episode count), kept in its JSON
+    note: str | None = None
 
     def __post_init__(self):
         # one run may be given as a plain string (Python callers)
@@ -220,6 +227,8 @@ class Table1Config:
                 raise ValueError(f"the {row} row names a run directory twice: {given}")
             for d in self.row_runs(row):
                 self._check_run(row, d)
+        if self.physics is not None and self.backend != "mjx":
+            raise ValueError(f"--physics {self.physics} is MJX physics: add --backend mjx")
         if self.tree is not None:
             if not any(AGENTS[a].executor == "tree" for a in self.agents):
                 raise ValueError(
@@ -244,6 +253,7 @@ POOLED_MUST_AGREE = (
     "preset",
     "backend",
     "trained_backend",
+    "physics",
     "walls",
     "episode_length",
 )
@@ -370,7 +380,7 @@ def run_table1(
         return runs[agent]
 
     # every row's runs loaded, moved and checked (goals, pooling) before any is executed
-    rows = {a: [on_backend(r, cfg.backend) for r in get(a)] for a in cfg.agents}
+    rows = {a: [on_backend(r, cfg.backend, cfg.physics) for r in get(a)] for a in cfg.agents}
     merged = {a: merge_run_labels([run_labels(r) for r in rs]) for a, rs in rows.items()}
     for rs in rows.values():
         for run in rs:
@@ -418,8 +428,9 @@ def run_table1(
         "device": cfg.device or device_kind(),
         "seeds": _common({a: v["seeds"] for a, v in labels.items()}),
         "episodes_per_goal": cfg.episodes_per_goal,
-        **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "walls")},
+        **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "physics", "walls")},
         "eval_seed": cfg.eval_seed,
+        **({} if cfg.note is None else {"note": cfg.note}),
         "runs": labels,
     }  # fmt: skip
     records = {a: records[a] for a in table_order(records)}
@@ -430,6 +441,18 @@ def run_table1(
 
 
 # ---- Fig. 5 ----------------------------------------------------------------------------------
+
+
+def curve_name(tcfg) -> str:
+    """The key of a run's Fig. 5 curve: its agent's name, ``"<agent>_shield"`` for a run trained
+    with the safety shield (``agent.shield``), so the two train side by side as two curves."""
+    return tcfg.agent.name + (SHIELD_SUFFIX if tcfg.agent.shield else "")
+
+
+def curve_labels() -> dict[str, str]:
+    """The legend's name of every curve key :func:`curve_name` gives (the registry's labels)."""
+    labels = {name: entry.label for name, entry in AGENTS.items()}
+    return {**labels, **{f"{n}{SHIELD_SUFFIX}": f"{lab} + shield" for n, lab in labels.items()}}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -469,6 +492,8 @@ class Figure5Config:
     protocol: str | None = None
     # where the protocol's runs live (None: the protocol's runs_root)
     protocol_runs_root: str | None = None
+    # a sentence saying how the curves were made (e.g. a reduced preset), kept in the JSON
+    note: str | None = None
 
     def validate(self) -> None:
         """Fail before anything is trained on options that cannot run (``ConfigError``)."""
@@ -542,7 +567,7 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
         history = read_history(run_dir, tcfg.num_seeds)
         if not history:
             raise ValueError(f"{run_dir}: no metrics JSONL for all {tcfg.num_seeds} seeds")
-        groups.setdefault(tcfg.agent.name, []).append((run_dir, tcfg, history))
+        groups.setdefault(curve_name(tcfg), []).append((run_dir, tcfg, history))
     for agent, runs in groups.items():
         history = pool_histories([h for _, _, h in runs], [d for d, _, _ in runs])
         bases = [t.seed for _, t, _ in runs]
@@ -589,6 +614,8 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
         )
         log(f"== {agent}: wall-clock {wall:.1f}s (compile included), best mean eval success "
             f"{np.max(c['success'].mean(1)):.2f}, final {c['success'].mean(1)[-1]:.2f}")  # fmt: skip
+    if cfg.note is not None:
+        result["note"] = cfg.note
     result["smoothing"] = {
         "window": cfg.smoothing_window,
         "kind": "trailing moving average over evaluation points, applied to the PNG only, alike "
@@ -596,9 +623,8 @@ def run_figure5(cfg: Figure5Config, log: Callable[[str], None] = print) -> dict:
     }
     with open(json_path, "w") as f:
         json.dump(result, f, indent=1)
-    labels = {name: entry.label for name, entry in AGENTS.items()}
     png = fig5.plot(
-        result, os.path.join(cfg.out, f"{cfg.name}.png"), cfg.smoothing_window, None, labels
+        result, os.path.join(cfg.out, f"{cfg.name}.png"), cfg.smoothing_window, None, curve_labels()
     )
     log(f"wrote {json_path} and {png}")
     return {"result": result, "paths": {"json": json_path, "png": png}}

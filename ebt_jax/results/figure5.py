@@ -35,8 +35,18 @@ def entry(curves: Mapping[str, np.ndarray], **info) -> dict:
         "violations_std": curves["violations"].std(1).tolist(),
         "success_seeds": curves["success"].tolist(),
         "violations_seeds": curves["violations"].tolist(),
+        **_train_violations(curves),
         **info,
     }
+
+
+def _train_violations(curves: Mapping[str, np.ndarray]) -> dict:
+    """Mean and std over seeds of the violations per training episode, per chunk (when the
+    history recorded them): the exploration's safety, beside the evaluation's."""
+    if "train_violations" not in curves:
+        return {}
+    v = curves["train_violations"]
+    return {"train_violations_mean": v.mean(1).tolist(), "train_violations_std": v.std(1).tolist()}
 
 
 def smooth(x: np.ndarray, window: int) -> np.ndarray:

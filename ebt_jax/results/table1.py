@@ -283,8 +283,8 @@ def format_markdown(table: Mapping) -> str:
         "Labels: "
         + ", ".join(
             f"{k} {table[k]}"
-            for k in ("preset", "steps", "backend", "walls", "device")
-            if k in table
+            for k in ("preset", "steps", "backend", "physics", "walls", "device")
+            if table.get(k) is not None
         ),
         "",
         *_md_head(("agent", "source") + _STAT_COLUMNS),

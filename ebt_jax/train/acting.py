@@ -5,6 +5,10 @@ on brax's own wrappers (the env is a ``brax.envs.Env``, docs/design.md#envs).
   exploration actions -> :class:`~ebt_jax.agents.types.Episode` (time-major records).
 - :func:`evaluation_unroll`: ``E`` deterministic episodes on one goal, ending on success
   (HIGL ``evaluate_policy``; brax's ``EvalWrapper`` counts while an episode is active).
+
+Both take an optional safety ``Shield`` (:mod:`ebt_jax.agents.ebt.shield`, a run's
+``agent.shield``): every env step then takes the shield's action instead of the agent's, and
+the training records hold the action taken. Without one the unrolls are what they were.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import jax.numpy as jnp
 from brax.envs.base import Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 
+from ebt_jax.agents.ebt.shield import Shield
 from ebt_jax.agents.types import Agent, AgentState, Episode
 from ebt_jax.envs import GoalEnv
 
@@ -111,10 +116,23 @@ def evaluation_env(env: GoalEnv) -> GoalEnv:
     return type(env).from_config(dataclasses.replace(env.config, terminate_on_success=True))
 
 
+def shielded(shield: Shield | None, env_state: Any, action: jax.Array) -> jax.Array:
+    """``action [N, 2]`` for the batched ``env_state`` after ``shield`` (None: unchanged)."""
+    if shield is None:
+        return action
+    return jax.vmap(shield)(env_state, action).action
+
+
 def training_unroll(
-    agent: Agent, env: GoalEnv, state: AgentState, key: jax.Array, num_envs: int
+    agent: Agent,
+    env: GoalEnv,
+    state: AgentState,
+    key: jax.Array,
+    num_envs: int,
+    shield: Shield | None = None,
 ) -> Episode:
-    """One training episode of ``num_envs`` lockstep envs (``T = env.episode_length`` steps)."""
+    """One training episode of ``num_envs`` lockstep envs (``T = env.episode_length`` steps);
+    ``shield``: a safety shield over ``env`` every action passes (None: off)."""
     T = env.episode_length
     venv = VmapWrapper(env)
     k_reset, k_steps = jax.random.split(key)
@@ -126,6 +144,7 @@ def training_unroll(
         t, keys = inp
         obs, goal = env_state.obs, env_state.info["goal"]
         action, actor, extras = agent.train_action(state, actor, obs, goal, t, keys)
+        action = shielded(shield, env_state, action)
         nxt = venv.step(env_state, action)
         rec = Episode(
             obs=obs,
@@ -150,9 +169,11 @@ def evaluation_unroll(
     key: jax.Array,
     goal: jax.Array,
     num_episodes: int,
+    shield: Shield | None = None,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """``E = num_episodes`` deterministic episodes towards ``goal [2]`` in ``env`` (an
-    :func:`evaluation_env`: episodes end on success).
+    :func:`evaluation_env`: episodes end on success); ``shield``: a safety shield over ``env``
+    every action passes (None: off).
 
     Returns ``(episodes, traj)``: per episode ``success [E]`` (0/1), ``violations [E]`` (steps
     that were safety violations, up to the episode's end), ``steps [E]`` (steps to the goal, or
@@ -172,6 +193,8 @@ def evaluation_unroll(
         obs = env_state.obs
         action, actor, info = agent.execution_action(state, actor, obs, env_state.info["goal"], t)
         active = env_state.info["eval_metrics"].active_episodes
+        # the shield steps the unwrapped env from this state (the wrappers' info rides along)
+        action = shielded(shield, env_state, action)
         nxt = venv.step(env_state, action)
         rec = dict(xy=env.achieved_goal(nxt.obs), active=active, **info)
         return (nxt, actor), rec

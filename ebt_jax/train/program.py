@@ -27,6 +27,8 @@ from flax import struct
 from ebt_jax.agents import make_agent
 from ebt_jax.agents.ebt.components import from_higl_replay
 from ebt_jax.agents.ebt.execute import execute_tree
+from ebt_jax.agents.ebt.shield import Shield, ShieldConfig
+from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.registry import executor_of
 from ebt_jax.agents.types import AgentState
 from ebt_jax.envs import GoalEnv
@@ -96,6 +98,12 @@ def make_train(
     agent = make_agent(cfg, env)
     eval_env = evaluation_env(env)
     eval_goal = jnp.asarray(cfg.env.eval_goal, jnp.float32)
+    # agent.shield: the one safety shield (agents/ebt/shield.py) over every step of the run
+    shield_config = ShieldConfig() if cfg.agent.shield else None
+    train_shield = None if shield_config is None else Shield(env, shield_config)
+    eval_shield = None if shield_config is None else Shield(eval_env, shield_config)
+
+    tree_config = ExecConfig(shield=shield_config)
 
     def init(key: jax.Array) -> TrainState:
         k_agent, k_run = jax.random.split(key)
@@ -103,7 +111,9 @@ def make_train(
 
     def evaluate(agent_state, key, goal=eval_goal, num_episodes: int = cfg.eval_episodes):
         with jax.named_scope("evaluation"):
-            return evaluation_unroll(agent, eval_env, agent_state, key, goal, num_episodes)
+            return evaluation_unroll(
+                agent, eval_env, agent_state, key, goal, num_episodes, eval_shield
+            )
 
     def chunk_evaluation(agent_state, key) -> dict:
         """The evaluation at the end of a chunk, by the agent's executor (the agent registry):
@@ -124,13 +134,15 @@ def make_train(
         k_landmarks, k_episodes = jax.random.split(key)
         with jax.named_scope("evaluation"):
             components = from_higl_replay(agent, agent_state, k_landmarks)
-            ex = execute_tree(components, env, eval_goal, k_episodes, cfg.eval_episodes)
+            ex = execute_tree(
+                components, env, eval_goal, k_episodes, cfg.eval_episodes, tree_config
+            )
         return {n: ex.stats[n] for n in EVAL_METRICS}
 
     def episode(ts: TrainState, index: jax.Array):
         key, k_roll, k_learn = jax.random.split(ts.key, 3)
         with jax.named_scope("env_actor"):
-            ep = training_unroll(agent, env, ts.agent, k_roll, cfg.num_envs)
+            ep = training_unroll(agent, env, ts.agent, k_roll, cfg.num_envs, train_shield)
         global_step = (index + 1) * cfg.steps_per_episode
         agent_state, metrics = agent.learn(ts.agent, ep, k_learn, global_step)
         # safety violations per training episode, mean over the lockstep envs

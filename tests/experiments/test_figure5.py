@@ -153,3 +153,28 @@ def test_pooling_a_run_twice_or_another_experiment_is_refused(figure, tmp_path):
         json.dump(cfg, f)
     with pytest.raises(ValueError, match="episode_length"):
         ex.run_figure5(ex.Figure5Config(from_run=(src, longer), out=out), log=lambda s: None)
+
+
+def test_a_run_trained_with_the_shield_is_a_curve_of_its_own(figure, tmp_path):
+    """Runs of one agent with and without `agent.shield` are two curves ("higl", "higl_shield",
+    legend "HIGL + shield"), each with its training violations per episode. The shielded run
+    here is a copy of the HIGL run whose config says shield: the config alone names the curve."""
+    import shutil
+
+    plain = figure["dirs"][0]
+    shielded = str(tmp_path / "higl_shield_run")
+    shutil.copytree(plain, shielded)
+    with open(os.path.join(shielded, "config.json")) as f:
+        config = json.load(f)
+    config["agent"]["shield"] = True
+    config["seed"] = 1
+    with open(os.path.join(shielded, "config.json"), "w") as f:
+        json.dump(config, f)
+    cfg = ex.Figure5Config(from_run=(plain, shielded), out=str(tmp_path), name="shield")
+    result = ex.run_figure5(cfg, log=lambda s: None)["result"]
+    assert set(result["agents"]) == {"higl", "higl_shield"}
+    hist = read_history(plain, 2)
+    want = np.asarray([h["train/violations"] for h in hist], float).mean(1)
+    for e in result["agents"].values():
+        np.testing.assert_allclose(e["train_violations_mean"], want, rtol=1e-12)
+    assert ex.curve_labels()["higl_shield"] == ex.curve_labels()["higl"] + " + shield"

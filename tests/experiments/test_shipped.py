@@ -135,3 +135,49 @@ def test_a_loaded_run_executes_on_another_backend(made):
     assert (labels["backend"], labels["trained_backend"]) == ("mjx", "kinematic")
     with pytest.raises(ValueError, match="env.backend='brax': must be one of"):
         ex.on_backend(run, "brax")
+
+
+def test_a_loaded_run_executes_in_a_chosen_mjx_physics(made):
+    """`--physics`: on MJX, the variant with its own Newton caps; refused off MJX."""
+    run = ex.load_shipped_run("ebt", made["d16"])
+    moved = ex.on_backend(run, "mjx", "merged")
+    env = moved.trainer.env.config
+    assert (env.backend, env.physics) == ("mjx", "merged")
+    assert env.solver_iterations is None and env.solver_ls_iterations is None
+    assert moved.state is run.state and moved.trained_backend == "kinematic"
+    assert ex.run_labels(moved)["physics"] == {
+        "physics": "merged",
+        "solver_iterations": None,
+        "solver_ls_iterations": None,
+    }
+    assert ex.run_labels(run)["physics"] is None  # the twin has no physics variant
+    with pytest.raises(ValueError, match="is MJX physics"):
+        ex.on_backend(run, None, "merged")
+    with pytest.raises(ValueError, match="add --backend mjx"):
+        ex.Table1Config(agents=("higl",), shipped=True, physics="merged").validate()
+
+
+def test_table1_executes_shipped_agents_on_mjx_with_the_shield(made, tmp_path, tiny_table1):
+    """The shipped (twin-trained) agent and its shielded row executed on MJX in the chosen
+    physics: the rows say where they ran, the note is kept."""
+    cfg = ex.Table1Config(
+        agents=("higl",),
+        shipped=True,
+        shipped_dir=made["d16"],
+        episodes_per_goal=1,
+        goals=((3.0, 0.0),),
+        out_dir=str(tmp_path),
+        backend="mjx",
+        physics="rk4_shared_contacts",
+        shield=True,
+        note="one episode",
+    )
+    table = ex.run_table1(cfg, log=lambda s: None)["table"]
+    assert set(table["agents"]) == {"higl", "higl_shield"}
+    assert table["backend"] == "mjx" and table["note"] == "one episode"
+    assert table["physics"]["physics"] == "rk4_shared_contacts"
+    for row in ("higl", "higl_shield"):
+        assert table["runs"][row]["trained_backend"] == "kinematic"
+        # one episode per goal and seed of the shipped run
+        assert table["agents"][row]["episodes"] == table["runs"][row]["seeds"] == 2
+    assert table["runs"]["higl_shield"]["shield"] is True
