@@ -11,11 +11,14 @@ recorded step by step, and each step that is a safety violation is attributed:
 - *the subgoal in force*: whether the absolute subgoal (achieved goal + relative subgoal) lies
   inside a wall, behind the face the agent is pressed against (the straight segment to it
   crosses a wall), or in free space in reach;
-- *the low-level command*: the forward command ``a0`` and how far the commanded step points into
-  the face (``a0 · cos`` of the angle between the heading and the face's inward normal).
+- *where the subgoal points*: the cosine between the direction to it and the face's inward
+  normal, and its distance;
+- *motion*: the share of violation steps on which the centre moved less than 0.01.
 
-Writes ``experiments/results/<name>.json`` (per run and seed: success, violations per episode,
-the shares above) and ``<name>.png`` (the violation steps over the maze, coloured by the kind of
+A physics-only probe (:func:`contact_probe`) pushes the point into the inner wall's bottom face
+in the first run's env and reads the velocity the contact builds. Writes
+``experiments/results/<name>.json`` (per run and seed: success, violations per episode, the
+shares above; the probe) and ``<name>.png`` (the violation steps over the maze, coloured by the kind of
 subgoal in force). The numbers are read from the episodes; nothing is assumed.
 """
 
@@ -185,6 +188,34 @@ def draw(path: str, maze, points: dict) -> None:
     plt.close(fig)
 
 
+def contact_probe(source: str, steps: int = 30) -> dict:
+    """The pinned state, physics alone: from (x, 1.5) below the inner wall's bottom face, heading
+    up, full forward command for ``steps`` steps in the run's env (its physics and wall model).
+    Returns the final centre, its clearance and qvel: the velocity HIGL's observation carries
+    (``env.obs_velocity="qvel"``) and a zero-velocity observation hides."""
+    import jax
+    import jax.numpy as jnp
+
+    from ebt_jax.runs import run_config
+    from ebt_jax.train.program import make_env
+
+    env = make_env(run_config(source))
+    state = env.reset_to(jnp.array([0.5, 1.5, np.pi / 2]), jnp.asarray(env.config.eval_goal))
+    step = jax.jit(env.step)
+    for _ in range(steps):
+        state = step(state, jnp.array([1.0, 0.0]))
+    ps = state.pipeline_state
+    return {
+        "start": [0.5, 1.5, float(np.pi / 2)],
+        "action": [1.0, 0.0],
+        "steps": steps,
+        "qpos": np.asarray(ps.qpos).round(4).tolist(),
+        "clearance": float(env.maze.clearance(ps.qpos[:2])),
+        "qvel": np.asarray(ps.qvel).round(4).tolist(),
+        "observed_velocity": np.asarray(state.obs[3:6]).round(4).tolist(),
+    }
+
+
 def main(argv=None) -> dict:
     args = tyro.cli(Args, args=argv)
     if not args.runs:
@@ -204,6 +235,7 @@ def main(argv=None) -> dict:
         "note": args.note,
         "episodes_per_seed": args.episodes,
         "eval_seed": args.seed,
+        "contact_probe": contact_probe(args.runs[0]),
         "runs": records,
     }
     path = os.path.join(args.out_dir, f"{args.name}.json")
