@@ -78,6 +78,16 @@ def _chunk_metrics(ep_metrics: dict, ev: dict, nonfinite: jax.Array) -> dict:
     return metrics
 
 
+def run_shields(cfg: TrainConfig, env: GoalEnv, eval_env: GoalEnv):
+    """``agent.shield``: the one safety shield (agents/ebt/shield.py) over every step of a run.
+    Returns the training env's shield, the evaluation env's and the tree executor's config
+    (shields None and the plain config when the flag is off)."""
+    if not cfg.agent.shield:
+        return None, None, ExecConfig()
+    config = ShieldConfig()
+    return Shield(env, config), Shield(eval_env, config), ExecConfig(shield=config)
+
+
 def make_train(
     cfg: TrainConfig,
     env: GoalEnv | None = None,
@@ -98,12 +108,7 @@ def make_train(
     agent = make_agent(cfg, env)
     eval_env = evaluation_env(env)
     eval_goal = jnp.asarray(cfg.env.eval_goal, jnp.float32)
-    # agent.shield: the one safety shield (agents/ebt/shield.py) over every step of the run
-    shield_config = ShieldConfig() if cfg.agent.shield else None
-    train_shield = None if shield_config is None else Shield(env, shield_config)
-    eval_shield = None if shield_config is None else Shield(eval_env, shield_config)
-
-    tree_config = ExecConfig(shield=shield_config)
+    train_shield, eval_shield, tree_config = run_shields(cfg, env, eval_env)
 
     def init(key: jax.Array) -> TrainState:
         k_agent, k_run = jax.random.split(key)
