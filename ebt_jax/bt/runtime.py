@@ -322,14 +322,15 @@ class _Ticker:
         store: _Static | _Traced,
         batch: int | None = None,
         root=True,
-        compact: int | None = None,
+        compact: tuple[int, ...] = (),
     ):
         self.leaves = program.leaves.leaves
         self.m = store
         # tick_batch: number of trees ticked in lockstep, and which of them are ticked at all.
         self.batch = batch
         self.root_mask = root
-        # tick_batch: an action that at most this many trees tick runs on them alone (gathered)
+        # tick_batch: gathered sub-batch sizes (ascending, each < batch): an action ticked by
+        # `count` trees runs on the smallest size >= count, or on the whole batch
         self.compact = compact
 
     # -- control flow -------------------------------------------------------------------------
@@ -516,33 +517,34 @@ class _Ticker:
         def skip(b):
             return fail, [old for old, w in zip(jax.tree.leaves(b), written, strict=True) if w]
 
-        def run_gathered(b):
-            # the ticking elements (at most `compact`) gathered, the leaf vmapped over them and
-            # its writes scattered back; unused slots index past the batch and are dropped
-            c = self.compact
-            idx = jnp.nonzero(mask, size=c, fill_value=self.batch)[0]
-            sub = jax.tree.map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), b)
-            s_sub, nb = jax.vmap(fn)(sub)
-            outs = [
-                old.at[idx].set(new, mode="drop")
-                for new, old, w in zip(
-                    jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True
-                )
-                if w
-            ]
-            return fail.at[idx].set(s_sub, mode="drop"), outs
+        def run_gathered(size):
+            def gathered(b):
+                # the ticking elements (at most `size`) gathered, the leaf vmapped over them
+                # and its writes scattered back; unused slots index past the batch, dropped
+                idx = jnp.nonzero(mask, size=size, fill_value=self.batch)[0]
+                sub = jax.tree.map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), b)
+                s_sub, nb = jax.vmap(fn)(sub)
+                outs = [
+                    old.at[idx].set(new, mode="drop")
+                    for new, old, w in zip(
+                        jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True
+                    )
+                    if w
+                ]
+                return fail.at[idx].set(s_sub, mode="drop"), outs
 
-        gather = (
-            self.compact is not None
-            and self.compact < self.batch
-            and not isinstance(self.leaves[leaf], Condition)
-        )
+            return gathered
+
+        sizes = () if isinstance(self.leaves[leaf], Condition) else self.compact
         if ticked is True:
             s, outs = run(bb)
-        elif gather:
+        elif sizes:
+            # branch 0: no element ticks it; 1..len(sizes): the smallest size that holds the
+            # ticking elements; len(sizes) + 1: the whole batch
             count = jnp.sum(mask)
-            branch = jnp.where(count == 0, 0, jnp.where(count <= self.compact, 1, 2))
-            s, outs = lax.switch(branch, [skip, run_gathered, run], bb)
+            branch = jnp.where(count == 0, 0, 1 + jnp.sum(count > jnp.asarray(sizes)))
+            branches = [skip] + [run_gathered(size) for size in sizes] + [run]
+            s, outs = lax.switch(branch, branches, bb)
         else:
             s, outs = lax.cond(jnp.any(mask), run, skip, bb)
         it = iter(outs)
@@ -765,7 +767,7 @@ def tick_batch(
     state: TreeState,
     blackboard: Any,
     mask: Any = None,
-    compact: int | None = None,
+    compact: int | tuple[int, ...] | None = None,
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
     """Tick B trees in lockstep, computing a leaf only when some of them ticks it.
 
@@ -773,10 +775,11 @@ def tick_batch(
     leaf costs only when ticked"): under plain vmap every leaf runs for every element on every
     tick, here each leaf is one `lax.cond` on "any element ticks it" around the leaf vmapped over
     the batch.
-    `compact` (an int < B): an Action leaf that at most `compact` copies tick runs on those
-    copies alone, gathered into a batch of `compact` and scattered back, so that an expensive
-    leaf few copies need (a policy when the episodes are out of step) costs a fraction of the
-    batch; more ticking copies run the whole batch as without it. Conditions always run whole.
+    `compact` (an int, or a tuple of ints: sub-batch sizes): an Action leaf that `count` copies
+    tick runs on those copies alone, gathered into the smallest size >= `count` and scattered
+    back, so that an expensive leaf few copies need (a policy when the episodes are out of step)
+    costs about its share of the batch; more ticking copies than every size run the whole batch
+    as without it (sizes >= B are never used). Conditions always run whole.
     `program`: concrete (closed over: code specialised to its structure), traced (one structure
     for the batch), or stacked [B, max_nodes] (one structure per element, concrete or traced:
     a mixed-shape population; see `_tick_mixed`); `state` arrays are [B, max_nodes]
@@ -809,8 +812,7 @@ def tick_batch(
         root = jnp.asarray(mask, bool)
         if root.shape != (batch,):
             raise ValueError(f"tick_batch: mask must have shape ({batch},), got {root.shape}")
-    if compact is not None and (not isinstance(compact, int) or compact < 1):
-        raise ValueError(f"tick_batch: compact must be a positive int or None, got {compact!r}")
+    sizes = _compact_sizes(compact, batch)
     if mixed:
         if np.ndim(program.kind) == 1:  # one traced structure for the whole batch
             program = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), program)
@@ -818,9 +820,9 @@ def tick_batch(
             raise ValueError(
                 f"tick_batch: {np.shape(program.kind)[0]} stacked programs for a batch of {batch}"
             )
-        return _tick_mixed(program, state, blackboard, root, compact)
+        return _tick_mixed(program, state, blackboard, root, sizes)
     store = _StaticBatch(program, batch)
-    t = _Ticker(program, store, batch=batch, root=root, compact=compact)
+    t = _Ticker(program, store, batch=batch, root=root, compact=sizes)
     x, status0, base = _begin(store, state, blackboard, acted=jnp.full((batch,), -1, jnp.int32))
     x = _walk_static(t, x, program, size)
     new_state, ticked = _end(store, x, state, status0, base)
@@ -829,8 +831,20 @@ def tick_batch(
     return new_state.status[:, 0], new_state, x.blackboard, trace
 
 
+def _compact_sizes(compact: Any, batch: int) -> tuple[int, ...]:
+    """tick_batch's `compact` as ascending distinct sizes below `batch` (() when off)."""
+    if compact is None:
+        return ()
+    sizes = (compact,) if isinstance(compact, int) else tuple(compact)
+    if not sizes or any(not isinstance(n, int) or isinstance(n, bool) or n < 1 for n in sizes):
+        raise ValueError(
+            f"tick_batch: compact must be a positive int, a tuple of them or None, got {compact!r}"
+        )
+    return tuple(sorted({n for n in sizes if n < batch}))
+
+
 def _tick_mixed(
-    program: Program, state: TreeState, blackboard: Any, root: Any, compact: int | None
+    program: Program, state: TreeState, blackboard: Any, root: Any, compact: tuple[int, ...]
 ) -> tuple[jax.Array, TreeState, Any, Trace]:
     """tick_batch for B different structures (program arrays [B, N], concrete or traced).
 

@@ -263,6 +263,16 @@ def test_bad_goal_is_refused_before_compiling(monkeypatch, goal, message):
         ebt.run("trees", comp, env, (0.0, 8.0), jax.random.PRNGKey(0), 2)
 
 
+def test_gathered_sub_batches_halve_from_the_fraction_down_to_the_minimum():
+    cfg = ebt.ExecConfig(compact_fraction=0.5, compact_min=64)
+    assert cfg.compact(2500) == (78, 156, 312, 625, 1250)
+    assert cfg.compact(100) is None  # 50 < compact_min: the whole batch, always
+    assert ebt.ExecConfig(compact_fraction=0.0).compact(2500) is None
+    assert ebt.ExecConfig(compact_fraction=1.0, compact_min=1).compact(4) == (1, 2)
+    with pytest.raises(ValueError, match="compact_min must be >= 1"):
+        ebt.ExecConfig(compact_min=0)
+
+
 def test_components_reject_bad_landmarks():
     env = _env()
     agent, state = _safe_agent(env, hidden=(8,))

@@ -25,9 +25,10 @@ def _init_batch(program, batch):
     return jax.vmap(lambda _: bt.init(program))(jnp.arange(batch))
 
 
-@pytest.mark.parametrize("compact", [None, 2])
+@pytest.mark.parametrize("compact", [None, 2, (1, 3)])
 def test_tick_batch_matches_py_trees_on_random_trees(compact):
-    """compact=2 of 5 copies: actions run skipped, gathered (1-2 copies) or whole (3-5)."""
+    """compact=2 of 5 copies: actions run skipped, gathered (1-2 copies) or whole (3-5);
+    compact=(1, 3): gathered into 1 (1 copy) or 3 (2-3 copies), or whole (4-5)."""
     rng = np.random.default_rng(20261215)
     table = make_leaf_table(NUM_C, NUM_A)
     mp = pytest.MonkeyPatch()
@@ -162,6 +163,58 @@ def test_compact_runs_an_action_on_the_gathered_copies_only():
         np.testing.assert_array_equal(trace.ticked[:, 2], ~np.asarray(ready))
     with pytest.raises(ValueError, match="compact must be a positive int"):
         bt.tick_batch(program, state, _bbs([True] * 6), compact=0)
+    with pytest.raises(ValueError, match="compact must be a positive int"):
+        bt.tick_batch(program, state, _bbs([True] * 6), compact=(2, 0))
+
+
+def test_compact_sizes_gather_into_the_smallest_that_holds_the_ticking_copies():
+    example = {"ready": jnp.bool_(True), "x": jnp.float32(0)}
+    program = bt.compile(_guarded_tree(), example_blackboard=example)
+    state = _init_batch(program, 6)
+    # 6 is the batch itself (never gathered); the sizes are sorted
+    tiers = (4, 1, 6)
+    jaxpr = jax.make_jaxpr(lambda s, b: bt.tick_batch(program, s, b, compact=tiers))(
+        state, _bbs([True] * 6)
+    ).jaxpr
+    shapes = []
+
+    def sin_shapes(jx):
+        for eqn in jx.eqns:
+            if eqn.primitive.name == "sin":
+                shapes.append(tuple(eqn.outvars[0].aval.shape))
+            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                sin_shapes(sub)
+
+    sin_shapes(jaxpr)
+    assert sorted(shapes) == [(1,), (4,), (6,)]
+    calls = []
+
+    def counted_expensive(b):
+        # a callback of a batched value runs once per row of the batch it is vmapped over
+        jax.debug.callback(lambda _: calls.append(1), b["x"])
+        return jnp.int8(bt.Status.SUCCESS), dict(b, x=jnp.sin(b["x"]) + 1.0)
+
+    counted = bt.compile(
+        bt.Fallback(
+            "sel",
+            [
+                bt.Condition("ready?", lambda b: b["ready"]),
+                bt.Action("Expensive", counted_expensive),
+            ],
+        ),
+        example_blackboard=example,
+    )
+    gathered = jax.jit(lambda s, b: bt.tick_batch(counted, s, b, compact=tiers))
+    x = np.arange(6, dtype=np.float32)
+    # copies ticking the action -> rows it runs on (its callback runs once per row)
+    for ticking, rows in ((0, 0), (1, 1), (2, 4), (4, 4), (5, 6), (6, 6)):
+        ready = np.arange(6) >= ticking  # the first `ticking` copies tick the action
+        calls.clear()
+        _, _, out, trace = gathered(state, _bbs(list(ready)))
+        jax.effects_barrier()
+        assert len(calls) == rows, (ticking, len(calls))
+        np.testing.assert_allclose(out["x"], np.where(ready, x, np.sin(x) + 1.0), rtol=1e-6)
+        np.testing.assert_array_equal(trace.ticked[:, 2], ~ready)
 
 
 def test_tick_batch_equals_vmap_tick_on_the_fig3_demo():

@@ -99,20 +99,30 @@ class ExecConfig:
     progress: float = 0.05
     # bound on ticks per env step (the tick-until-action loop); Fig. 3 needs at most 2
     max_ticks_per_step: int = 8
-    # an action leaf that at most this fraction of the batch ticks runs on those episodes alone,
-    # gathered (bt.tick_batch's compact): out-of-step episodes ask for subgoals on different
-    # ticks, and the second tick of a slot concerns the few that switched landmark; 0: off
-    compact_fraction: float = 0.125
+    # an action leaf that part of the batch ticks runs on those episodes alone, gathered into
+    # the smallest sub-batch that holds them (bt.tick_batch's compact), of sizes batch times
+    # this fraction, halved down to compact_min: out-of-step episodes ask for subgoals and
+    # landmarks on different ticks, and the second tick of a slot concerns the few that switched
+    # landmark; 0: off
+    compact_fraction: float = 0.5
+    # the smallest gathered sub-batch: XLA's CPU matmul rounds differently below about 50 rows
+    # (seen with 300-300 networks), and a gathered episode must act bit for bit as in the whole
+    # batch (records must not depend on how many episodes shared its tick)
+    compact_min: int = 64
     # the safety shield over SafeMoveTo's action (agents/ebt/shield.py); None: off
     shield: ShieldConfig | None = None
     # an episode whose slot hits max_ticks_per_step without an action ends there (a stuck
     # tree; the search over structures stops paying for it); False: it loses the slot only
     end_on_stall: bool = False
 
-    def compact(self, batch: int) -> int | None:
-        """The gathered sub-batch size for `batch` episodes (None: off)."""
-        c = int(batch * self.compact_fraction)
-        return c if 1 <= c < batch else None
+    def compact(self, batch: int) -> tuple[int, ...] | None:
+        """The gathered sub-batch sizes for `batch` episodes, ascending (None: off)."""
+        sizes, c = [], int(batch * self.compact_fraction)
+        while c >= max(1, self.compact_min):
+            if c < batch:
+                sizes.append(c)
+            c //= 2
+        return tuple(sorted(set(sizes))) or None
 
     def __post_init__(self):
         if not self.lk_close > 0:
@@ -125,6 +135,8 @@ class ExecConfig:
             raise ValueError(f"max_ticks_per_step must be >= 1, got {self.max_ticks_per_step}")
         if not 0.0 <= self.compact_fraction <= 1.0:
             raise ValueError(f"compact_fraction must be in [0, 1], got {self.compact_fraction}")
+        if self.compact_min < 1:
+            raise ValueError(f"compact_min must be >= 1, got {self.compact_min}")
 
 
 @struct.dataclass
