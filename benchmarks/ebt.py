@@ -1,15 +1,15 @@
 """Cost of the EBT's trees (docs/design.md#benchmarks), two sections:
 
 - execution: tree-executed env steps/s over policy-executed env steps/s (the Fig. 3 tree), same
-  components, same batch, same env;
+  components, goals, keys and batch, same env;
 - training: training env steps/s of `ebt` (higl_safe's learning as the training EBT) over
   `higl_safe` (the plain loop), same preset, one steady chunk each (`time_steady_chunk`), both
   trainers built in this run and timed alternately, each at its fastest of `train-repeats`.
 
     python -m benchmarks.ebt [--sections execution,training] [--batch 2500]
-                             [--episode-length 500] [--backends kinematic,mjx]
-                             [--hidden 300,300] [--repeats 3] [--landmarks 20]
-                             [--train-preset paper]
+                             [--components shipped:ebt,fresh] [--backends kinematic,mjx]
+                             [--episode-length 500] [--hidden 300,300] [--repeats 3]
+                             [--landmarks 20] [--train-preset paper]
                              [--train-seeds 1] [--train-chunk-steps N] [--train-repeats 3]
                              [--results-dir DIR]
 
@@ -17,17 +17,26 @@ A section not run this time keeps its rows, ratios and workload from the existin
 (marked `"carried_from_previous_file": true` in its workload entry): each ratio is computed from
 rows of the run that measured it.
 
-The workload is Table I's: `batch` episodes of `episode_length` steps to goal (0, 8), HIGL-sized
-networks (300-300) and 20 coverage landmarks (`--landmarks 0`: the path is the goal alone, so
-the tree's cost without CompLkGraph's per-episode first pick). The networks are freshly initialised, not trained
-(no checkpoint is needed): their episodes do not reach the goal, so every episode runs its full
-length under both executors, the same work per step as a trained agent's failing episode, and
-the most steps a batch can take. Landmarks are FPS picks among free-space points with delta
-clearance (a stand-in for replay states). Steps/s counts the env steps actually taken; the executors are timed alternately, each at
-its fastest of `repeats` runs (the machine may be shared).
-Rows: `execution_{tree,policy}_{backend}` env steps/s; ratios `tree_vs_policy_execution_{backend}`
-and `tree_vs_policy_execution` (the smallest over the backends run); `training_{agent}_{preset}`
-env steps/s (all seeds), ratio `ebt_vs_higl_safe_training`. Writes benchmarks/results/ebt.json.
+Execution workloads (`--components`, each measured in this run):
+- a trained run (`shipped:<agent>`, a run directory, `RUN_DIR@best`; default `shipped:ebt`, the
+  EBT row of `ebt-jax table1 --shipped`): Table I's execution of it (`ebt.evaluate_tree`'s): per
+  seed the components `ebt.seed_components` builds from Table I's landmark key and evaluation
+  key (`ebt.execution_keys`, `Table1Config.eval_seed`), each of Table I's five goals executed by
+  `ebt.run` as its own batch of `batch / 5` episodes (2500: the paper's 500 per goal) of the
+  run's episode length, which end on success. Rows `execution_{tree,policy}_{backend}`, ratios
+  `tree_vs_policy_execution_{backend}` and `tree_vs_policy_execution` (the smallest over the
+  backends run).
+- `fresh`: the untrained stress test: `batch` episodes in lockstep to goal (0, 8) of
+  `episode_length` steps, freshly initialised higl_safe networks of width `hidden` and
+  `landmarks` coverage landmarks (FPS picks among free-space points with delta clearance, a
+  stand-in for replay states); no episode reaches the goal, so every one runs its full length,
+  the most steps a batch can take. Rows `execution_{tree,policy}_{backend}_fresh`, ratios
+  `tree_vs_policy_execution_fresh_{backend}` and `tree_vs_policy_execution_fresh`.
+`--landmarks 0`: the path is the goal alone, so the tree's cost without CompLkGraph's first pick.
+Steps/s counts the env steps the episodes actually took; the executors are timed alternately,
+each at its fastest of `repeats` runs (the machine may be shared).
+`training_{agent}_{preset}` rows are env steps/s (all seeds), ratio `ebt_vs_higl_safe_training`.
+Writes benchmarks/results/ebt.json.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import dataclasses
 import json
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -44,11 +54,12 @@ import tyro
 
 from benchmarks._common import RESULTS_DIR, device_name, time_fn, time_steady_chunk, write_results
 from ebt_jax.agents import agent_config, ebt
-from ebt_jax.agents.ebt import execute
+from ebt_jax.agents.ebt.evaluate import num_seeds_of
 from ebt_jax.agents.higl import make_higl
 from ebt_jax.agents.registry import AGENTS
 from ebt_jax.envs import PointMaze
-from ebt_jax.results.experiments import PresetName
+from ebt_jax.results.experiments import PresetName, Table1Config
+from ebt_jax.runs import SHIPPED_PREFIX, load_source, run_labels
 from ebt_jax.train import HostConfig, Trainer, preset
 
 GOAL = (0.0, 8.0)
@@ -71,45 +82,116 @@ def components_for(
     return ebt.from_higl(agent, state, ebt.coverage_landmarks(pool, env.keeps_delta, k_fps, num))
 
 
-def measure(
-    backend: str,
-    batch: int,
-    episode_length: int,
-    hidden,
-    repeats: int,
-    landmarks: int | None = None,
-) -> dict:
-    """{executor: env steps/s} for one backend: the two executors timed alternately (a busy
-    machine slows both alike), each at its fastest of `repeats` runs."""
+@dataclasses.dataclass(frozen=True)
+class Workload:
+    """What both executors execute: each batch is (components, goal [2], key) of `episodes`
+    episodes in `env`; `describe` goes into ebt.json's workload entry."""
+
+    env: Any
+    batches: tuple[tuple[ebt.Components, jax.Array, jax.Array], ...]
+    episodes: int
+    describe: dict
+
+
+def fresh_workload(
+    backend: str, batch: int, episode_length: int, hidden, landmarks: int | None
+) -> Workload:
+    """The untrained stress test: `batch` episodes in lockstep to GOAL by `components_for`'s
+    networks, none of which reaches it (every episode runs `episode_length` steps)."""
     env = PointMaze(backend=backend, sensors=True, episode_length=episode_length)
     comp = components_for(env, hidden, landmarks=landmarks)
     goal, key = jnp.asarray(GOAL, jnp.float32), jax.random.PRNGKey(1)
+    describe = {
+        "components": FRESH,
+        "networks": "freshly initialised (no goal reached: every episode runs its full length)",
+        "hidden": list(hidden),
+        "landmarks": landmarks,
+        "goals": [list(GOAL)],
+        "episodes_per_goal": batch,
+        "episode_length": episode_length,
+    }
+    return Workload(env, ((comp, goal, key),), batch, describe)
+
+
+def trained_workload(source: str, backend: str, batch: int, landmarks: int | None) -> Workload:
+    """Table I's execution of the trained run `source` on `backend`: per seed, the components
+    and episode key of `ebt.evaluate_tree` (`ebt.execution_keys` of Table I's evaluation key),
+    each of Table I's goals its own batch of `batch / len(goals)` episodes."""
+    goals = np.asarray(TABLE1_GOALS, np.float32)
+    loaded = load_source(source, backend)
+    trainer, state = loaded.trainer, loaded.state
+    ebt.check_tree_agent(trainer.cfg.agent.name)
+    num_seeds = num_seeds_of(state)
+    episode_keys, landmark_keys = ebt.execution_keys(TABLE1_SEED, num_seeds)
+    batches = []
+    for s in range(num_seeds):
+        comp = ebt.seed_components(trainer, state, s, landmark_keys[s], landmarks)
+        batches += [(comp, jnp.asarray(g), episode_keys[s]) for g in goals]
+    describe = {
+        "components": source,
+        "networks": "trained (episodes end on success)",
+        "run": run_labels(loaded),
+        "hidden": list(trainer.cfg.agent.hidden),
+        "landmarks": landmarks,
+        "eval_seed": TABLE1_SEED,
+        "goals": goals.tolist(),
+        "episodes_per_goal": batch // len(goals),
+        "episode_length": trainer.env.episode_length,
+    }
+    return Workload(trainer.env, tuple(batches), batch // len(goals), describe)
+
+
+def measure(workload: Workload, repeats: int) -> dict[str, dict]:
+    """{executor: {"steps_per_s", "seconds", "steps", "success"}} of one workload: the two
+    executors timed alternately (a busy machine slows both alike), each at its fastest of
+    `repeats` runs over all its batches; steps are the env steps its episodes took (ended on
+    success or at the episode length), success the fraction of its episodes that reached the
+    goal."""
+    config = ebt.ExecConfig()
 
     def runner(executor):
-        def fn(c, g, k):
-            return execute._run_jit(
-                c,
-                g,
-                k,
-                executor=executor,
-                env=env,
-                num_episodes=batch,
-                config=ebt.ExecConfig(),
-                record=False,
-            )
+        def fn():
+            return [
+                ebt.run(executor, comp, workload.env, goal, key, workload.episodes, config).stats
+                for comp, goal, key in workload.batches
+            ]
 
         return fn
 
     fns = {executor: runner(executor) for executor in ebt.EXECUTORS}
-    steps = {
-        e: float(np.sum(np.asarray(fn(comp, goal, key).stats["steps"]))) for e, fn in fns.items()
-    }
+    out = {}
+    for executor, fn in fns.items():
+        stats = jax.device_get(fn())
+        out[executor] = {
+            "steps": float(sum(np.sum(st["steps"]) for st in stats)),
+            "success": float(np.mean([st["success"] for st in stats])),
+        }
     best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeats):
         for executor, fn in fns.items():
-            seconds = time_fn(fn, comp, goal, key, repeats=1, warmup=0)
-            best[executor] = min(best[executor], seconds)
-    return {e: steps[e] / best[e] for e in fns}
+            best[executor] = min(best[executor], time_fn(fn, repeats=1, warmup=0))
+    for executor, o in out.items():
+        o["seconds"] = best[executor]
+        o["steps_per_s"] = o["steps"] / best[executor]
+    return out
+
+
+def parse_components(components: str, batch: int) -> tuple[str, ...]:
+    """`--components` as a tuple: FRESH and at most one trained run (ValueError otherwise, and
+    when `batch` does not split into Table I's goals)."""
+    items = tuple(components.split(","))
+    trained = [c for c in items if c != FRESH]
+    if not all(items) or len(set(items)) != len(items) or len(trained) > 1:
+        raise ValueError(
+            f"--components: {FRESH} and/or one trained run (a run directory or "
+            f"shipped:<agent>), comma-separated, each once; got {components!r}"
+        )
+    if trained and batch % len(TABLE1_GOALS):
+        raise ValueError(
+            f"--batch {batch}: a trained run executes Table I's {len(TABLE1_GOALS)} goals, "
+            f"batch / {len(TABLE1_GOALS)} episodes each: give a multiple of {len(TABLE1_GOALS)}"
+        )
+    return items
 
 
 # the training EBT (the registry's tree-executed agent) and the plain loop it is measured against
@@ -120,6 +202,14 @@ TRAINING_AGENTS = (PLAIN_AGENT, EBT_AGENT)
 TRAINING_RATIO = f"{EBT_AGENT}_vs_{PLAIN_AGENT}_training"
 SECTIONS = {"execution": "execution_", "training": "training_"}
 SECTION_RATIOS = {"execution": "tree_vs_policy_execution", "training": TRAINING_RATIO}
+# the execution workloads: the untrained stress test, and (default) Table I's EBT row from the
+# shipped agents (`ebt-jax table1 --shipped`); the fresh one's rows and ratios carry a suffix
+FRESH = "fresh"
+DEFAULT_COMPONENTS = f"{SHIPPED_PREFIX}{EBT_AGENT},{FRESH}"
+WORKLOAD_SUFFIX = {FRESH: "_fresh"}
+# Table I's execution goals and evaluation key
+TABLE1_GOALS = Table1Config.goals
+TABLE1_SEED = Table1Config.eval_seed
 # the results file: benchmarks/results/<this module's name>.json
 BENCHMARK = Path(__file__).stem
 
@@ -176,17 +266,22 @@ class EbtBenchConfig:
 
     # comma-separated sections to measure (the others are carried from the existing file)
     sections: str = "execution,training"
-    # episodes executed in lockstep
+    # episodes executed: a trained run's over Table I's goals (batch / 5 in lockstep per goal;
+    # 2500: the paper's 500 per goal), the fresh workload's in lockstep to one goal
     batch: int = 2500
-    # steps per executed episode
+    # comma-separated execution workloads: a trained run (shipped:<agent>, RUN_DIR,
+    # RUN_DIR@best; its rows and ratios carry no suffix) and/or "fresh" (untrained, "_fresh")
+    components: str = DEFAULT_COMPONENTS
+    # steps per episode of the fresh workload (a trained run executes its own)
     episode_length: int = 500
     # comma-separated physics backends of the execution section
     backends: str = "kinematic,mjx"
-    # comma-separated network widths of the executed components
+    # comma-separated network widths of the fresh workload (a trained run has its own)
     hidden: str = "300,300"
     # timed repeats of the execution section (fastest)
     repeats: int = 3
-    # coverage landmarks of the executed components (0: the goal alone)
+    # coverage landmarks of the executed components (0: the goal alone; at most a trained
+    # run's n_landmark_coverage)
     landmarks: int = 20
     # training preset of the training section
     train_preset: PresetName = "paper"
@@ -207,6 +302,7 @@ def main(argv=None) -> dict:
     if unknown or not sections:
         raise ValueError(f"--sections: unknown {unknown}; choose from {tuple(SECTIONS)}")
     hidden = tuple(int(h) for h in args.hidden.split(","))
+    workloads = parse_components(args.components, args.batch)
     previous = _previous(args.results_dir)
     carry = [s for s in SECTIONS if s not in sections]
     if carry and previous and previous.get("device") != device_name():
@@ -224,31 +320,40 @@ def main(argv=None) -> dict:
                 workload[section] = work
             continue
         if section == "execution":
-            exec_ratios = {}
-            for backend in args.backends.split(","):
-                sps = measure(
-                    backend, args.batch, args.episode_length, hidden, args.repeats, args.landmarks
+            exec_ratios, works = {}, {}
+            for item in workloads:
+                suffix = WORKLOAD_SUFFIX.get(item, "")
+                ratio = f"tree_vs_policy_execution{suffix}"
+                per_backend = {}
+                for backend in args.backends.split(","):
+                    if item == FRESH:
+                        work = fresh_workload(
+                            backend, args.batch, args.episode_length, hidden, args.landmarks
+                        )
+                    else:
+                        work = trained_workload(item, backend, args.batch, args.landmarks)
+                    measured = measure(work, args.repeats)
+                    for executor, m in measured.items():
+                        rows.append(
+                            {
+                                "name": f"execution_{executor}_{backend}{suffix}",
+                                "batch": args.batch,
+                                "value": m["steps_per_s"],
+                                "unit": "env steps/s",
+                            }
+                        )
+                    sps = {e: m["steps_per_s"] for e, m in measured.items()}
+                    exec_ratios[f"{ratio}_{backend}"] = sps["tree"] / sps["policy"]
+                    per_backend[backend] = {
+                        e: {k: m[k] for k in ("steps", "seconds", "success")}
+                        for e, m in measured.items()
+                    }
+                exec_ratios[ratio] = min(
+                    exec_ratios[f"{ratio}_{b}"] for b in args.backends.split(",")
                 )
-                for executor, value in sps.items():
-                    rows.append(
-                        {
-                            "name": f"execution_{executor}_{backend}",
-                            "batch": args.batch,
-                            "value": value,
-                            "unit": "env steps/s",
-                        }
-                    )
-                exec_ratios[f"tree_vs_policy_execution_{backend}"] = sps["tree"] / sps["policy"]
-            exec_ratios["tree_vs_policy_execution"] = min(exec_ratios.values())
+                works[ratio] = {**work.describe, "episodes": per_backend}
             ratios.update(exec_ratios)
-            workload["execution"] = {
-                "episode_length": args.episode_length,
-                "hidden": list(hidden),
-                "landmarks": args.landmarks,
-                "goal": list(GOAL),
-                "networks": "freshly initialised (no goal reached: every episode runs its full length)",
-                "repeats": args.repeats,
-            }
+            workload["execution"] = {"repeats": args.repeats, "workloads": works}
         else:
             sps = measure_training(
                 args.train_preset, args.train_seeds, args.train_chunk_steps, args.train_repeats

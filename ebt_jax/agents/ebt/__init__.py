@@ -8,7 +8,8 @@
   `execute_policy`), and user-defined trees read from BehaviorTree.CPP XML (`read_tree`);
 - `evaluate`: a trained run executed by the tree on goals (`evaluate_tree`, the EBT row of
   Table I; the contract of `ebt_jax.evaluate.evaluate_trainer`), one seed's components
-  (`seed_components`) and one explained episode of a run (`explain_trained`);
+  (`seed_components`), Table I's episode and landmark keys (`execution_keys`) and one
+  explained episode of a run (`explain_trained`);
 - `shield`: the safety decorator over the move (`Shield`, `ShieldConfig`), exact on the twin;
 - `explain`: one executed episode explained from its records (`explain`, `summarize`);
 - `demo`: the same tree over stub leaves (`ebt-jax demo`).
@@ -25,6 +26,7 @@ from ebt_jax.agents.ebt.evaluate import (
     check_tree_agent,
     evaluate_policy,
     evaluate_tree,
+    execution_keys,
     explain_trained,
     seed_components,
     shielded_executor,
@@ -70,6 +72,7 @@ __all__ = [
     "explain_trained",
     "execute_policy",
     "execute_tree",
+    "execution_keys",
     "execution_tree",
     "fig3_leaves",
     "fig3_tree",

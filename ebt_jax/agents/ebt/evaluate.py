@@ -70,6 +70,16 @@ def seed_components(
     return components
 
 
+def execution_keys(seed: int, num_seeds: int) -> tuple[jax.Array, jax.Array]:
+    """Table I's keys of a run's ``num_seeds`` seeds from evaluation key ``seed``: (episode
+    starts [S, 2], ``evaluate_trainer``'s: ``split(PRNGKey(seed), S)``; landmark draws [S, 2],
+    ``split(fold_in(PRNGKey(seed), LANDMARK_STREAM), S)``, an independent stream)."""
+    base = jax.random.PRNGKey(seed)
+    episodes = jax.random.split(base, num_seeds)
+    landmarks = jax.random.split(jax.random.fold_in(base, LANDMARK_STREAM), num_seeds)
+    return episodes, landmarks
+
+
 def check_goals(trainer: Any, goals: Any) -> np.ndarray:
     """``goals`` as float32 ``[G, 2]``; ValueError on a bad shape, a goal in a wall or outside."""
     goals = np.asarray(goals, np.float32)
@@ -109,10 +119,7 @@ def evaluate_tree(
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
     _check_source(trainer, num_landmarks)
-    S = num_seeds_of(state)
-    base = jax.random.PRNGKey(seed)
-    episode_keys = jax.random.split(base, S)
-    landmark_keys = jax.random.split(jax.random.fold_in(base, LANDMARK_STREAM), S)
+    episode_keys, landmark_keys = execution_keys(seed, num_seeds_of(state))
     names = ("success", "violations", "steps", "ticks", "stalls")
     return _execute_seeds(
         "tree", trainer, state, goals, episodes, episode_keys, landmark_keys, num_landmarks,
@@ -158,8 +165,7 @@ def evaluate_policy(
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
     _check_source(trainer, 0)
-    S = num_seeds_of(state)
-    episode_keys = jax.random.split(jax.random.PRNGKey(seed), S)
+    episode_keys, _ = execution_keys(seed, num_seeds_of(state))
     names = ("success", "violations", "steps")
     # no landmarks: the policy executor conditions on the goal alone
     return _execute_seeds(

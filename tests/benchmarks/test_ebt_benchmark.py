@@ -1,0 +1,65 @@
+"""benchmarks/ebt.py's execution workloads: the trained one is Table I's execution of the run
+(its goals, episode keys, landmark draws and episodes per goal); `--components` is refused in
+one line when it cannot run."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from benchmarks import ebt as bench  # noqa: E402
+from ebt_jax.agents import ebt  # noqa: E402
+from ebt_jax.results.experiments import Table1Config  # noqa: E402
+from ebt_jax.runs import load_source  # noqa: E402
+
+
+def test_components_default_to_the_shipped_ebt_row_and_the_fresh_stress_test():
+    assert bench.parse_components(bench.EbtBenchConfig.components, 2500) == (
+        "shipped:ebt",
+        "fresh",
+    )
+    assert bench.parse_components("fresh", 12) == ("fresh",)
+
+
+@pytest.mark.parametrize(
+    "components, batch, message",
+    [
+        ("fresh,fresh", 2500, "each once"),
+        ("shipped:ebt,shipped:higl_safe", 2500, "one trained run"),
+        ("shipped:ebt,", 2500, "comma-separated"),
+        ("shipped:ebt", 12, "multiple of 5"),
+    ],
+)
+def test_bad_components_are_refused(components, batch, message):
+    with pytest.raises(ValueError, match=message):
+        bench.parse_components(components, batch)
+
+
+def test_a_run_the_tree_cannot_execute_is_refused():
+    with pytest.raises(ValueError, match="the Fig. 3 tree executes"):
+        bench.trained_workload("shipped:higl", "kinematic", 10, 20)
+
+
+def test_trained_workload_is_table1s_execution_of_the_run():
+    work = bench.trained_workload("shipped:ebt", "kinematic", 10, 20)
+    run = load_source("shipped:ebt", "kinematic")
+    goals = np.asarray(Table1Config.goals, np.float32)
+    episode_keys, landmark_keys = ebt.execution_keys(Table1Config.eval_seed, 1)
+    assert work.episodes == 2 and len(work.batches) == len(goals)
+    expected = ebt.seed_components(run.trainer, run.state, 0, landmark_keys[0])
+    for (comp, goal, key), g in zip(work.batches, goals, strict=True):
+        np.testing.assert_array_equal(goal, g)
+        np.testing.assert_array_equal(key, episode_keys[0])
+        np.testing.assert_array_equal(comp.landmark_obs, expected.landmark_obs)
+    # the policy executor over the workload's batches gives Table I's report of the run
+    report = ebt.evaluate_policy(run.trainer, run.state, goals, 2, Table1Config.eval_seed)
+    for i, (comp, goal, key) in enumerate(work.batches):
+        stats = jax.device_get(ebt.run("policy", comp, work.env, goal, key, work.episodes).stats)
+        for name in ("success", "steps", "violations"):
+            np.testing.assert_array_equal(stats[name], report[name][i, 0], err_msg=name)
