@@ -135,25 +135,32 @@ def test_expensive_leaf_does_not_run_when_no_element_ticks_it():
     assert len(calls) >= 1  # plain vmap runs it although no element ticks it
 
 
+def _sin_shapes(program, state, compact) -> list[tuple[int, ...]]:
+    """The batch shapes the guarded tree's expensive action (its ``sin``) is traced at, sorted:
+    one per branch the compacted tick can take."""
+    jaxpr = jax.make_jaxpr(lambda s, b: bt.tick_batch(program, s, b, compact=compact))(
+        state, _bbs([True] * 6)
+    ).jaxpr
+    shapes = []
+
+    def visit(jx):
+        for eqn in jx.eqns:
+            if eqn.primitive.name == "sin":
+                shapes.append(tuple(eqn.outvars[0].aval.shape))
+            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                visit(sub)
+
+    visit(jaxpr)
+    return sorted(shapes)
+
+
 def test_compact_runs_an_action_on_the_gathered_copies_only():
     example = {"ready": jnp.bool_(True), "x": jnp.float32(0)}
     program = bt.compile(_guarded_tree(), example_blackboard=example)
     state = _init_batch(program, 6)
     gathered = jax.jit(lambda s, b: bt.tick_batch(program, s, b, compact=2))
-    jaxpr = jax.make_jaxpr(lambda s, b: bt.tick_batch(program, s, b, compact=2))(
-        state, _bbs([True] * 6)
-    ).jaxpr
-    shapes = []
-
-    def sin_shapes(jx):
-        for eqn in jx.eqns:
-            if eqn.primitive.name == "sin":
-                shapes.append(tuple(eqn.outvars[0].aval.shape))
-            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
-                sin_shapes(sub)
-
-    sin_shapes(jaxpr)
-    assert sorted(shapes) == [(2,), (6,)]  # the gathered branch and the whole-batch branch
+    # the gathered branch and the whole-batch branch
+    assert _sin_shapes(program, state, compact=2) == [(2,), (6,)]
     x = np.arange(6, dtype=np.float32)
     for ready in ([True] * 6, [True, False, True, True, True, True], [False, True, False] * 2,
                   [False] * 6):  # fmt: skip
@@ -173,20 +180,7 @@ def test_compact_sizes_gather_into_the_smallest_that_holds_the_ticking_copies():
     state = _init_batch(program, 6)
     # 6 is the batch itself (never gathered); the sizes are sorted
     tiers = (4, 1, 6)
-    jaxpr = jax.make_jaxpr(lambda s, b: bt.tick_batch(program, s, b, compact=tiers))(
-        state, _bbs([True] * 6)
-    ).jaxpr
-    shapes = []
-
-    def sin_shapes(jx):
-        for eqn in jx.eqns:
-            if eqn.primitive.name == "sin":
-                shapes.append(tuple(eqn.outvars[0].aval.shape))
-            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
-                sin_shapes(sub)
-
-    sin_shapes(jaxpr)
-    assert sorted(shapes) == [(1,), (4,), (6,)]
+    assert _sin_shapes(program, state, compact=tiers) == [(1,), (4,), (6,)]
     calls = []
 
     def counted_expensive(b):
