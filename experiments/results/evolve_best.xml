@@ -1,17 +1,17 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <root BTCPP_format="4" main_tree_to_execute="EvolvedTree">
   <BehaviorTree ID="EvolvedTree">
-    <Parallel name="Parallel" success_count="4" failure_count="1">
+    <Parallel name="Parallel" success_count="1" failure_count="1">
+      <Condition ID="LkClose?" name="LkClose?" />
+      <Action ID="SafeGetSG" name="SafeGetSG" />
       <Action ID="CompLkGraph" name="CompLkGraph" />
       <Action ID="SafeMoveTo" name="SafeMoveTo" />
-      <Action ID="SafeGetSG" name="SafeGetSG" />
-      <Action ID="GetLk" name="GetLk" />
     </Parallel>
   </BehaviorTree>
   <TreeNodesModel>
     <Action ID="CompLkGraph" />
-    <Action ID="GetLk" />
     <Action ID="SafeGetSG" />
     <Action ID="SafeMoveTo" />
+    <Condition ID="LkClose?" />
   </TreeNodesModel>
 </root>
