@@ -39,7 +39,7 @@ if [ "$PIECE" = figure5 ] || [ "$PIECE" = all ]; then
     --out "$OUT" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
 fi
 echo "piece $PIECE: $(( $(date +%s) - t0 )) s wall-clock" | tee -a "$log"
-# PACK=1: everything in $OUT but the logs goes into one archive (few files come back from a device)
+# PACK=1: everything in $OUT but the logs goes into one archive (for machines that return few files)
 [ "${PACK:-0}" = 1 ] && ( cd "$OUT" && find . -mindepth 1 -maxdepth 1 ! -name "*.log" ! -name gpu.txt ! -name "*.tgz" -printf "%P\n" \
   | tar czf "results_${PIECE}_$(date +%H%M%S).tgz" -T - --remove-files )
 tail -n 30 "$log"
