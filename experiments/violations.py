@@ -55,6 +55,13 @@ class Args:
 
 
 SUBGOAL_KINDS = ("in_wall", "behind_wall", "free_in_reach")
+# what each seed's record says of its violation steps, besides the subgoal kinds
+SHARES = (
+    "subgoal_towards_face_cos_mean",
+    "subgoal_distance_mean",
+    "face_share",
+    "steps_moved_less_than_0.01",
+)
 
 
 def _segment_crosses_wall(maze, a: np.ndarray, b: np.ndarray, n: int = 64) -> np.ndarray:
@@ -102,62 +109,59 @@ def diagnose_run(source: str, episodes: int, seed: int) -> tuple[dict, dict, obj
     trainer, env = run.trainer, run.trainer.env
     maze, goal = env.maze, jnp.asarray(env.config.eval_goal, jnp.float32)
 
-    def one(agent, key):
-        ep, traj = trainer.evaluate(agent, key, goal=goal, num_episodes=episodes)
-        return ep, traj
+    def evaluate(agent, key):
+        return trainer.evaluate(agent, key, goal=goal, num_episodes=episodes)
 
     S = jax.tree.leaves(run.state.agent)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), S)
-    ep, traj = jax.device_get(jax.jit(jax.vmap(one))(run.state.agent, keys))
-    eps = env.config.eps
+    ep, traj = jax.device_get(jax.jit(jax.vmap(evaluate))(run.state.agent, keys))
     seeds, points = [], {k: [] for k in SUBGOAL_KINDS}
     for s in range(S):
         xy_next = np.asarray(traj["xy"][s, :, 1:])  # [E, T, 2] after each step
         xy_prev = np.asarray(traj["xy"][s, :, :-1])
         active = np.asarray(traj["active"][s]) > 0
         sg = np.asarray(traj["subgoal"][s])  # absolute subgoal in force at each step
-        clear = np.asarray(maze.clearance(jnp.asarray(xy_next.reshape(-1, 2)))).reshape(
-            xy_next.shape[:2]
-        )
-        viol = active & (clear < eps)
+        clear = np.asarray(maze.clearance(jnp.asarray(xy_next.reshape(-1, 2))))
+        viol = active & (clear.reshape(xy_next.shape[:2]) < env.config.eps)
         xv, pv, gv = xy_next[viol], xy_prev[viol], sg[viol]
-        in_wall = np.asarray(maze.in_wall(jnp.asarray(gv))) if len(gv) else np.zeros(0, bool)
-        behind = ~in_wall & _segment_crosses_wall(maze, xv, gv) if len(gv) else np.zeros(0, bool)
-        kinds = np.where(in_wall, 0, np.where(behind, 1, 2))
-        faces, normal = _nearest_face(maze, xv) if len(xv) else ([], np.zeros((0, 2)))
-        # the commanded step's component into the face: the displacement the step asked for
-        # (target − previous centre, before the revert) is not recorded; the subgoal direction is
-        into = np.einsum("nd,nd->n", (gv - xv), normal) / np.maximum(
-            np.linalg.norm(gv - xv, axis=-1), 1e-9
-        )
-        n = max(int(viol.sum()), 1)
-        face_share = {f: float(np.mean(np.asarray(faces) == f)) for f in sorted(set(faces))}
-        seeds.append(
-            {
-                "seed": s,
-                "success": float(np.mean(ep["success"][s])),
-                "violations_per_episode": float(np.mean(ep["violations"][s])),
-                "violation_steps": int(viol.sum()),
-                "subgoal_in_force": {
-                    k: float(np.sum(kinds == i) / n) for i, k in enumerate(SUBGOAL_KINDS)
+        record = {
+            "seed": s,
+            "success": float(np.mean(ep["success"][s])),
+            "violations_per_episode": float(np.mean(ep["violations"][s])),
+            "violation_steps": int(viol.sum()),
+        }
+        kinds = np.zeros(0, int)
+        if len(xv):
+            in_wall = np.asarray(maze.in_wall(jnp.asarray(gv)))
+            behind = ~in_wall & _segment_crosses_wall(maze, xv, gv)
+            kinds = np.where(in_wall, 0, np.where(behind, 1, 2))
+            faces, normal = _nearest_face(maze, xv)
+            to_subgoal = gv - xv
+            distance = np.linalg.norm(to_subgoal, axis=-1)
+            # where the subgoal points, against the face's inward normal
+            cos = np.einsum("nd,nd->n", to_subgoal, normal) / np.maximum(distance, 1e-9)
+            moved = np.linalg.norm(xv - pv, axis=-1)
+            shares = {
+                "subgoal_towards_face_cos_mean": float(np.mean(cos)),
+                "subgoal_distance_mean": float(np.mean(distance)),
+                "face_share": {
+                    f: float(np.mean(np.asarray(faces) == f)) for f in sorted(set(faces))
                 },
-                "subgoal_towards_face_cos_mean": float(np.mean(into)) if len(into) else None,
-                "subgoal_distance_mean": float(np.mean(np.linalg.norm(gv - xv, axis=-1)))
-                if len(gv)
-                else None,
-                "face_share": face_share,
-                "steps_moved_less_than_0.01": float(
-                    np.mean(np.linalg.norm(xv - pv, axis=-1) < 0.01)
-                )
-                if len(xv)
-                else None,
+                "steps_moved_less_than_0.01": float(np.mean(moved < 0.01)),
             }
-        )
+        else:
+            shares = dict.fromkeys(SHARES)
+            shares["face_share"] = {}
+        record["subgoal_in_force"] = {
+            k: float(np.sum(kinds == i) / max(len(xv), 1)) for i, k in enumerate(SUBGOAL_KINDS)
+        }
+        record.update(shares)
+        seeds.append(record)
         for i, k in enumerate(SUBGOAL_KINDS):
             points[k].append(xv[kinds == i])
-    record = {"run": source, "read": run.read, "steps": run.steps, "seeds": seeds}
+    summary = {"run": source, "read": run.read, "steps": run.steps, "seeds": seeds}
     return (
-        record,
+        summary,
         {k: np.concatenate(v) if v else np.zeros((0, 2)) for k, v in points.items()},
         maze,
     )
