@@ -59,6 +59,9 @@ class Protocol:
     bootstrap: int = 10_000
     # where the runs are trained
     runs_root: str = "runs/protocol"
+    # env fields changed from the preset's (an amendment registered before its runs), and why
+    env_changes: tuple[tuple[str, Any], ...] = ()
+    amendment: str = ""
 
     def run_dir(self, agent: str) -> str:
         """The run directory of a trained agent."""
@@ -66,13 +69,14 @@ class Protocol:
 
     def config(self, agent: str) -> TrainConfig:
         """The exact TrainConfig of an agent's run."""
-        return preset(
+        cfg = preset(
             self.preset,
             agent,
             num_seeds=self.seeds,
             seed=self.base_seed,
             total_steps=self.total_steps,
         )
+        return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **dict(self.env_changes)))
 
     def row_agent(self, row: str) -> str:
         """The trained agent whose runs Table I row ``row`` executes."""
@@ -86,6 +90,8 @@ class Protocol:
             raise ValueError(f"protocol {self.name}: statistics over runs need >= 2 seeds")
         if self.checkpoint not in ("latest", "best"):
             raise ValueError(f"protocol {self.name}: checkpoint must be 'latest' or 'best'")
+        if self.env_changes and not self.amendment:
+            raise ValueError(f"protocol {self.name}: env_changes without an amendment saying why")
         for row, agent in self.rows:
             if agent not in self.trained:
                 raise ValueError(f"protocol {self.name}: row {row} executes untrained {agent!r}")
@@ -97,11 +103,37 @@ class Protocol:
             )
 
 
+# Amendment 1 (2026-12-24, before any of its runs): on MJX the observation carries qvel, as HIGL's
+# PointMaze-v1 observation does ([x, y, theta, vx, vy, omega, 0.001 t]; higl_facts 1.5). The
+# presets' zero velocities are HIGL's values only where qvel is 0 (the kinematic twin); on MJX a
+# wall contact builds qvel (vy = -2.28 pushed into the inner wall's face) that a zero-velocity
+# policy cannot see, and HIGL's evaluation violations all sit at that face (README, "The HIGL
+# baseline"). The registered protocols stay as they were; their runs keep their names.
+QVEL = (("obs_velocity", "qvel"),)
+QVEL_WHY = "observe qvel on MJX, as HIGL's PointMaze-v1 observation does (amendment 1)"
+
 PROTOCOLS: dict[str, Protocol] = {
     # the CPU run: the cpu preset, 4 seeds per agent, its own budget
     "cpu": Protocol(name="cpu", preset="cpu", seeds=4, total_steps=300_000),
     # paper scale (a GPU run): HIGL's budget, 8 seeds per agent
     "paper": Protocol(name="paper", preset="paper", seeds=8, total_steps=500_000),
+    # the same two with amendment 1
+    "cpu_qvel": Protocol(
+        name="cpu_qvel",
+        preset="cpu",
+        seeds=4,
+        total_steps=300_000,
+        env_changes=QVEL,
+        amendment=QVEL_WHY,
+    ),
+    "paper_qvel": Protocol(
+        name="paper_qvel",
+        preset="paper",
+        seeds=8,
+        total_steps=500_000,
+        env_changes=QVEL,
+        amendment=QVEL_WHY,
+    ),
     # the tests' and dry runs' protocol: the tiny preset, seconds of training
     "tiny": Protocol(
         name="tiny", preset="tiny", seeds=2, total_steps=400, episodes_per_goal=4, bootstrap=200

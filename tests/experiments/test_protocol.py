@@ -1,5 +1,6 @@
 """Table I and Fig. 5 from a pre-registered protocol: exactly its runs, checked, every seed."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -99,3 +100,15 @@ def test_gpu_paper_script_dry_run_on_the_tiny_protocol(protocol_root, tmp_path):
     assert "expected training" in log and "higl: done" in log
     assert (tmp_path / "table1_tiny.json").exists() and (tmp_path / "figure5_tiny.json").exists()
     assert (tmp_path / "runs" / "higl" / "metrics_seed0.jsonl").exists()
+
+
+def test_an_amended_protocol_changes_only_its_env_fields_and_must_say_why():
+    base, amended = proto.get("paper"), proto.get("paper_qvel")
+    for agent in base.trained:
+        a, b = amended.config(agent), base.config(agent)
+        assert b.env.obs_velocity == "zero" and a.env.obs_velocity == "qvel"
+        assert a == dataclasses.replace(b, env=dataclasses.replace(b.env, obs_velocity="qvel"))
+    assert amended.run_dir("higl") != base.run_dir("higl")
+    silent = dataclasses.replace(base, name="silent", env_changes=proto.QVEL)
+    with pytest.raises(ValueError, match="without an amendment"):
+        silent.validate()
