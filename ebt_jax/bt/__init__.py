@@ -41,6 +41,7 @@ from ebt_jax.bt.compiler import (
     compile,
     complexity,
     encoding,
+    ends_its_tick,
     index,
     stack,
     structure_arrays,
@@ -75,7 +76,7 @@ from ebt_jax.bt.nodes import (
     Timeout,
 )
 from ebt_jax.bt.read import TreeFileError, read_btcpp_xml, read_tree_file
-from ebt_jax.bt.runtime import Trace, TreeState, init, tick, tick_batch
+from ebt_jax.bt.runtime import Trace, TreeState, init, map_masked, tick, tick_batch
 
 __all__ = [
     "Action",
@@ -122,6 +123,8 @@ __all__ = [
     "structure_arrays",
     "tick",
     "tick_batch",
+    "map_masked",
+    "ends_its_tick",
     "ascii_tree",
     "dot_tree",
     "to_btcpp_xml",

@@ -540,6 +540,36 @@ def complexity(tree: n.Node | Program) -> dict[str, int]:
     return {"nodes": len(flat), "depth": max(depth)}
 
 
+def ends_its_tick(program: Program, leaf: str, returns: SequenceType[n.Status]) -> bool:
+    """True when, in every tick in which leaf `leaf` (a leaf-table name) is ticked and returns one
+    of `returns`, no node is ticked after it (its effects can be deferred to the tick's end).
+
+    Concrete, unstacked programs only (False otherwise). Walking up from each node of the leaf,
+    the statuses reaching each ancestor: a Sequence goes on to its next child on SUCCESS, a
+    Selector on FAILURE, so either is allowed where the child is its last or cannot return that
+    status; any other ancestor (a Parallel ticks its other children, a decorator may turn the
+    status or tick again) is not allowed.
+    """
+    if (
+        not _is_concrete(program.kind)
+        or np.ndim(program.kind) != 1
+        or leaf not in program.leaves.index
+    ):
+        return False
+    kind, parent, end = (np.asarray(a) for a in (program.kind, program.parent, program.end))
+    target = program.leaves.index[leaf]
+    goes_on = {Kind.SEQUENCE: n.Status.SUCCESS, Kind.SELECTOR: n.Status.FAILURE}
+    for i in np.flatnonzero((np.asarray(program.leaf) == target) & (kind == Kind.ACTION)):
+        child, p = int(i), int(parent[i])
+        while p >= 0:
+            if Kind(kind[p]) not in goes_on:
+                return False
+            if goes_on[Kind(kind[p])] in returns and end[child] != end[p]:
+                return False
+            child, p = p, int(parent[p])
+    return True
+
+
 def validate_leaves(leaves: LeafTable | Program, example_blackboard: Any) -> None:
     """Check every leaf fn on an example blackboard with `jax.eval_shape` (nothing is run).
 

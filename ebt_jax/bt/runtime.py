@@ -505,48 +505,13 @@ class _Ticker:
         jax.eval_shape(jax.vmap(probe), bb)  # which fields the leaf writes (trace only)
         mask = jnp.broadcast_to(jnp.asarray(ticked), (self.batch,))
 
-        def run(b):
-            s, nb = jax.vmap(fn)(b)
-            outs = []
-            for new, old, w in zip(jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True):
-                if w:
-                    m = jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(new) - 1))
-                    outs.append(jnp.where(m, new, old))
-            return jnp.where(mask, s, fail), outs
+        def writes(b):  # the leaf's status and only the fields it writes
+            s, nb = fn(b)
+            return s, [n for n, w in zip(jax.tree.leaves(nb), written, strict=True) if w]
 
-        def skip(b):
-            return fail, [old for old, w in zip(jax.tree.leaves(b), written, strict=True) if w]
-
-        def run_gathered(size):
-            def gathered(b):
-                # the ticking elements (at most `size`) gathered, the leaf vmapped over them
-                # and its writes scattered back; unused slots index past the batch, dropped
-                idx = jnp.nonzero(mask, size=size, fill_value=self.batch)[0]
-                sub = jax.tree.map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), b)
-                s_sub, nb = jax.vmap(fn)(sub)
-                outs = [
-                    old.at[idx].set(new, mode="drop")
-                    for new, old, w in zip(
-                        jax.tree.leaves(nb), jax.tree.leaves(b), written, strict=True
-                    )
-                    if w
-                ]
-                return fail.at[idx].set(s_sub, mode="drop"), outs
-
-            return gathered
-
+        old = (fail, [o for o, w in zip(jax.tree.leaves(bb), written, strict=True) if w])
         sizes = () if isinstance(self.leaves[leaf], Condition) else self.compact
-        if ticked is True:
-            s, outs = run(bb)
-        elif sizes:
-            # branch 0: no element ticks it; 1..len(sizes): the smallest size that holds the
-            # ticking elements; len(sizes) + 1: the whole batch
-            count = jnp.sum(mask)
-            branch = jnp.where(count == 0, 0, 1 + jnp.sum(count > jnp.asarray(sizes)))
-            branches = [skip] + [run_gathered(size) for size in sizes] + [run]
-            s, outs = lax.switch(branch, branches, bb)
-        else:
-            s, outs = lax.cond(jnp.any(mask), run, skip, bb)
+        s, outs = map_masked(writes, True if ticked is True else mask, bb, old, sizes)
         it = iter(outs)
         flat = [next(it) if w else old for old, w in zip(flat_bb, written, strict=True)]
         return s, jax.tree.unflatten(treedef, flat)
@@ -760,6 +725,52 @@ def _end(
     no_flags = store.flags(store.size)
     ticked = store.join(x.active, bool, jnp.zeros(status0.shape, bool), no_flags, bits=1)
     return new_state, ticked
+
+
+def map_masked(fn: Any, mask: Any, operand: Any, out: Any, compact: tuple[int, ...] = ()) -> Any:
+    """`out` [B, ...] with `fn` (one element of `operand` [B, ...] -> one element of `out`)
+    applied where `mask` bool [B] (or the static `True`: everywhere), computed only when some
+    element needs it (the cost of a leaf only when ticked, docs/design.md#trees).
+
+    Without `compact`, one `lax.cond` on `any(mask)` around `fn` vmapped over the whole batch,
+    its results selected per element. `compact` (ascending sizes below B): the elements that
+    need it gathered into the smallest size that holds them, `fn` vmapped over those and its
+    results scattered back; more than every size: the whole batch as without it.
+    """
+    if mask is True:
+        return jax.vmap(fn)(operand)
+    batch = int(jnp.shape(mask)[0])
+
+    def run(x):
+        new = jax.vmap(fn)(x)
+
+        def pick(n, o):
+            return jnp.where(jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(n) - 1)), n, o)
+
+        return jax.tree.map(pick, new, out)
+
+    def skip(x):
+        return out
+
+    def run_gathered(size):
+        def gathered(x):
+            # the elements that need it (at most `size`) gathered, `fn` vmapped over them and
+            # its results scattered back; unused slots index past the batch, dropped
+            idx = jnp.nonzero(mask, size=size, fill_value=batch)[0]
+            sub = jax.tree.map(lambda a: jnp.take(a, idx, axis=0, mode="clip"), x)
+            new = jax.vmap(fn)(sub)
+            return jax.tree.map(lambda n, o: o.at[idx].set(n, mode="drop"), new, out)
+
+        return gathered
+
+    if not compact:
+        return lax.cond(jnp.any(mask), run, skip, operand)
+    # branch 0: no element needs it; 1..len(compact): the smallest size that holds them;
+    # len(compact) + 1: the whole batch
+    count = jnp.sum(mask)
+    branch = jnp.where(count == 0, 0, 1 + jnp.sum(count > jnp.asarray(compact)))
+    branches = [skip] + [run_gathered(size) for size in compact] + [run]
+    return lax.switch(branch, branches, operand)
 
 
 def tick_batch(

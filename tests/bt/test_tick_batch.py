@@ -261,3 +261,41 @@ def test_tick_batch_rejects_bad_inputs():
     concrete = bt.tick_batch(program, state, _bbs([True, False, True]))
     for a, b in zip(jax.tree.leaves(traced), jax.tree.leaves(concrete), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_ends_its_tick_follows_what_a_status_makes_each_ancestor_tick_next():
+    def act(name):
+        return bt.Action(name, lambda b: (jnp.int8(bt.Status.RUNNING), b))
+
+    cond = bt.Condition("c", lambda b: b > 0)
+    ok = (bt.Status.SUCCESS, bt.Status.RUNNING)
+
+    def ends(tree, returns=ok):
+        return bt.ends_its_tick(bt.compile(tree), "m", returns)
+
+    # last child of a Sequence, anywhere in a Selector (it never fails): nothing after it
+    assert ends(bt.Sequence("s", [cond, act("m")]))
+    assert ends(bt.Selector("f", [bt.Sequence("s", [cond, act("m")]), act("x")]))
+    # a Sequence goes on after its SUCCESS, a Selector after a FAILURE it may return
+    assert not ends(bt.Sequence("s", [act("m"), act("x")]))
+    assert ends(bt.Sequence("s", [act("m"), act("x")]), (bt.Status.RUNNING,))
+    assert not ends(bt.Selector("f", [act("m"), act("x")]), (bt.Status.FAILURE,))
+    # a Parallel ticks its other children; a decorator may turn the status
+    assert not ends(bt.Parallel("p", [act("m"), act("x")]))
+    assert not ends(bt.Sequence("s", [bt.Inverter("i", act("m")), act("x")]))
+    # every node of the leaf counts; a leaf the program does not have: False
+    assert not ends(bt.Sequence("s", [cond, bt.Selector("f", [act("m")]), act("m2")]))
+    assert not bt.ends_its_tick(bt.compile(bt.Sequence("s", [cond, act("x")])), "m", ok)
+
+
+def test_map_masked_computes_only_where_masked_whole_or_gathered():
+    x = jnp.arange(6.0)
+    mask = jnp.array([True, False, True, False, False, False])
+    fn = jax.jit(
+        lambda m, compact: bt.map_masked(lambda v: v * 10, m, x, -x, compact), static_argnums=1
+    )
+    want = np.where(np.asarray(mask), np.asarray(x) * 10, -np.asarray(x))
+    for compact in ((), (2,), (1, 3)):
+        np.testing.assert_array_equal(fn(mask, compact), want)  # 2 elements: gathered or whole
+        np.testing.assert_array_equal(fn(jnp.zeros(6, bool), compact), -np.asarray(x))
+    np.testing.assert_array_equal(bt.map_masked(lambda v: v + 1, True, x, x), np.asarray(x) + 1)

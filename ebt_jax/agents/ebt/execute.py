@@ -37,11 +37,13 @@ from ebt_jax.agents.ebt.shield import Shield, ShieldConfig
 from ebt_jax.agents.ebt.tree import (
     ACTIONS,
     CONDITIONS,
+    MOVE,
     ExecConfig,
     execution_tree,
     fig3_leaves,
     fig3_tree,
     init_blackboard,
+    move_parts,
 )
 from ebt_jax.agents.registry import EXECUTORS
 
@@ -176,6 +178,18 @@ def _bind(program: bt.Program, table: bt.LeafTable) -> bt.Program:
             "execute_tree: program must be compiled or assembled over "
             "ebt_jax.agents.ebt.execute.structure_table() (the Fig. 3 leaf table)"
         )
+    return _over(program, table)
+
+
+def _with_leaf(program: bt.Program, leaf: bt.Condition | bt.Action) -> bt.Program:
+    """`program` with its leaf-table entry of `leaf.name` replaced by `leaf` (same order)."""
+    return _over(
+        program, bt.LeafTable([leaf if x.name == leaf.name else x for x in program.leaves.leaves])
+    )
+
+
+def _over(program: bt.Program, table: bt.LeafTable) -> bt.Program:
+    """`program`'s structure over leaf table `table`."""
     children, (_, max_nodes, names) = program.tree_flatten()
     return bt.Program.tree_unflatten((table, max_nodes, names), children)
 
@@ -221,6 +235,13 @@ def execute_tree(
         table = leaf_table(fig3_leaves(components, env, config, shared_goal=goal))
         bt.validate_leaves(table, example)
         program = _bind(program, table)
+    # SafeMoveTo's move at the end of the slot (ExecConfig.defer_move): the leaf only counts it
+    defer = config.defer_move and bt.ends_its_tick(
+        program, MOVE, (bt.Status.SUCCESS, bt.Status.RUNNING)
+    )
+    if defer:
+        count_move, move = move_parts(components, env, config)
+        program = _with_leaf(program, bt.Action(MOVE, count_move))
     done_leaf = program.leaves.index["Done?"]
     is_done = jnp.asarray(program.leaf) == done_leaf  # [N] or [E, N]
     n_nodes = program.max_nodes
@@ -286,6 +307,8 @@ def execute_tree(
         _, left, state, bb, moved, done, status, ticked, acted, count, snaps = lax.while_loop(
             more, tick, c0
         )
+        if defer:  # nothing ticked after the move in its tick, nor in the slot after that tick
+            bb = bt.map_masked(move, moved, bb, bb, compact or ())
         ticked_now = pending0
         end_status = jnp.where(ticked_now[:, None], state.status, end_status)
         finished = finished | done | (bb.steps >= T)

@@ -111,6 +111,11 @@ class ExecConfig:
     compact_min: int = 64
     # the safety shield over SafeMoveTo's action (agents/ebt/shield.py); None: off
     shield: ShieldConfig | None = None
+    # run SafeMoveTo's move (policy, shield, env step) once per env-step slot, after its ticks,
+    # for the episodes that moved, when the structure lets nothing tick after SafeMoveTo in a
+    # tick (bt.ends_its_tick: Fig. 3 does); the same records, with one env step per slot where
+    # the tick-until-action loop otherwise steps the env in every tick some episode moves in
+    defer_move: bool = True
     # an episode whose slot hits max_ticks_per_step without an action ends there (a stuck
     # tree; the search over structures stops paying for it); False: it loses the slot only
     end_on_stall: bool = False
@@ -284,6 +289,48 @@ def get_lk(components: Components, config: ExecConfig, b: Blackboard) -> Blackbo
     return _follow(b.replace(blocked=blocked, moves=moves), nxt)
 
 
+def move_parts(
+    components: Components, env: Any, config: ExecConfig = ExecConfig()
+) -> tuple[Callable[[Blackboard], Any], Callable[[Blackboard], Blackboard]]:
+    """`SafeMoveTo`'s two halves: `count(b) -> (status, b)`, the move counted (RUNNING until the
+    k-th move since the subgoal, then SUCCESS; moves and steps), and `move(b) -> b`, the move
+    made (the low-level action, the shield over it, one env step and what follows from it). The
+    leaf is `move` after `count`; the executor may run `move` at the end of the tick instead
+    (`ExecConfig.defer_move`), as nothing `count` returns depends on it."""
+    success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
+    k = components.k
+    shield = None if config.shield is None else Shield(env, config.shield)
+
+    def count(b: Blackboard):
+        moves = b.moves + 1
+        return jnp.where(moves >= k, success, running), b.replace(moves=moves, steps=b.steps + 1)
+
+    def move(b: Blackboard) -> Blackboard:
+        obs = b.env_state.obs
+        raw = components.low_action(obs[None], b.subgoal[None])[0]
+        action, scale = raw, jnp.float32(1)
+        if shield is not None:  # the decorator over the move: the nearest safe action
+            iv = shield(b.env_state, raw)
+            action, scale = iv.action, iv.scale
+        nxt = env.step(b.env_state, action)
+        # HIGL carries the relative subgoal: sg' = ag + sg - ag'
+        subgoal = obs[:2] + b.subgoal - nxt.obs[:2]
+        dist = jnp.linalg.norm(nxt.obs[:2] - b.nodes[b.landmark])
+        progressed = dist < b.best_dist - config.progress
+        return b.replace(
+            env_state=nxt,
+            subgoal=subgoal,
+            best_dist=jnp.where(progressed, dist, b.best_dist),
+            stalled=jnp.where(progressed, 0, b.stalled + 1),
+            action=action,
+            raw_action=raw,
+            shield_scale=scale,
+            violations=b.violations + nxt.metrics["safety/violations"],
+        )
+
+    return count, move
+
+
 def fig3_leaves(
     components: Components,
     env: Any,
@@ -296,9 +343,8 @@ def fig3_leaves(
     `metrics["success"]` and `metrics["safety/violations"]`). shared_goal [2]: every episode's goal, when
     the batch shares one (CompLkGraph then builds one graph for the batch).
     """
-    success, running = jnp.int8(bt.Status.SUCCESS), jnp.int8(bt.Status.RUNNING)
+    success = jnp.int8(bt.Status.SUCCESS)
     k = components.k
-    shield = None if config.shield is None else Shield(env, config.shield)
     if shared_goal is not None and components.num_landmarks > 0:
         # the batch's one graph, computed once here rather than on every tick of CompLkGraph
         # (a tree other than Fig. 3 may tick it often)
@@ -317,32 +363,11 @@ def fig3_leaves(
         sg = components.subgoal(obs[None], target[None])[0]
         return success, b.replace(subgoal=sg, moves=jnp.int32(0))
 
+    count_move, move = move_parts(components, env, config)
+
     def safe_move_to(b: Blackboard):
-        obs = b.env_state.obs
-        raw = components.low_action(obs[None], b.subgoal[None])[0]
-        action, scale = raw, jnp.float32(1)
-        if shield is not None:  # the decorator over the move: the nearest safe action
-            iv = shield(b.env_state, raw)
-            action, scale = iv.action, iv.scale
-        nxt = env.step(b.env_state, action)
-        # HIGL carries the relative subgoal: sg' = ag + sg - ag'
-        subgoal = obs[:2] + b.subgoal - nxt.obs[:2]
-        moves = b.moves + 1
-        status = jnp.where(moves >= k, success, running)
-        dist = jnp.linalg.norm(nxt.obs[:2] - b.nodes[b.landmark])
-        progressed = dist < b.best_dist - config.progress
-        return status, b.replace(
-            env_state=nxt,
-            subgoal=subgoal,
-            best_dist=jnp.where(progressed, dist, b.best_dist),
-            stalled=jnp.where(progressed, 0, b.stalled + 1),
-            moves=moves,
-            action=action,
-            raw_action=raw,
-            shield_scale=scale,
-            violations=b.violations + nxt.metrics["safety/violations"],
-            steps=b.steps + 1,
-        )
+        status, b = count_move(b)
+        return status, move(b)
 
     return {
         "LkGraph?": lambda b: b.graph_built,
