@@ -371,6 +371,9 @@ def main(argv=None) -> dict:
     if "table1" not in skip:
         r, table1 = part_table1(args, goals, hidden)
         rows += r
+        if "mjx" in table1:  # the Table I workload against the physics alone, same batch
+            mjx_sps = next(x["value"] for x in r if x["name"] == "table1_agent_steps_per_s")
+            ratios["table1_vs_env_only"] = mjx_sps / table1["mjx"]["env_only"]
     if "reference" not in skip:
         r, ref = part_reference(args, goals, table1)
         rows += r

@@ -52,6 +52,7 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
         "table1_vs_reference",
         "table1_vs_reference_matmul_bound",
         "table1_vs_reference_env_bound",
+        "table1_vs_env_only",
     }
     by = {r["name"]: r["value"] for r in data["rows"]}
     # ratios come from rows of the same run
@@ -60,6 +61,9 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
     )
     assert data["ratios"]["table1_vs_reference_env_bound"] == pytest.approx(
         by["table1/mjx/env_only_steps_per_s"] / by["reference_agent_steps_per_s"]
+    )
+    assert data["ratios"]["table1_vs_env_only"] == pytest.approx(
+        by["table1_agent_steps_per_s"] / by["table1/mjx/env_only_steps_per_s"]
     )
     # both sides did the same episodes: untrained networks never succeed, every step is run
     assert by["reference_agree/success"] == 1.0 and by["reference_agree/steps"] == 1.0
