@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The paper-scale experiment (protocol "paper": 3 rows from 2 trained agents x 8 seeds x 500k
-# steps on MJX in the chosen physics), in pieces of <= 5 minutes, each worth having alone:
+# The paper-scale experiment (protocol PROTOCOL, default "paper_qvel": "paper" with amendment 1,
+# HIGL's observation velocities; 3 rows from 2 trained agents x 8 seeds x 500k steps on MJX in
+# the chosen physics), in pieces of <= 5 minutes, each worth having alone:
 #   device tool, carry .whl:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
 #                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
@@ -14,7 +15,7 @@ if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; 
 fi
 export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-PROTOCOL=${PROTOCOL:-paper}; PIECE=${PIECE:-train}; BUDGET=${BUDGET:-240}; RUNS=${RUNS:-runs/protocol}
+PROTOCOL=${PROTOCOL:-paper_qvel}; PIECE=${PIECE:-train}; BUDGET=${BUDGET:-240}; RUNS=${RUNS:-runs/protocol}
 # compiled programs kept on the machine between pieces (a piece then starts training at once)
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-${RUNS%/}_xla_cache}
 export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS:-1}
