@@ -5,7 +5,8 @@
 #   device tool, carry .whl:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
 #                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
-#   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240)
+#   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240;
+#    AGENTS="higl": train only these of the protocol's agents)
 # A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
 # results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
 set -u
@@ -25,7 +26,7 @@ python3 experiments/protocol.py estimate --protocol "$PROTOCOL" 2>&1 | tee -a "$
 t0=$(date +%s)
 if [ "$PIECE" = train ] || [ "$PIECE" = all ]; then
   python3 experiments/protocol.py train --protocol "$PROTOCOL" --runs-root "$RUNS" \
-    --time-budget-s "$BUDGET" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+    --time-budget-s "$BUDGET" ${AGENTS:+--agents $AGENTS} 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
   python3 experiments/protocol.py status --protocol "$PROTOCOL" --runs-root "$RUNS" | tee -a "$log"
   for d in "$RUNS/$PROTOCOL"/*/; do
     a=$(basename "$d"); mkdir -p "$OUT/runs/$a"; cp "$d"config.json "$d"metrics_seed*.jsonl "$OUT/runs/$a/" 2> /dev/null
