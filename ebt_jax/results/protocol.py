@@ -112,28 +112,23 @@ class Protocol:
 QVEL = (("obs_velocity", "qvel"),)
 QVEL_WHY = "observe qvel on MJX, as HIGL's PointMaze-v1 observation does (amendment 1)"
 
+CPU = Protocol(name="cpu", preset="cpu", seeds=4, total_steps=300_000)
+PAPER = Protocol(name="paper", preset="paper", seeds=8, total_steps=500_000)
+
+
+def amended(p: Protocol, suffix: str, env_changes: tuple, why: str) -> Protocol:
+    """``p`` with an amendment: named ``<name>_<suffix>`` (its own runs), its env changed."""
+    return dataclasses.replace(p, name=f"{p.name}_{suffix}", env_changes=env_changes, amendment=why)
+
+
 PROTOCOLS: dict[str, Protocol] = {
     # the CPU run: the cpu preset, 4 seeds per agent, its own budget
-    "cpu": Protocol(name="cpu", preset="cpu", seeds=4, total_steps=300_000),
+    "cpu": CPU,
     # paper scale (a GPU run): HIGL's budget, 8 seeds per agent
-    "paper": Protocol(name="paper", preset="paper", seeds=8, total_steps=500_000),
+    "paper": PAPER,
     # the same two with amendment 1
-    "cpu_qvel": Protocol(
-        name="cpu_qvel",
-        preset="cpu",
-        seeds=4,
-        total_steps=300_000,
-        env_changes=QVEL,
-        amendment=QVEL_WHY,
-    ),
-    "paper_qvel": Protocol(
-        name="paper_qvel",
-        preset="paper",
-        seeds=8,
-        total_steps=500_000,
-        env_changes=QVEL,
-        amendment=QVEL_WHY,
-    ),
+    "cpu_qvel": amended(CPU, "qvel", QVEL, QVEL_WHY),
+    "paper_qvel": amended(PAPER, "qvel", QVEL, QVEL_WHY),
     # the tests' and dry runs' protocol: the tiny preset, seconds of training
     "tiny": Protocol(
         name="tiny", preset="tiny", seeds=2, total_steps=400, episodes_per_goal=4, bootstrap=200
