@@ -289,22 +289,6 @@ def values_one(values: RunValues) -> RunValues:
     return jax.tree.map(lambda v: jax.ShapeDtypeStruct(v.shape[1:], v.dtype), values)
 
 
-def _explicit_constants(fn: Callable, *example: Any) -> tuple[list, Callable]:
-    """``(consts, f)``: ``fn`` traced once on ``example`` (shapes), the arrays it closes over or
-    builds while traced (the env's model, the agent's tables) made explicit inputs:
-    ``f(consts, *args) == fn(*args)``. The joint program builds its run's agent inside the
-    trace (its values are traced), so its constants are created there; passed as inputs, they
-    are one set for every run and every call."""
-    closed, out_shape = jax.make_jaxpr(fn, return_shape=True)(*example)
-    out_tree = jax.tree.structure(out_shape)
-
-    def f(consts, *args):
-        out = jax.core.eval_jaxpr(closed.jaxpr, consts, *jax.tree.leaves(args))
-        return jax.tree.unflatten(out_tree, out)
-
-    return list(closed.consts), f
-
-
 class JointTrainer:
     """Host driver of several runs trained as one program (module docstring): each run keeps
     its own directory (config.json, metrics JSONL, checkpoints in its own shapes) and resumes
@@ -326,10 +310,7 @@ class JointTrainer:
         self.obs_sizes = [t.env.observation_size for t in self.trainers]
         # values [R] -> [R * S]: run r's seeds are rows r*S .. r*S + S-1
         self.values = jax.tree.map(lambda v: jnp.repeat(v, self.seeds, axis=0), values)
-        self._consts, chunk_fn = _explicit_constants(
-            run_chunk, values_one(values), self.state_like, jax.ShapeDtypeStruct((), jnp.int32)
-        )
-        self._run_chunk = jax.jit(jax.vmap(chunk_fn, in_axes=(None, 0, 0, None)), donate_argnums=2)
+        self._run_chunk = jax.jit(jax.vmap(run_chunk, in_axes=(0, 0, None)), donate_argnums=1)
         keys = jax.ShapeDtypeStruct((self.seeds, 2), jnp.uint32)
         own = [jax.eval_shape(t._init, keys) for t in self.trainers]
         # one seed's state in each run's own shapes (its checkpoints)
@@ -370,7 +351,7 @@ class JointTrainer:
             if stop_for_budget(self.log, time_budget_s, t0, slowest, chunk, start):
                 break
             tc = time.perf_counter()
-            state, metrics = self._run_chunk(self._consts, self.values, state, jnp.int32(chunk))
+            state, metrics = self._run_chunk(self.values, state, jnp.int32(chunk))
             metrics = jax.device_get(metrics)
             for r, (trainer, run_log) in enumerate(zip(self.trainers, logs, strict=True)):
                 rows = slice(r * self.seeds, (r + 1) * self.seeds)

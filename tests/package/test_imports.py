@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import ast
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -127,3 +129,46 @@ def test_the_cycle_check_sees_imports_inside_functions(tmp_path, sources, cycle)
         (pkg / f"{name}.py").write_text(text + "\n")
     edges, _ = import_graph(modules(str(tmp_path), "p"))
     assert cycles(edges) == ([cycle] if cycle else [])
+
+
+# Imports every module named in argv while a trace is active, then lists the tracers left in the
+# modules' globals (one per line) and exits 1 if there are any.
+_IMPORT_UNDER_TRACE = """
+import importlib, sys, jax
+
+def load(x):
+    for name in sys.argv[1:]:
+        importlib.import_module(name)
+    return x
+
+jax.make_jaxpr(load)(1.0)
+bad = [f"{n}.{k}" for n in sys.argv[1:] for k, v in vars(sys.modules[n]).items()
+       if isinstance(v, jax.core.Tracer)]
+print("\\n".join(bad))
+sys.exit(1 if bad else 0)
+"""
+
+
+def test_no_module_keeps_an_array_made_while_it_was_imported():
+    """A module imported inside a trace (the joint program builds its agents, and so imports
+    their modules, inside its trace) holds no tracer afterwards: a module-level array made at
+    import would be that trace's tracer, captured by every later program (the training EBT's
+    leaf status once was, and the standalone EBT traced after a joint program failed)."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    names = sorted(modules())
+    out = subprocess.run(
+        [sys.executable, "-c", _IMPORT_UNDER_TRACE, *names],
+        capture_output=True, text=True, env=env, cwd=ROOT, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, f"module-level tracers:\n{out.stdout}\n{out.stderr[-2000:]}"
+
+
+def test_the_trace_check_finds_a_module_level_array(tmp_path):
+    """The check above fails on a module that makes an array at import."""
+    (tmp_path / "leaky.py").write_text("import jax.numpy as jnp\nONE = jnp.int8(1)\n")
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(tmp_path)}
+    out = subprocess.run(
+        [sys.executable, "-c", _IMPORT_UNDER_TRACE, "leaky"],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 1 and "leaky.ONE" in out.stdout, out.stdout + out.stderr[-2000:]

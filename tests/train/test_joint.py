@@ -26,17 +26,17 @@ def joint_and_alone(tmp_path_factory):
     """Every agent's tiny run (2 seeds, one chunk) trained as one program, and alone."""
     root = tmp_path_factory.mktemp("joint")
     cfgs = _cfgs()
-    # alone first: the standalone EBT program traced after a joint one in the same process
-    # fails at its second chunk (a constant cached across traces; see docs/design.md#training)
+    # joint first: every standalone program below is traced after the joint one in the same
+    # process (a module-level array made inside the joint trace once broke the EBT's here)
+    runs = [(c, HostConfig(out_dir=str(root / "joint" / c.agent.name))) for c in cfgs]
+    trainer = joint.JointTrainer(runs, log=lambda s: None)
+    together = trainer.fit()
     alone = [
         Trainer(
             c, HostConfig(out_dir=str(root / "alone" / c.agent.name)), log=lambda s: None
         ).fit()[1]
         for c in cfgs
     ]
-    runs = [(c, HostConfig(out_dir=str(root / "joint" / c.agent.name))) for c in cfgs]
-    trainer = joint.JointTrainer(runs, log=lambda s: None)
-    together = trainer.fit()
     return cfgs, trainer, together, alone, root
 
 

@@ -42,7 +42,12 @@ from ebt_jax import bt
 from ebt_jax.agents.higl import HIGLAgent, HIGLState, learner, make_higl
 from ebt_jax.agents.types import Episode
 
-_SUCCESS = jnp.int8(int(bt.Status.SUCCESS))
+
+def _success() -> jax.Array:
+    """SUCCESS as a leaf's int8 status, made when the leaf runs: a module-level array would be a
+    tracer of whatever trace was active when this module was first imported (the joint program
+    imports it inside its trace), leaked into every later program."""
+    return jnp.int8(int(bt.Status.SUCCESS))
 
 
 @struct.dataclass
@@ -80,41 +85,43 @@ def training_leaves(agent: HIGLAgent) -> dict[str, bt.Condition | bt.Action]:
 
     def store_episode(b):
         state, stats = learner.store_episode(agent, b.state, b.episode)
-        return _SUCCESS, b.replace(state=_take(b.state, state, "low_buf", "high_buf"), stats=stats)
+        return _success(), b.replace(
+            state=_take(b.state, state, "low_buf", "high_buf"), stats=stats
+        )
 
     def update_novelty(b):
         with jax.named_scope("rnd"):
             obs = b.episode.obs.reshape(-1, b.episode.obs.shape[-1])
             state = learner.update_novel_store(agent, b.state, obs)
-        return _SUCCESS, b.replace(state=_take(b.state, state, "novel"))
+        return _success(), b.replace(state=_take(b.state, state, "novel"))
 
     def update_low(b):
         k_low, _, _, k_rnd = b.keys
         state, low_m, rnd_loss = learner.update_low_and_rnd(agent, b.state, k_low, k_rnd)
         if rnd_loss is None:
-            return _SUCCESS, b.replace(state=_take(b.state, state, "low"), low=low_m)
-        return _SUCCESS, b.replace(
+            return _success(), b.replace(state=_take(b.state, state, "low"), low=low_m)
+        return _success(), b.replace(
             state=_take(b.state, state, "low", "rnd"), low=low_m, rnd_loss=rnd_loss
         )
 
     def update_high(planner_on: bool):
         def fn(b):
             state, high_m = learner.update_high_steps(agent, b.state, b.keys[1], planner_on)
-            return _SUCCESS, b.replace(state=_take(b.state, state, "high"), high=high_m)
+            return _success(), b.replace(state=_take(b.state, state, "high"), high=high_m)
 
         return fn
 
     def add_trajectories(b):
         state = learner.add_trajectories(agent, b.state, b.episode)
-        return _SUCCESS, b.replace(state=_take(b.state, state, "adj"))
+        return _success(), b.replace(state=_take(b.state, state, "adj"))
 
     def retrain_adjacency(b):
         state, loss = learner.retrain_adjacency(agent, b.state, b.keys[2])
-        return _SUCCESS, b.replace(state=_take(b.state, state, "adj"), adj_loss=loss)
+        return _success(), b.replace(state=_take(b.state, state, "adj"), adj_loss=loss)
 
     def update_rnd(b):
         state, losses = learner.update_rnd_steps(agent, b.state, b.keys[3])
-        return _SUCCESS, b.replace(state=_take(b.state, state, "rnd"), rnd_loss=losses)
+        return _success(), b.replace(state=_take(b.state, state, "rnd"), rnd_loss=losses)
 
     leaves = [
         bt.Action("StoreEpisode", store_episode),
