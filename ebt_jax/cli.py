@@ -439,6 +439,8 @@ def main(argv: list[str] | None = None) -> None:
             raise fail_usage(command, one_line(captured.getvalue())) from None
         sys.stderr.write(captured.getvalue())
         raise
+    except (ValueError, TypeError) as e:  # a config's own check, run as tyro builds it
+        raise fail_usage(command, str(e)) from None
     finally:
         if columns is None:
             os.environ.pop("COLUMNS", None)

@@ -55,6 +55,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         (["sweep", "--time-budget-s", "nan"], "time_budget_s=nan: must be a finite number >= 0"),
         (["demo", "--batch", "x"], "--batch: invalid literal for int()"),
         (["trian"], "Unrecognized options: trian"),
+        (["evolve", "--population", "8"], "breeding.elites (8) must be < population (8)"),
+        (["evolve", "--population", "1"], "population must be >= 2, got 1"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_status_2(argv, line, capsys, monkeypatch):

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# One device call (< 5 min) of the GPU issue's runs that need no paper-scale training, each under
+# its own time limit, results and one log under $OUT:
+#   shield   Table I of the shipped agents on MJX (chosen physics) with and without the shield,
+#            500 episodes per goal and seed (the paper's count)
+#   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves
+#   physics  physics_fidelity of the chosen variant with the GPU's numerics
+#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="shield evolve" picks)
+set -u
+if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
+  export PYTHONPATH=/tmp/site:$PWD
+fi
+export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
+card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
+log="$OUT/gpu_extras.log"
+run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T), limit ${limit}s)" | tee -a "$log"
+  timeout "$limit" "$@" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"; echo "rc=${PIPESTATUS[0]} ($(date +%T))" | tee -a "$log"; }
+for step in ${STEPS:-shield evolve physics}; do
+  case $step in
+    shield) run shield "${SHIELD_S:-150}" python3 -m ebt_jax.cli table1 --shipped --shield --backend mjx \
+      --physics rk4_shared_contacts --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" \
+      --name table1_shield_shipped_mjx --device "$card" ;;
+    evolve) run evolve "${EVOLVE_S:-120}" python3 -m ebt_jax.cli evolve --population "${POPULATION:-4096}" \
+      --generations "${GENERATIONS:-8}" --out-dir runs/evolve_4096 --results "$OUT/evolve_4096.json" ;;
+    physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
+      --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
+    *) echo "unknown step $step" | tee -a "$log" ;;
+  esac
+done
+tail -n 40 "$log"
