@@ -5,7 +5,7 @@
 #            500 episodes per goal and seed (the paper's count)
 #   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
-#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="shield evolve" picks)
+#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders)
 set -u
 if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
@@ -18,7 +18,7 @@ card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
 log="$OUT/gpu_extras.log"
 run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T), limit ${limit}s)" | tee -a "$log"
   timeout "$limit" "$@" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"; echo "rc=${PIPESTATUS[0]} ($(date +%T))" | tee -a "$log"; }
-for step in ${STEPS:-shield evolve physics}; do
+for step in ${STEPS:-physics evolve shield}; do
   case $step in
     shield) run shield "${SHIELD_S:-150}" python3 -m ebt_jax.cli table1 --shipped --shield --backend mjx \
       --physics rk4_shared_contacts --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" \
