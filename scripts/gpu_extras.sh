@@ -7,13 +7,7 @@
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders)
 set -u
-if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-  export PYTHONPATH=/tmp/site:$PWD
-fi
-export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
+. scripts/gpu_env.sh
 card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
 log="$OUT/gpu_extras.log"
 run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T), limit ${limit}s)" | tee -a "$log"

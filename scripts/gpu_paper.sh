@@ -10,17 +10,11 @@
 # A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
 # results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
 set -u
-if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-  export PYTHONPATH=/tmp/site:$PWD
-fi
-export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+. scripts/gpu_env.sh
 PROTOCOL=${PROTOCOL:-paper_qvel}; PIECE=${PIECE:-train}; BUDGET=${BUDGET:-240}; RUNS=${RUNS:-runs/protocol}
 # compiled programs kept on the machine between pieces (a piece then starts training at once)
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-${RUNS%/}_xla_cache}
 export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS:-1}
-nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 log="$OUT/gpu_paper_${PIECE}.log"
 python3 experiments/protocol.py estimate --protocol "$PROTOCOL" 2>&1 | tee -a "$log"
 t0=$(date +%s)

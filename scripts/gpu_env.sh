@@ -1,0 +1,11 @@
+# Sourced by the GPU scripts (from the project root): installs the wheels the device image lacks
+# from .whl/ (../shared/tools/device-wheels puts them there) unless mujoco imports already, sets
+# PYTHONPATH, makes $OUT (default /tmp/out) and writes the card's name to $OUT/gpu.txt ("cpu"
+# without one, for dry runs).
+if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
+  export PYTHONPATH=/tmp/site:$PWD
+fi
+export PYTHONPATH=${PYTHONPATH:-$PWD} PYTHONUNBUFFERED=1
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
