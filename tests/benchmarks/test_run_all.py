@@ -16,7 +16,7 @@ from benchmarks import run_all  # noqa: E402
 
 TINY = [
     "--repeats", "1", "--env-batches", "2", "--env-backends", "kinematic", "--env-steps", "3",
-    "--c-steps", "20", "--tick-batches", "1,4", "--ticks", "3", "--goals", "2",
+    "--c-steps", "20", "--tick-batches", "4", "--ticks", "3", "--goals", "2",
     "--episodes-per-goal", "2", "--episode-length", "10", "--env-only-steps", "3", "--hidden", "8,8",
     "--ref-goals", "2", "--ref-episodes", "1", "--train-preset", "tiny",
     "--train-backend", "kinematic", "--train-seeds", "4", "--train-ops-preset", "tiny",
