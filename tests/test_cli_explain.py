@@ -3,8 +3,6 @@
 import json
 import os
 import re
-import subprocess
-import sys
 
 import jax
 import pytest
@@ -132,24 +130,24 @@ def test_eval_with_the_tree_executor(safe_run, capsys):
     assert moved["walls"] == "higl" and moved["device"] and moved["seeds"] >= 1
 
 
-def test_help_lists_the_experiment_subcommands():
-    out = subprocess.run(
-        [sys.executable, "-m", "ebt_jax.cli", "--help"], capture_output=True, text=True, cwd=ROOT,
-        env={**os.environ, "COLUMNS": "200"},
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr
+def _help(capsys, monkeypatch, *command) -> str:
+    """``ebt-jax <command> --help`` in this process (the subprocess smoke test of the command
+    line is in tests/train/test_train.py): its stdout, after a zero exit."""
+    monkeypatch.setenv("COLUMNS", "200")
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([*command, "--help"])
+    assert exit_.value.code in (0, None)
+    return capsys.readouterr().out
+
+
+def test_help_lists_the_experiment_subcommands(capsys, monkeypatch):
+    top_help = _help(capsys, monkeypatch)
     for name in ("train", "eval", "explain", "table1", "figure5", "evolve", "bench"):
-        assert name in out.stdout
-    explain_help = subprocess.run(
-        [sys.executable, "-m", "ebt_jax.cli", "explain", "--help"], capture_output=True,
-        text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"},
-    ).stdout  # fmt: skip
+        assert name in top_help
+    explain_help = _help(capsys, monkeypatch, "explain")
     for flag in ("--goal", "--executor", "--seed", "--out"):
         assert flag in explain_help
-    table_help = subprocess.run(
-        [sys.executable, "-m", "ebt_jax.cli", "table1", "--help"], capture_output=True,
-        text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"},
-    ).stdout  # fmt: skip
+    table_help = _help(capsys, monkeypatch, "table1")
     assert "--episodes-per-goal" in table_help and "--shipped" in table_help
 
 

@@ -494,7 +494,7 @@ def test_cli_turns_the_persistent_compilation_cache_on_unless_off(tmp_path):
     assert (tmp_path / "xla").is_dir()
 
 
-def test_cli_help_lists_every_subcommand():
+def test_cli_help_lists_every_subcommand(capsys, monkeypatch):
     from ebt_jax import cli
 
     out = subprocess.run(
@@ -505,10 +505,12 @@ def test_cli_help_lists_every_subcommand():
     for name in cli.COMMANDS:
         assert name in out.stdout
     assert "warp" not in out.stdout + out.stderr  # MJX's optional-backend messages are hidden
-    train_help = subprocess.run(
-        [sys.executable, "-m", "ebt_jax.cli", "train", "--help"], capture_output=True, text=True,
-        cwd=ROOT, env={**os.environ, "COLUMNS": "400"},
-    ).stdout  # fmt: skip
+    # the subcommand's help in this process: the one subprocess above covers the entry point
+    monkeypatch.setenv("COLUMNS", "400")
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "--help"])
+    assert exit_.value.code in (0, None)
+    train_help = capsys.readouterr().out
     for p in ("paper", "quick", "tiny"):
         for a in ("higl", "higl_safe", "ebt"):
             assert f"{p}-{a}" in train_help
