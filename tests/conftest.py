@@ -56,3 +56,20 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("xdist_group") is None and TESTS in item.path.parents:
             item.add_marker(pytest.mark.xdist_group(xdist_group_of(item.path)))
+
+
+@pytest.fixture
+def cli_help(capsys, monkeypatch):
+    """``cli_help(*command, columns=200)``: the stdout of ``ebt-jax <command> --help`` run in
+    this process (one subprocess smoke test of the entry point is in tests/train/test_train.py),
+    after a zero exit."""
+    from ebt_jax import cli
+
+    def run(*command: str, columns: int = 200) -> str:
+        monkeypatch.setenv("COLUMNS", str(columns))
+        with pytest.raises(SystemExit) as exit_:
+            cli.main([*command, "--help"])
+        assert exit_.value.code in (0, None)
+        return capsys.readouterr().out
+
+    return run

@@ -130,24 +130,14 @@ def test_eval_with_the_tree_executor(safe_run, capsys):
     assert moved["walls"] == "higl" and moved["device"] and moved["seeds"] >= 1
 
 
-def _help(capsys, monkeypatch, *command) -> str:
-    """``ebt-jax <command> --help`` in this process (the subprocess smoke test of the command
-    line is in tests/train/test_train.py): its stdout, after a zero exit."""
-    monkeypatch.setenv("COLUMNS", "200")
-    with pytest.raises(SystemExit) as exit_:
-        cli.main([*command, "--help"])
-    assert exit_.value.code in (0, None)
-    return capsys.readouterr().out
-
-
-def test_help_lists_the_experiment_subcommands(capsys, monkeypatch):
-    top_help = _help(capsys, monkeypatch)
+def test_help_lists_the_experiment_subcommands(cli_help):
+    top_help = cli_help()
     for name in ("train", "eval", "explain", "table1", "figure5", "evolve", "bench"):
         assert name in top_help
-    explain_help = _help(capsys, monkeypatch, "explain")
+    explain_help = cli_help("explain")
     for flag in ("--goal", "--executor", "--seed", "--out"):
         assert flag in explain_help
-    table_help = _help(capsys, monkeypatch, "table1")
+    table_help = cli_help("table1")
     assert "--episodes-per-goal" in table_help and "--shipped" in table_help
 
 

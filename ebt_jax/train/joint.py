@@ -284,11 +284,6 @@ def make_joint_train(cfgs: Sequence[TrainConfig]):
     return union, stacked, run_chunk, state_like
 
 
-def values_one(values: RunValues) -> RunValues:
-    """The shapes of one run's values (of stacked ``values [R]``)."""
-    return jax.tree.map(lambda v: jax.ShapeDtypeStruct(v.shape[1:], v.dtype), values)
-
-
 class JointTrainer:
     """Host driver of several runs trained as one program (module docstring): each run keeps
     its own directory (config.json, metrics JSONL, checkpoints in its own shapes) and resumes

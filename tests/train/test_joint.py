@@ -134,7 +134,7 @@ def test_values_are_traced_not_compiled_in():
     one trace)."""
     cfgs = _cfgs()
     union, values, run_chunk, like = joint.make_joint_train(cfgs)
-    one = joint.values_one(values)
+    one = jax.tree.map(lambda v: jax.ShapeDtypeStruct(v.shape[1:], v.dtype), values)  # one run's
     jaxpr = jax.make_jaxpr(run_chunk)(one, like, jax.ShapeDtypeStruct((), jnp.int32))
     n_values = len(jax.tree.leaves(one))
     assert len(jaxpr.in_avals) == n_values + len(jax.tree.leaves(like)) + 1

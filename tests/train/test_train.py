@@ -494,7 +494,7 @@ def test_cli_turns_the_persistent_compilation_cache_on_unless_off(tmp_path):
     assert (tmp_path / "xla").is_dir()
 
 
-def test_cli_help_lists_every_subcommand(capsys, monkeypatch):
+def test_cli_help_lists_every_subcommand(cli_help):
     from ebt_jax import cli
 
     out = subprocess.run(
@@ -506,11 +506,7 @@ def test_cli_help_lists_every_subcommand(capsys, monkeypatch):
         assert name in out.stdout
     assert "warp" not in out.stdout + out.stderr  # MJX's optional-backend messages are hidden
     # the subcommand's help in this process: the one subprocess above covers the entry point
-    monkeypatch.setenv("COLUMNS", "400")
-    with pytest.raises(SystemExit) as exit_:
-        cli.main(["train", "--help"])
-    assert exit_.value.code in (0, None)
-    train_help = capsys.readouterr().out
+    train_help = cli_help("train", columns=400)
     for p in ("paper", "quick", "tiny"):
         for a in ("higl", "higl_safe", "ebt"):
             assert f"{p}-{a}" in train_help
