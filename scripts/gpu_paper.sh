@@ -6,7 +6,8 @@
 #                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
 #   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240;
-#    AGENTS="higl": train only these of the protocol's agents)
+#    AGENTS="higl": train only these of the protocol's agents; RECORDS_FROM="higl=T.json": the
+#    table1 piece reads these rows from an earlier table of the protocol instead of executing them)
 # A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
 # results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
 set -u
@@ -28,7 +29,7 @@ if [ "$PIECE" = train ] || [ "$PIECE" = all ]; then
 fi
 if [ "$PIECE" = table1 ] || [ "$PIECE" = all ]; then
   python3 -m ebt_jax.cli table1 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \
-    --out-dir "$OUT" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+    --out-dir "$OUT" ${RECORDS_FROM:+--records-from $RECORDS_FROM} 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
 fi
 if [ "$PIECE" = figure5 ] || [ "$PIECE" = all ]; then
   python3 -m ebt_jax.cli figure5 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \

@@ -51,6 +51,7 @@ from ebt_jax.runs import (
     load_shipped_run,
     load_source,
     on_backend,
+    physics_of,
     run_config,
     run_labels,
     train_run,
@@ -108,11 +109,13 @@ def default_executors() -> dict[str, Executor]:
     return {"policy": policy_executor, "tree": ebt.evaluate_tree}
 
 
-def split_row_run(item: str) -> tuple[str, str]:
-    """``"AGENT=RUN_DIR"`` -> ``(agent, run_dir)``; ValueError when it has no ``=``."""
+def split_row_run(item: str, what: str = "RUN_DIR") -> tuple[str, str]:
+    """``"AGENT=RUN_DIR"`` (or ``AGENT=<what>``) -> ``(agent, run_dir)``; ValueError when it has
+    no ``=``."""
     agent, sep, run_dir = item.partition("=")
     if not sep or not agent or not run_dir:
-        raise ValueError(f"a row's run is AGENT=RUN_DIR (e.g. higl=runs/higl), got {item!r}")
+        noun, example = ("run", "higl=runs/higl") if what == "RUN_DIR" else ("table", "higl=t.json")
+        raise ValueError(f"a row's {noun} is AGENT={what} (e.g. {example}), got {item!r}")
     return agent, run_dir
 
 
@@ -183,6 +186,11 @@ class Table1Config:
     protocol_runs_root: str | None = None
     # with a protocol: score the runs' best-evaluation checkpoints (the labelled secondary table)
     protocol_best: bool = False
+    # rows already scored in an earlier table, ROW=TABLE_JSON (that table's JSON; its records
+    # file beside it): read, not executed, e.g. a row whose runs were trained and executed on
+    # another machine. Its goals, episodes per goal and evaluation key must be this table's and,
+    # with a protocol, its labels the protocol's (seeds, budget, checkpoint, preset, physics)
+    records_from: tuple[str, ...] = ()
     # add a row "<agent> + shield" for every row: the same runs and episode starts, every move
     # through the safety shield (ebt_jax.agents.ebt.shield), the only change
     shield: bool = False
@@ -194,9 +202,14 @@ class Table1Config:
     note: str | None = None
 
     def __post_init__(self):
-        # one run may be given as a plain string (Python callers)
-        if isinstance(self.run, str):
-            object.__setattr__(self, "run", (self.run,))
+        # one run (one earlier row) may be given as a plain string (Python callers)
+        for name in ("run", "records_from"):
+            if isinstance(getattr(self, name), str):
+                object.__setattr__(self, name, (getattr(self, name),))
+
+    def rows_from_records(self) -> dict[str, str]:
+        """``{row: table JSON}`` of the rows read from earlier tables (``records_from``)."""
+        return dict(split_row_run(item, "TABLE_JSON") for item in self.records_from)
 
     def row_runs(self, row: str) -> tuple[str, ...]:
         """The run directories given for `row` (empty: none given)."""
@@ -229,6 +242,16 @@ class Table1Config:
                 self._check_run(row, d)
         if self.physics is not None and self.backend != "mjx":
             raise ValueError(f"--physics {self.physics} is MJX physics: add --backend mjx")
+        read = [split_row_run(item, "TABLE_JSON")[0] for item in self.records_from]
+        if len(set(read)) != len(read):
+            raise ValueError(f"--records-from names a row twice: {read}")
+        if set(read) - set(self.agents):
+            raise ValueError(f"--records-from: {sorted(set(read) - set(self.agents))} are not rows")
+        if set(read) & set(rows):
+            raise ValueError(f"rows {sorted(set(read) & set(rows))} given both a run and records")
+        if read and (self.shield or self.tree is not None):
+            raise ValueError("rows read with --records-from get no shield or tree twins: leave out "
+                             "--shield/--tree")  # fmt: skip
         if self.tree is not None:
             if not any(AGENTS[a].executor == "tree" for a in self.agents):
                 raise ValueError(
@@ -308,6 +331,76 @@ def merge_run_labels(labels: Sequence[Mapping[str, Any]]) -> dict:
     return out
 
 
+def _read_table_json(path: str) -> dict:
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"--records-from: no table {path!r} (a table's .json)")
+    with open(path) as f:
+        return json.load(f)
+
+
+def _table_row_label(table: Mapping, row: str, path: str) -> dict:
+    if row not in table.get("runs", {}):
+        raise ValueError(f"--records-from: table {path} has no row {row!r} (rows: "
+                         f"{sorted(table.get('runs', {}))})")  # fmt: skip
+    return dict(table["runs"][row])
+
+
+def read_table_row(path: str, row: str, cfg: Table1Config) -> tuple[dict, dict, dict | None]:
+    """Row ``row`` of the table written at ``path`` (its JSON; the records file beside it):
+    ``(records, labels, tree complexity)``, checked to be a row of the table ``cfg`` makes (the
+    same goals, episodes per goal and evaluation key; its own runs executed as written, no shield
+    or user tree). ValueError naming the first thing that differs."""
+    table = _read_table_json(path)
+    label = _table_row_label(table, row, path)
+    for key in ("episodes_per_goal", "eval_seed"):
+        if table.get(key) != getattr(cfg, key):
+            raise ValueError(f"--records-from: {path} has {key} {table.get(key)!r}; this table "
+                             f"{getattr(cfg, key)!r}")  # fmt: skip
+    if label.get("shield") or "tree_file" in label:
+        raise ValueError(f"--records-from: row {row} of {path} is a shield or tree twin")
+    if cfg.backend is not None and label["backend"] != cfg.backend:
+        raise ValueError(f"--records-from: row {row} of {path} executed on {label['backend']}; "
+                         f"this table on {cfg.backend}")  # fmt: skip
+    recs, goals = tab1.load_records(os.path.join(os.path.dirname(path), table["records_file"]))
+    if not np.array_equal(goals, np.asarray(cfg.goals, np.float32)):
+        raise ValueError(f"--records-from: {path} was executed on goals {goals.tolist()}; this "
+                         f"table on {list(cfg.goals)}")  # fmt: skip
+    if row not in recs:
+        raise ValueError(f"--records-from: the records of {path} have no row {row!r}")
+    device = table["device"]
+    label["device"] = device[row] if isinstance(device, dict) else device
+    label["records_from"] = path
+    return tab1.check_records(row, recs[row], len(goals)), label, table["agents"][row]["tree"]
+
+
+def check_protocol_row(p: proto.Protocol, row: str, path: str, best: bool = False) -> None:
+    """Row ``row`` of the table at ``path`` scored the protocol's runs of that row: the agent,
+    preset, physics, walls, episode length, seeds, base seed, budget and checkpoint its labels
+    record are the protocol's, and it was executed by the row's executor on the backend it
+    trained on. ValueError naming the first label that differs."""
+    label = _table_row_label(_read_table_json(path), row, path)
+    agent = p.row_agent(row)
+    cfg = p.config(agent)
+    expected = {
+        "agent_trained": agent,
+        "preset": infer_preset(cfg),
+        "physics": physics_of(cfg),
+        "walls": walls_of(cfg),
+        "episode_length": cfg.env.episode_length,
+        "seeds": p.seeds,
+        "base_seed": p.base_seed,
+        "steps": p.total_steps,
+        "checkpoint": "best" if best else p.checkpoint,
+        "backend": cfg.env.backend,
+        "trained_backend": cfg.env.backend,
+        "executor": AGENTS[row].executor,
+    }
+    for key, value in expected.items():
+        if label.get(key) != value:
+            raise ValueError(f"protocol {p.name}: row {row} of {path} has {key} "
+                             f"{label.get(key)!r} (protocol: {value!r})")  # fmt: skip
+
+
 def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Table1Config:
     """The Table I config of ``cfg.protocol``: exactly its rows and runs (each checked against the
     protocol: a missing, mismatched or unfinished run is an error), episodes, goals and key."""
@@ -315,8 +408,16 @@ def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Ta
         raise ValueError("table1 --protocol reads the protocol's runs: leave out --run/--shipped")
     p = proto.get(cfg.protocol, cfg.protocol_runs_root)
     suffix = "@best" if cfg.protocol_best else ""
-    runs = tuple(f"{row}={proto.check_run(p, agent)}{suffix}" for row, agent in p.rows)
-    log(f"== protocol {p.name}: {', '.join(runs)}")
+    read = cfg.rows_from_records()
+    unknown = sorted(set(read) - {row for row, _ in p.rows})
+    if unknown:
+        raise ValueError(f"--records-from: {unknown} are not rows of protocol {p.name}")
+    for row, path in read.items():
+        check_protocol_row(p, row, path, cfg.protocol_best)
+    runs = tuple(
+        f"{row}={proto.check_run(p, agent)}{suffix}" for row, agent in p.rows if row not in read
+    )
+    log(f"== protocol {p.name}: {', '.join(runs + cfg.records_from)}")
     name = cfg.name
     if name == Table1Config.name:
         name = f"table1_{p.name}" + ("_best" if cfg.protocol_best else "")
@@ -379,15 +480,21 @@ def run_table1(
             ]
         return runs[agent]
 
+    # rows of earlier tables read (and checked against this one) before anything is loaded
+    records, labels, trees = {}, {}, {}
+    for name, path in cfg.rows_from_records().items():
+        records[name], labels[name], trees[name] = read_table_row(path, name, cfg)
+        log(f"== {name}: {records[name]['success'].size} episodes read from {path}")
+    device = cfg.device or device_kind()
     # every row's runs loaded, moved and checked (goals, pooling) before any is executed
-    rows = {a: [on_backend(r, cfg.backend, cfg.physics) for r in get(a)] for a in cfg.agents}
+    executed = [a for a in cfg.agents if a not in records]
+    rows = {a: [on_backend(r, cfg.backend, cfg.physics) for r in get(a)] for a in executed}
     merged = {a: merge_run_labels([run_labels(r) for r in rs]) for a, rs in rows.items()}
     for rs in rows.values():
         for run in rs:
             run.trainer.env.check_goals(goals)
-    records, labels, trees = {}, {}, {}
     # (row name, agent, executor name, shielded, user tree)
-    jobs = [(agent, agent, AGENTS[agent].executor, False, None) for agent in cfg.agents]
+    jobs = [(agent, agent, AGENTS[agent].executor, False, None) for agent in executed]
     if program is not None:
         stem = ebt.tree_stem(cfg.tree)
         jobs += [
@@ -416,6 +523,7 @@ def run_table1(
             "executor": exec_name,
             "executor_fn": f"{fn.__module__}.{getattr(fn, '__qualname__', repr(fn))}",
             "execution_wall_s": wall,
+            "device": device,
         }
         if tree is not None:
             labels[name]["tree_file"] = cfg.tree
@@ -425,7 +533,7 @@ def run_table1(
         log(f"== {name}: {records[name]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
             f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
     meta = {
-        "device": cfg.device or device_kind(),
+        "device": _common({a: v["device"] for a, v in labels.items()}),
         "seeds": _common({a: v["seeds"] for a, v in labels.items()}),
         "episodes_per_goal": cfg.episodes_per_goal,
         **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "physics", "walls")},

@@ -28,13 +28,16 @@ def test_protocol_runs_are_the_shared_tiny_runs(protocol_root):
         assert proto.check_run(p, agent) == p.run_dir(agent)
 
 
-def test_table1_from_the_protocol_reports_every_seed_with_statistics_over_runs(
-    protocol_root, tmp_path
-):
-    cfg = ex.Table1Config(
-        protocol="tiny", protocol_runs_root=str(protocol_root), out_dir=str(tmp_path)
-    )
-    table = ex.run_table1(cfg, log=lambda s: None)["table"]
+@pytest.fixture(scope="module")
+def protocol_table(protocol_root, tmp_path_factory):
+    """The tiny protocol's Table I (every row executed), written once."""
+    out = tmp_path_factory.mktemp("protocol_table")
+    cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(protocol_root), out_dir=str(out))
+    return ex.run_table1(cfg, log=lambda s: None)
+
+
+def test_table1_from_the_protocol_reports_every_seed_with_statistics_over_runs(protocol_table):
+    table = protocol_table["table"]
     p = proto.PROTOCOLS["tiny"]
     assert list(table["agents"]) == [row for row, _ in p.rows]
     assert table["episodes_per_goal"] == p.episodes_per_goal
@@ -46,8 +49,64 @@ def test_table1_from_the_protocol_reports_every_seed_with_statistics_over_runs(
         lo, hi = sl["agents"][row]["violations"]["ci95"]
         assert len(per_seed) == 2 and lo <= sl["agents"][row]["violations"]["mean"] <= hi
     assert set(sl["welch"]) == {"higl_vs_higl_safe", "higl_vs_ebt", "higl_safe_vs_ebt"}
-    assert os.path.exists(tmp_path / "table1_tiny.json")
-    assert "Over training runs" in (tmp_path / "table1_tiny.md").read_text()
+    assert os.path.exists(protocol_table["paths"]["json"])
+    assert "Over training runs" in open(protocol_table["paths"]["md"]).read()
+
+
+def test_a_row_read_from_an_earlier_table_of_the_protocol_is_that_table_s_row(
+    protocol_root, protocol_table, tmp_path
+):
+    """--records-from: the HIGL row comes from the earlier table (its run is not even there),
+    the other rows are executed again; the table is the one made from every run at once."""
+    root = tmp_path / "runs"
+    os.makedirs(root / "tiny")
+    os.symlink(protocol_root / "tiny" / "higl_safe", root / "tiny" / "higl_safe")
+    earlier = protocol_table["paths"]["json"]
+    cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(root), out_dir=str(tmp_path),
+                          records_from=f"higl={earlier}")  # fmt: skip
+    table = ex.run_table1(cfg, log=lambda s: None)["table"]
+    full = protocol_table["table"]
+    assert list(table["agents"]) == list(full["agents"])
+    assert table["agents"] == full["agents"] and table["p_values"] == full["p_values"]
+    assert table["runs"]["higl"]["records_from"] == earlier
+    assert "records_from" not in table["runs"]["higl_safe"]
+    assert table["device"] == full["device"] == table["runs"]["ebt"]["device"]
+
+
+def test_a_row_from_an_earlier_table_must_be_the_protocol_s_row(protocol_table, tmp_path):
+    """A row whose labels or evaluation are not the protocol's is refused in one line, before
+    any run is read; every row may come from earlier tables (then nothing is executed)."""
+    table = json.loads(open(protocol_table["paths"]["json"]).read())
+    records = os.path.join(os.path.dirname(protocol_table["paths"]["json"]), table["records_file"])
+    shutil.copy(records, tmp_path / table["records_file"])
+
+    def read(edit=None, rows=("higl", "higl_safe", "ebt")):
+        changed = json.loads(json.dumps(table))
+        if edit:
+            edit(changed)
+        path = tmp_path / "t.json"
+        path.write_text(json.dumps(changed))
+        cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(tmp_path / "none"),
+                              out_dir=str(tmp_path), name="again",
+                              records_from=tuple(f"{r}={path}" for r in rows))  # fmt: skip
+        return ex.run_table1(cfg, log=lambda s: None)["table"]
+
+    assert read()["agents"] == table["agents"]
+    edits = {
+        "has steps 200": lambda t: t["runs"]["higl"].update(steps=200),
+        "has seeds 1": lambda t: t["runs"]["ebt"].update(seeds=1),
+        "has executor 'policy'": lambda t: t["runs"]["ebt"].update(executor="policy"),
+        "has eval_seed 7": lambda t: t.update(eval_seed=7),
+        "has no row 'higl'": lambda t: t["runs"].pop("higl"),
+    }
+    for message, edit in edits.items():
+        with pytest.raises(ValueError, match=message) as e:
+            read(edit)
+        assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="not rows of protocol tiny"):
+        read(rows=("higl", "higl_shield"))
+    with pytest.raises(FileNotFoundError, match="no table"):
+        ex.run_table1(ex.Table1Config(protocol="tiny", records_from="higl=missing.json"))
 
 
 def test_a_run_that_differs_from_the_protocol_is_refused_in_one_line(protocol_root, tmp_path):
