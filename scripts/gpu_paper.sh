@@ -7,7 +7,9 @@
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
 #   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240;
 #    AGENTS="higl": train only these of the protocol's agents; RECORDS_FROM="higl=T.json": the
-#    table1 piece reads these rows from an earlier table of the protocol instead of executing them)
+#    table1 piece reads these rows from an earlier table of the protocol instead of executing them;
+#    SHIP="higl_safe ebt": the table1 piece also writes these shipped agents, from the runs of
+#    their rows, to $OUT/shipped)
 # A piece resumes the runs under RUNS (kept on a warm machine between calls); metrics, logs and
 # results go to $OUT. CPU dry run (a test): PROTOCOL=tiny PIECE=all bash scripts/gpu_paper.sh
 set -u
@@ -30,6 +32,10 @@ fi
 if [ "$PIECE" = table1 ] || [ "$PIECE" = all ]; then
   python3 -m ebt_jax.cli table1 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \
     --out-dir "$OUT" ${RECORDS_FROM:+--records-from $RECORDS_FROM} 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+  for a in ${SHIP:-}; do
+    run=$(python3 -c "from ebt_jax.results import protocol as p; print(p.get('$PROTOCOL', '$RUNS').run_dir(p.get('$PROTOCOL').row_agent('$a')))" 2> /dev/null | tail -n 1)
+    python3 -m ebt_jax.shipped.make --run "$run" --agent "$a" --out-dir "$OUT/shipped" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"
+  done
 fi
 if [ "$PIECE" = figure5 ] || [ "$PIECE" = all ]; then
   python3 -m ebt_jax.cli figure5 --protocol "$PROTOCOL" --protocol-runs-root "$RUNS" \

@@ -145,12 +145,12 @@ def test_figure5_from_the_protocol_reads_its_trained_runs(protocol_root, tmp_pat
 
 def test_gpu_paper_script_dry_run_on_the_tiny_protocol(protocol_root, tmp_path):
     """scripts/gpu_paper.sh, every piece, on the CPU over the tiny protocol's (finished) runs:
-    the estimate, the status, Table I and Fig. 5 land in $OUT."""
+    the estimate, the status, Table I, Fig. 5 and the shipped agent land in $OUT."""
     import subprocess
 
     repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = {**os.environ, "PROTOCOL": "tiny", "PIECE": "all", "RUNS": str(protocol_root),
-           "OUT": str(tmp_path), "JAX_PLATFORMS": "cpu"}  # fmt: skip
+           "OUT": str(tmp_path), "JAX_PLATFORMS": "cpu", "SHIP": "ebt"}  # fmt: skip
     out = subprocess.run(
         ["bash", "scripts/gpu_paper.sh"], cwd=repo, env=env, capture_output=True, text=True
     )
@@ -159,6 +159,7 @@ def test_gpu_paper_script_dry_run_on_the_tiny_protocol(protocol_root, tmp_path):
     assert "expected training" in log and "higl: done" in log
     assert (tmp_path / "table1_tiny.json").exists() and (tmp_path / "figure5_tiny.json").exists()
     assert (tmp_path / "runs" / "higl" / "metrics_seed0.jsonl").exists()
+    assert (tmp_path / "shipped" / "ebt.npz").exists()  # SHIP: from the HIGL Safe run
 
 
 def test_an_amended_protocol_changes_only_its_env_fields_and_must_say_why():
