@@ -286,6 +286,12 @@ def format_markdown(table: Mapping) -> str:
             for k in ("preset", "steps", "backend", "physics", "walls", "device")
             if table.get(k) is not None
         ),
+        *[
+            f"Row {name} read from {label['records_from']} ({label.get('device')}), not executed "
+            "again."
+            for name, label in table.get("runs", {}).items()
+            if "records_from" in label
+        ],
         "",
         *_md_head(("agent", "source") + _STAT_COLUMNS),
     ]

@@ -64,13 +64,14 @@ def test_a_row_read_from_an_earlier_table_of_the_protocol_is_that_table_s_row(
     earlier = protocol_table["paths"]["json"]
     cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(root), out_dir=str(tmp_path),
                           records_from=f"higl={earlier}")  # fmt: skip
-    table = ex.run_table1(cfg, log=lambda s: None)["table"]
-    full = protocol_table["table"]
+    out = ex.run_table1(cfg, log=lambda s: None)
+    table, full = out["table"], protocol_table["table"]
     assert list(table["agents"]) == list(full["agents"])
     assert table["agents"] == full["agents"] and table["p_values"] == full["p_values"]
     assert table["runs"]["higl"]["records_from"] == earlier
     assert "records_from" not in table["runs"]["higl_safe"]
     assert table["device"] == full["device"] == table["runs"]["ebt"]["device"]
+    assert f"Row higl read from {earlier}" in open(out["paths"]["md"]).read()
 
 
 def test_a_row_from_an_earlier_table_must_be_the_protocol_s_row(protocol_table, tmp_path):
