@@ -94,6 +94,9 @@ AgentName = Literal[agent_names()]
 SHIELD_SUFFIX = "_shield"
 # The name of a tree-executed row's twin under Table1Config.tree: "<agent>_tree_<stem>".
 TREE_INFIX = "_tree_"
+# Table I's files while rows are still being executed: "<name>_partial.*" (the rows so far; the
+# complete table removes them), so a command stopped mid-way keeps the rows it finished.
+PARTIAL_SUFFIX = "_partial"
 
 Executor = Callable[..., dict]
 
@@ -504,7 +507,24 @@ def run_table1(
         ]
     if cfg.shield:
         jobs += [(f"{n}{SHIELD_SUFFIX}", a, e, True, p) for n, a, e, _, p in jobs]
-    for name, agent, exec_name, shielded, tree in jobs:
+
+    def write(name: str, pending: Sequence[str] = ()) -> dict:
+        meta = {
+            "device": _common({a: v["device"] for a, v in labels.items()}),
+            "seeds": _common({a: v["seeds"] for a, v in labels.items()}),
+            "episodes_per_goal": cfg.episodes_per_goal,
+            **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "physics", "walls")},
+            "eval_seed": cfg.eval_seed,
+            **({} if cfg.note is None else {"note": cfg.note}),
+            **({"pending": list(pending)} if pending else {}),
+            "runs": labels,
+        }  # fmt: skip
+        order = table_order(records)
+        recs, done = {a: records[a] for a in order}, {a: trees[a] for a in order}
+        return tab1.write_table1(cfg.out_dir, recs, goals, meta, name, paper_table1(), done)
+
+    partial = f"{cfg.name}{PARTIAL_SUFFIX}"
+    for i, (name, agent, exec_name, shielded, tree) in enumerate(jobs):
         if tree is not None:
             fn = ebt.tree_executor(tree, shield=shielded)
         elif shielded:
@@ -532,18 +552,12 @@ def run_table1(
         r = tab1.row(records[name])
         log(f"== {name}: {records[name]['success'].size} episodes ({exec_name}) in {wall:.1f}s: "
             f"success {r['success_rate']:.3f}, violations {r['violations']['mean']:.3f}")  # fmt: skip
-    meta = {
-        "device": _common({a: v["device"] for a, v in labels.items()}),
-        "seeds": _common({a: v["seeds"] for a, v in labels.items()}),
-        "episodes_per_goal": cfg.episodes_per_goal,
-        **{k: _common({a: v[k] for a, v in labels.items()}) for k in ("preset", "steps", "backend", "physics", "walls")},
-        "eval_seed": cfg.eval_seed,
-        **({} if cfg.note is None else {"note": cfg.note}),
-        "runs": labels,
-    }  # fmt: skip
-    records = {a: records[a] for a in table_order(records)}
-    trees = {name: trees[name] for name in records}
-    out = tab1.write_table1(cfg.out_dir, records, goals, meta, cfg.name, paper_table1(), trees)
+        if i + 1 < len(jobs):  # the rows so far, kept should a later row not finish
+            write(partial, pending=[job[0] for job in jobs[i + 1 :]])
+    out = write(cfg.name)
+    for path in tab1.table_paths(cfg.out_dir, partial).values():
+        if os.path.exists(path):
+            os.remove(path)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out
 

@@ -292,6 +292,11 @@ def format_markdown(table: Mapping) -> str:
             for name, label in table.get("runs", {}).items()
             if "records_from" in label
         ],
+        *(
+            [f"**Partial table**: rows {', '.join(table['pending'])} were not executed yet."]
+            if table.get("pending")
+            else []
+        ),
         "",
         *_md_head(("agent", "source") + _STAT_COLUMNS),
     ]
@@ -409,6 +414,17 @@ def load_records(path: str) -> tuple[dict, np.ndarray]:
     return records, goals
 
 
+def table_paths(out_dir: str, name: str) -> dict[str, str]:
+    """The files :func:`write_table1` writes for table ``name``: ``{"json", "md", "csv",
+    "records"}``."""
+    return {
+        "json": os.path.join(out_dir, f"{name}.json"),
+        "md": os.path.join(out_dir, f"{name}.md"),
+        "csv": os.path.join(out_dir, f"{name}.csv"),
+        "records": os.path.join(out_dir, f"{name}_records.npz"),
+    }
+
+
 def write_table1(
     out_dir: str,
     records: Mapping[str, Mapping[str, np.ndarray]],
@@ -425,12 +441,7 @@ def write_table1(
     """
     table = compute_table1(records, goals, meta, paper, trees)
     os.makedirs(out_dir, exist_ok=True)
-    paths = {
-        "json": os.path.join(out_dir, f"{name}.json"),
-        "md": os.path.join(out_dir, f"{name}.md"),
-        "csv": os.path.join(out_dir, f"{name}.csv"),
-        "records": os.path.join(out_dir, f"{name}_records.npz"),
-    }
+    paths = table_paths(out_dir, name)
     save_records(paths["records"], records, goals)
     table["records_file"] = os.path.basename(paths["records"])
     with open(paths["json"], "w") as f:

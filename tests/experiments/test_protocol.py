@@ -51,6 +51,23 @@ def test_table1_from_the_protocol_reports_every_seed_with_statistics_over_runs(p
     assert set(sl["welch"]) == {"higl_vs_higl_safe", "higl_vs_ebt", "higl_safe_vs_ebt"}
     assert os.path.exists(protocol_table["paths"]["json"])
     assert "Over training runs" in open(protocol_table["paths"]["md"]).read()
+    # the rows-so-far files of a table in progress are gone once it is complete
+    assert not os.path.exists(protocol_table["paths"]["json"].replace(".json", "_partial.json"))
+
+
+def test_a_table_stopped_mid_way_keeps_the_rows_it_finished(protocol_root, tmp_path):
+    def stopped(*args):
+        raise KeyboardInterrupt  # e.g. a time limit's signal while the tree row executes
+
+    cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(protocol_root),
+                          out_dir=str(tmp_path))  # fmt: skip
+    with pytest.raises(KeyboardInterrupt):
+        ex.run_table1(cfg, executors={"tree": stopped}, log=lambda s: None)
+    assert not (tmp_path / "table1_tiny.json").exists()
+    partial = json.loads((tmp_path / "table1_tiny_partial.json").read_text())
+    assert list(partial["agents"]) == ["higl", "higl_safe"] and partial["pending"] == ["ebt"]
+    assert "**Partial table**: rows ebt" in (tmp_path / "table1_tiny_partial.md").read_text()
+    assert (tmp_path / partial["records_file"]).exists()
 
 
 def test_a_row_read_from_an_earlier_table_of_the_protocol_is_that_table_s_row(
