@@ -54,6 +54,23 @@ def time_fn(fn: Callable[..., Any], *args: Any, repeats: int = 5, warmup: int = 
     return statistics.median(times)
 
 
+def chunk_config(
+    preset_name: str, agent: str, seeds: int, envs: int, backend: str | None, chunk_steps: int
+):
+    """The ``TrainConfig`` whose steady chunks the training benchmarks time: ``preset_name`` for
+    ``agent`` with ``seeds`` vmapped seeds of ``envs`` envs each on ``backend`` (None: the
+    preset's), ``chunk_steps`` env steps per seed per chunk, a budget of 100 chunks."""
+    import dataclasses
+
+    from ebt_jax.train import preset
+
+    cfg = preset(preset_name, agent, num_seeds=seeds, num_envs=envs)
+    env = dataclasses.replace(cfg.env, backend=backend or cfg.env.backend)
+    return dataclasses.replace(
+        cfg, env=env, eval_every_steps=chunk_steps, total_steps=chunk_steps * 100
+    )
+
+
 def time_steady_chunk(trainer, repeats: int = 1) -> tuple[float, float]:
     """(seconds of one steady-state training chunk, seconds of the first call incl. compile).
 

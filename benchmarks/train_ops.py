@@ -243,6 +243,34 @@ class Counter:
         items = [(v, *k) for k, v in self.detailed().items() if part is None or k[0] == part]
         return sorted(items, reverse=True)[:n]
 
+    def part_by_instruction(self) -> dict[str, tuple[str, Instr]]:
+        """``{instruction name: (part, instruction)}`` of every instruction reached from ENTRY
+        (through loops, branches and calls; not inside fusions), the parts as :meth:`count`
+        gives them: what a profile's per-kernel times (named by instruction) are summed by."""
+        out: dict[str, tuple[str, Instr]] = {}
+        seen: set[tuple[str, str]] = set()
+
+        def walk(name: str, default: str) -> None:
+            if (name, default) in seen:
+                return
+            seen.add((name, default))
+            local: dict[str, str] = {}
+            for ins in self.comps[name]:
+                part = self._part(ins, default, local)
+                local[ins.name] = part
+                out.setdefault(ins.name, (part, ins))
+                if ins.opcode == "while":
+                    walk(ins.attr("body"), part)
+                    walk(ins.attr("condition"), part)
+                elif ins.opcode == "conditional":
+                    for branch in ins.branches():
+                        walk(branch, part)
+                elif ins.opcode == "call":
+                    walk(ins.attr("to_apply"), part)
+
+        walk(self.entry, "rest")
+        return out
+
     def _part(self, ins: Instr, default: str, local: dict[str, str]) -> str:
         """An instruction's part from its ``op_name``; without one (XLA drops it on some
         rewrites), a fusion takes its fused ops' majority part, else the part of its first

@@ -24,7 +24,7 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._common import row, time_steady_chunk, write_results  # noqa: E402
+from benchmarks._common import chunk_config, row, time_steady_chunk, write_results  # noqa: E402
 from ebt_jax.agents.registry import default_agent  # noqa: E402
 from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
 from ebt_jax.train import Trainer, preset  # noqa: E402
@@ -39,13 +39,7 @@ def measure(
     name: str,
     preset_name: str = "paper",
 ) -> list[dict]:
-    cfg = preset(preset_name, agent, num_seeds=seeds, num_envs=envs)
-    cfg = dataclasses.replace(
-        cfg,
-        env=dataclasses.replace(cfg.env, backend=backend),
-        eval_every_steps=chunk_steps,
-        total_steps=chunk_steps * 100,
-    )
+    cfg = chunk_config(preset_name, agent, seeds, envs, backend, chunk_steps)
     dt, compile_s = time_steady_chunk(Trainer(cfg, log=lambda s: None))
     ep = cfg.chunk_episodes
     n_low = round(cfg.low_updates_per_step * cfg.steps_per_episode) * ep

@@ -1,0 +1,213 @@
+"""Where one steady training chunk's time goes on this device, by part of the step.
+
+The chunk timed by ``train_sps`` (``--preset``, ``--agent``, ``--seeds`` vmapped seeds, one env
+each, ``--chunk-steps`` env steps per seed, just past the planner start) is compiled once ahead
+of time, run once to warm up, then run once under ``jax.profiler.trace`` (a Perfetto trace). Each
+kernel of the trace names the HLO instruction it executes (``args.hlo_op``); the compiled
+program's own HLO text gives that instruction's part of the step, by the named scopes
+``train_ops`` counts ops with (``benchmarks.train_ops.Counter.part_by_instruction``:
+``low_update``, ``rnd``, ``high_update``, ``planner``, ``env_actor``, ``adjacency``,
+``evaluation``, ``rest``). Per part: kernel time, its share of all kernel time, and kernels per
+env step; for the chunk: wall-clock, kernel time, and the busy fraction (the union of kernel
+intervals over the wall-clock: well below 1, the device waits on launches, i.e. the chunk is
+latency-bound). The 15 longest instructions are listed with their part and op name, and the time
+of all the trace's device events (``device_events_s``: what the parts leave out shows as the
+difference to ``kernel_s``).
+
+On a GPU the device's kernel events are used (the trace's ``/device:GPU`` process); on a CPU,
+XLA's thunks of the host's executor (control flow thunks, which contain others, excluded).
+
+    python -m benchmarks.profile_chunk                      # paper preset, HIGL Safe, 8 seeds
+    python -m benchmarks.profile_chunk --preset tiny --seeds 2 --chunk-steps 200 --results-dir /tmp
+
+Writes ``benchmarks/results/profile_chunk.json`` (docs/design.md#benchmarks format; the detailed
+report under ``"profile"``); the trace stays in ``--trace-dir``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import gzip
+import json
+import os
+import sys
+import time
+from collections import defaultdict
+from typing import Literal
+
+import tyro
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks._common import chunk_config, row, write_results  # noqa: E402
+from benchmarks.train_ops import PARTS, Counter, steady_chunk  # noqa: E402
+from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
+
+# Instructions whose kernels contain others' (a CPU trace nests the thunks of their bodies).
+CONTAINERS = frozenset({"while", "conditional", "call"})
+
+
+@dataclasses.dataclass(frozen=True)
+class ProfileConfig:
+    """Profile one steady training chunk by part of the step."""
+
+    # the training preset
+    preset: PresetName = "paper"
+    # the agent trained
+    agent: AgentName = "higl_safe"
+    # seeds vmapped in the program (the protocol's: 8 per agent)
+    seeds: int = 8
+    # env steps per seed of the profiled chunk
+    chunk_steps: int = 5000
+    # physics backend (None: the preset's)
+    backend: Literal["mjx", "kinematic"] | None = None
+    # results file NAME.json
+    name: str = "profile_chunk"
+    # where the results file goes (None: benchmarks/results)
+    results_dir: str | None = None
+    # where the trace is written
+    trace_dir: str = "/tmp/profile_chunk"
+
+    def validate(self) -> None:
+        if self.seeds < 1 or self.chunk_steps < 1:
+            raise ValueError(
+                f"seeds and chunk_steps must be >= 1, got {self.seeds}, {self.chunk_steps}"
+            )
+
+
+def trace_events(trace_dir: str) -> list[dict]:
+    """The complete events (``ph == "X"``) of the newest Perfetto trace under ``trace_dir``,
+    each with its process name as ``"process"``."""
+    paths = sorted(glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True),
+                   key=os.path.getmtime)  # fmt: skip
+    if not paths:
+        raise FileNotFoundError(f"no perfetto_trace.json.gz under {trace_dir}")
+    with gzip.open(paths[-1]) as f:
+        data = json.load(f)
+    events = data["traceEvents"] if isinstance(data, dict) else data
+    process = {e["pid"]: e["args"]["name"] for e in events
+               if e.get("ph") == "M" and e.get("name") == "process_name"}  # fmt: skip
+    return [{**e, "process": process.get(e["pid"], "")} for e in events if e.get("ph") == "X"]
+
+
+def kernel_events(events: list[dict], module: str, parts: dict) -> list[dict]:
+    """The kernels of HLO module ``module`` that ``parts`` (instruction name -> (part, Instr))
+    knows, from the device's processes when the trace has any, else the host's."""
+    ours = [e for e in events if e.get("args", {}).get("hlo_module") == module
+            and e["args"].get("hlo_op") in parts
+            and parts[e["args"]["hlo_op"]][1].opcode not in CONTAINERS]  # fmt: skip
+    device = [e for e in ours if e["process"].startswith("/device:")]
+    return device or ours
+
+
+def busy_us(events: list[dict]) -> float:
+    """Microseconds covered by the union of the events' intervals."""
+    total, end = 0.0, float("-inf")
+    for start, stop in sorted((e["ts"], e["ts"] + e["dur"]) for e in events):
+        if stop > end:
+            total += stop - max(start, end)
+            end = stop
+    return total
+
+
+def summarise(kernels: list[dict], parts: dict, wall_s: float, env_steps: int) -> dict:
+    """Per part and overall (see the module docstring)."""
+    time_us: dict[str, float] = defaultdict(float)
+    count: dict[str, int] = defaultdict(int)
+    by_op: dict[str, float] = defaultdict(float)
+    for e in kernels:
+        op = e["args"]["hlo_op"]
+        time_us[parts[op][0]] += e["dur"]
+        count[parts[op][0]] += 1
+        by_op[op] += e["dur"]
+    total = sum(time_us.values())
+    top = sorted(by_op.items(), key=lambda kv: -kv[1])[:15]
+    return {
+        "wall_s": wall_s,
+        "kernel_s": total / 1e6,
+        "busy_fraction": busy_us(kernels) / 1e6 / wall_s,
+        "kernels": len(kernels),
+        "env_steps_per_seed": env_steps,
+        "parts": {
+            p: {
+                "kernel_s": time_us[p] / 1e6,
+                "share": time_us[p] / total if total else 0.0,
+                "kernels_per_env_step": count[p] / env_steps,
+            }
+            for p in PARTS
+        },
+        "top": [
+            {
+                "hlo_op": op,
+                "part": parts[op][0],
+                "opcode": parts[op][1].opcode,
+                "op_name": parts[op][1].op_name,
+                "kernel_s": us / 1e6,
+            }
+            for op, us in top
+        ],  # fmt: skip
+    }
+
+
+def profile(cfg: ProfileConfig) -> dict:
+    """Compile, warm up and trace one steady chunk; the :func:`summarise` report."""
+    import jax
+    import jax.numpy as jnp
+
+    from ebt_jax.train import Trainer
+
+    cfg.validate()
+    tcfg = chunk_config(cfg.preset, cfg.agent, cfg.seeds, 1, cfg.backend, cfg.chunk_steps)
+    trainer = Trainer(tcfg, log=lambda s: None)
+    chunk = steady_chunk(tcfg)
+    state = trainer.init_state()
+    # the parts come from op names, which the persistent compilation cache leaves out of its key
+    jax.config.update("jax_compilation_cache_include_metadata_in_key", True)
+    t0 = time.perf_counter()
+    compiled = trainer._run_chunk.lower(state, jnp.int32(chunk)).compile()
+    compile_s = time.perf_counter() - t0
+    text = compiled.as_text()
+    module = text.split("\n", 1)[0].split()[1].rstrip(",")
+    parts = Counter(text).part_by_instruction()
+    state, _ = compiled(state, jnp.int32(chunk))
+    jax.block_until_ready(state)
+    with jax.profiler.trace(cfg.trace_dir, create_perfetto_trace=True):
+        t0 = time.perf_counter()
+        state, _ = compiled(state, jnp.int32(chunk + 1))
+        jax.block_until_ready(state)
+        wall = time.perf_counter() - t0
+    events = trace_events(cfg.trace_dir)
+    kernels = kernel_events(events, module, parts)
+    if not kernels:
+        raise RuntimeError(f"the trace under {cfg.trace_dir} has no kernels of module {module}")
+    report = summarise(kernels, parts, wall, tcfg.eval_every_steps)
+    # device events no instruction of the chunk accounts for (copies, graphs, other modules)
+    device = [e for e in events if e["process"].startswith("/device:")]
+    report["device_events_s"] = sum(e["dur"] for e in device) / 1e6
+    report.update(compile_s=compile_s, module=module, preset=cfg.preset, agent=cfg.agent,
+                  seeds=cfg.seeds, backend=tcfg.env.backend)  # fmt: skip
+    return report
+
+
+def main(argv=None) -> dict:
+    cfg = tyro.cli(ProfileConfig, args=argv, description=__doc__)
+    report = profile(cfg)
+    tag, n = f"profile_chunk/{cfg.agent}_{report['backend']}", cfg.seeds
+    rows = [
+        row(f"{tag}/wall_s", n, report["wall_s"], f"s per {cfg.chunk_steps}-step chunk"),
+        row(f"{tag}/kernel_s", n, report["kernel_s"], "s of kernels per chunk"),
+        row(f"{tag}/busy_fraction", n, report["busy_fraction"], "union of kernels / wall-clock"),
+    ]
+    for p, v in report["parts"].items():
+        rows.append(row(f"{tag}/{p}/share", n, v["share"], "share of kernel time"))
+        rows.append(row(f"{tag}/{p}/kernels_per_env_step", n, v["kernels_per_env_step"], "kernels per env step"))  # fmt: skip
+    write_results(cfg.name, rows, {}, extra_versions=("mujoco", "mujoco-mjx", "optax"),
+                  results_dir=cfg.results_dir, extra={"profile": report})  # fmt: skip
+    for t in report["top"][:5]:
+        print(f"  {t['kernel_s']:9.4f} s  {t['part']:12s} {t['opcode']:10s} {t['op_name'][-90:]}")
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""benchmarks/profile_chunk.py: a traced steady chunk's kernels are summed by part of the step
+(the parts train_ops counts), and the report is well formed (no timing asserts)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from benchmarks import profile_chunk, train_ops  # noqa: E402
+
+
+def test_busy_time_is_the_union_of_the_kernel_intervals():
+    events = [{"ts": 0.0, "dur": 4.0}, {"ts": 2.0, "dur": 4.0}, {"ts": 10.0, "dur": 1.0}]
+    assert profile_chunk.busy_us(events) == 7.0
+
+
+def test_every_instruction_gets_the_part_of_its_scope_or_its_loop():
+    def f(x, w):
+        def body(c, _):
+            with jax.named_scope("low_update"):
+                c = jnp.tanh(c @ w)
+            return c, None
+
+        with jax.named_scope("env_actor"):
+            x = jnp.sin(x) * 2.0
+        return jax.lax.scan(body, x, None, length=3)[0]
+
+    x = jnp.ones((8, 8))
+    parts = train_ops.Counter(jax.jit(f).lower(x, x).compile().as_text()).part_by_instruction()
+    by_opcode = {(ins.opcode, part) for part, ins in parts.values()}
+    assert ("while", "rest") in by_opcode
+    dots = [part for part, ins in parts.values() if "dot_general" in ins.op_name]
+    assert dots and set(dots) == {"low_update"}
+    assert any(part == "env_actor" for part, _ in parts.values())
+
+
+def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
+    report = profile_chunk.main(["--preset", "tiny", "--seeds", "1", "--chunk-steps", "200",
+                                 "--results-dir", str(tmp_path),
+                                 "--trace-dir", str(tmp_path / "trace")])  # fmt: skip
+    shares = [v["share"] for v in report["parts"].values()]
+    assert sum(shares) == pytest.approx(1.0)
+    assert report["parts"]["low_update"]["kernels_per_env_step"] > 0
+    assert report["parts"]["env_actor"]["kernels_per_env_step"] > 0
+    assert 0 < report["busy_fraction"] and report["kernel_s"] > 0
+    tops = [t["kernel_s"] for t in report["top"]]
+    assert tops == sorted(tops, reverse=True)
+    written = json.loads((tmp_path / "profile_chunk.json").read_text())
+    names = {r["name"] for r in written["rows"]}
+    assert "profile_chunk/higl_safe_kinematic/planner/share" in names
+    assert written["profile"]["module"] == report["module"]
