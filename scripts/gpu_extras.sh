@@ -5,7 +5,10 @@
 #            500 episodes per goal and seed (the paper's count)
 #   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
-#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders)
+#   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk)
+#   sps      training env steps/s of 1 and 24 seeds in one run (benchmarks.train_sps)
+#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
+#                             the default is "physics evolve shield"; profile and sps when named)
 set -u
 . scripts/gpu_env.sh
 card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
@@ -21,6 +24,10 @@ for step in ${STEPS:-physics evolve shield}; do
       --generations "${GENERATIONS:-8}" --out-dir runs/evolve_4096 --results "$OUT/evolve_4096.json" ;;
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
+    profile) run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
+      --trace-dir /tmp/profile_chunk ;;
+    sps) run sps "${SPS_S:-280}" python3 -m benchmarks.train_sps --seeds 1 24 --envs 1 --chunk-steps 5000 \
+      --name train_sps_1_24 --results-dir "$OUT" ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
   esac
 done
