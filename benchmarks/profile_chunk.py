@@ -2,7 +2,7 @@
 
 The chunk timed by ``train_sps`` (``--preset``, ``--agent``, ``--seeds`` vmapped seeds, one env
 each, ``--chunk-steps`` env steps per seed, just past the planner start) is compiled once ahead
-of time, run once to warm up, then run once under ``jax.profiler.trace`` (a Perfetto trace). Each
+of time, run once to warm up, then run once under ``jax.profiler.trace``. Each
 kernel of the trace names the HLO instruction it executes (``args.hlo_op``); the compiled
 program's own HLO text gives that instruction's part of the step, by the named scopes
 ``train_ops`` counts ops with (``benchmarks.train_ops.Counter.part_by_instruction``:
@@ -17,7 +17,7 @@ difference to ``kernel_s``).
 On a GPU the device's kernel events are used (the trace's ``/device:GPU`` process); on a CPU,
 XLA's thunks of the host's executor (control flow thunks, which contain others, excluded).
 
-    python -m benchmarks.profile_chunk                      # paper preset, HIGL Safe, 8 seeds
+    python -m benchmarks.profile_chunk              # paper preset, HIGL Safe, 8 seeds, 500 steps
     python -m benchmarks.profile_chunk --preset tiny --seeds 2 --chunk-steps 200 --results-dir /tmp
 
 Writes ``benchmarks/results/profile_chunk.json`` (docs/design.md#benchmarks format; the detailed
@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import glob
-import gzip
-import json
 import os
 import sys
 import time
@@ -59,7 +57,9 @@ class ProfileConfig:
     # seeds vmapped in the program (the protocol's: 8 per agent)
     seeds: int = 8
     # env steps per seed of the profiled chunk
-    chunk_steps: int = 5000
+    # (one evaluation per chunk whatever its length: a short chunk keeps the trace small and
+    # over-weights the evaluation, reported as its own part)
+    chunk_steps: int = 500
     # physics backend (None: the preset's)
     backend: Literal["mjx", "kinematic"] | None = None
     # results file NAME.json
@@ -77,18 +77,22 @@ class ProfileConfig:
 
 
 def trace_events(trace_dir: str) -> list[dict]:
-    """The complete events (``ph == "X"``) of the newest Perfetto trace under ``trace_dir``,
-    each with its process name as ``"process"``."""
-    paths = sorted(glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True),
+    """Every event of the newest trace under ``trace_dir`` (its ``.xplane.pb``, read with
+    ``jax.profiler.ProfileData``: all events, where the trace viewer's JSON keeps the first
+    million) as ``{"process": plane name, "ts", "dur" (µs), "args": the event's stats}``."""
+    from jax.profiler import ProfileData
+
+    paths = sorted(glob.glob(os.path.join(trace_dir, "**", "*.xplane.pb"), recursive=True),
                    key=os.path.getmtime)  # fmt: skip
     if not paths:
-        raise FileNotFoundError(f"no perfetto_trace.json.gz under {trace_dir}")
-    with gzip.open(paths[-1]) as f:
-        data = json.load(f)
-    events = data["traceEvents"] if isinstance(data, dict) else data
-    process = {e["pid"]: e["args"]["name"] for e in events
-               if e.get("ph") == "M" and e.get("name") == "process_name"}  # fmt: skip
-    return [{**e, "process": process.get(e["pid"], "")} for e in events if e.get("ph") == "X"]
+        raise FileNotFoundError(f"no .xplane.pb trace under {trace_dir}")
+    out = []
+    for plane in ProfileData.from_file(paths[-1]).planes:
+        for line in plane.lines:
+            for e in line.events:
+                out.append({"process": plane.name, "ts": e.start_ns / 1e3,
+                            "dur": e.duration_ns / 1e3, "args": dict(e.stats)})  # fmt: skip
+    return out
 
 
 def kernel_events(events: list[dict], module: str, parts: dict) -> list[dict]:
@@ -169,10 +173,11 @@ def profile(cfg: ProfileConfig) -> dict:
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
     module = text.split("\n", 1)[0].split()[1].rstrip(",")
-    parts = Counter(text).part_by_instruction()
+    counter = Counter(text)
+    parts = counter.part_by_instruction()
     state, _ = compiled(state, jnp.int32(chunk))
     jax.block_until_ready(state)
-    with jax.profiler.trace(cfg.trace_dir, create_perfetto_trace=True):
+    with jax.profiler.trace(cfg.trace_dir):
         t0 = time.perf_counter()
         state, _ = compiled(state, jnp.int32(chunk + 1))
         jax.block_until_ready(state)
@@ -182,6 +187,10 @@ def profile(cfg: ProfileConfig) -> dict:
     if not kernels:
         raise RuntimeError(f"the trace under {cfg.trace_dir} has no kernels of module {module}")
     report = summarise(kernels, parts, wall, tcfg.eval_every_steps)
+    for t in report["top"]:  # a fusion without an op name: the op names of what it fuses
+        if not t["op_name"]:
+            fused = counter.comps.get(parts[t["hlo_op"]][1].attr("calls"), ())
+            t["op_name"] = " | ".join(dict.fromkeys(i.op_name for i in fused if i.op_name))[:400]
     # device events no instruction of the chunk accounts for (copies, graphs, other modules)
     device = [e for e in events if e["process"].startswith("/device:")]
     report["device_events_s"] = sum(e["dur"] for e in device) / 1e6
