@@ -17,7 +17,7 @@ difference to ``kernel_s``).
 On a GPU the device's kernel events are used (the trace's ``/device:GPU`` process); on a CPU,
 XLA's thunks of the host's executor (control flow thunks, which contain others, excluded).
 
-    python -m benchmarks.profile_chunk              # paper preset, HIGL Safe, 8 seeds, 500 steps
+    python -m benchmarks.profile_chunk              # paper preset, HIGL, 8 seeds, 500 steps
     python -m benchmarks.profile_chunk --preset tiny --seeds 2 --chunk-steps 200 --results-dir /tmp
 
 Writes ``benchmarks/results/profile_chunk.json`` (docs/design.md#benchmarks format; the detailed
@@ -40,6 +40,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._common import chunk_config, row, write_results  # noqa: E402
 from benchmarks.train_ops import PARTS, Counter, steady_chunk  # noqa: E402
+from ebt_jax.agents.registry import default_agent  # noqa: E402
 from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
 
 # Instructions whose kernels contain others' (a CPU trace nests the thunks of their bodies).
@@ -52,8 +53,8 @@ class ProfileConfig:
 
     # the training preset
     preset: PresetName = "paper"
-    # the agent trained
-    agent: AgentName = "higl_safe"
+    # the agent trained (default: the registry's default agent)
+    agent: AgentName = default_agent()
     # seeds vmapped in the program (the protocol's: 8 per agent)
     seeds: int = 8
     # env steps per seed of the profiled chunk
@@ -79,7 +80,8 @@ class ProfileConfig:
 def trace_events(trace_dir: str) -> list[dict]:
     """Every event of the newest trace under ``trace_dir`` (its ``.xplane.pb``, read with
     ``jax.profiler.ProfileData``: all events, where the trace viewer's JSON keeps the first
-    million) as ``{"process": plane name, "ts", "dur" (µs), "args": the event's stats}``."""
+    million) as ``{"process": plane name, "name", "ts", "dur" (µs), "args": the event's
+    stats}``."""
     from jax.profiler import ProfileData
 
     paths = sorted(glob.glob(os.path.join(trace_dir, "**", "*.xplane.pb"), recursive=True),
@@ -90,17 +92,31 @@ def trace_events(trace_dir: str) -> list[dict]:
     for plane in ProfileData.from_file(paths[-1]).planes:
         for line in plane.lines:
             for e in line.events:
-                out.append({"process": plane.name, "ts": e.start_ns / 1e3,
+                out.append({"process": plane.name, "name": e.name, "ts": e.start_ns / 1e3,
                             "dur": e.duration_ns / 1e3, "args": dict(e.stats)})  # fmt: skip
     return out
 
 
+def kernel_name(instruction: str) -> str:
+    """The name XLA gives the GPU kernel of an HLO instruction (``.`` and ``-`` become ``_``)."""
+    return instruction.replace(".", "_").replace("-", "_")
+
+
 def kernel_events(events: list[dict], module: str, parts: dict) -> list[dict]:
     """The kernels of HLO module ``module`` that ``parts`` (instruction name -> (part, Instr))
-    knows, from the device's processes when the trace has any, else the host's."""
-    ours = [e for e in events if e.get("args", {}).get("hlo_module") == module
-            and e["args"].get("hlo_op") in parts
-            and parts[e["args"]["hlo_op"]][1].opcode not in CONTAINERS]  # fmt: skip
+    knows, each with its instruction as ``"op"``, from the device's processes when the trace
+    has any, else the host's. A kernel is known by its ``hlo_op``, or, inside a command buffer
+    (a CUDA graph: ``hlo_op`` names the buffer), by its own name (:func:`kernel_name`)."""
+    by_kernel = {kernel_name(name): name for name in parts}
+    ours = []
+    for e in events:
+        args = e.get("args", {})
+        if args.get("hlo_module") != module:
+            continue
+        op = args.get("hlo_op")
+        op = op if op in parts else by_kernel.get(e.get("name", ""))
+        if op is not None and parts[op][1].opcode not in CONTAINERS:
+            ours.append({**e, "op": op})
     device = [e for e in ours if e["process"].startswith("/device:")]
     return device or ours
 
@@ -121,7 +137,7 @@ def summarise(kernels: list[dict], parts: dict, wall_s: float, env_steps: int) -
     count: dict[str, int] = defaultdict(int)
     by_op: dict[str, float] = defaultdict(float)
     for e in kernels:
-        op = e["args"]["hlo_op"]
+        op = e["op"]
         time_us[parts[op][0]] += e["dur"]
         count[parts[op][0]] += 1
         by_op[op] += e["dur"]

@@ -54,5 +54,28 @@ def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
     assert tops == sorted(tops, reverse=True)
     written = json.loads((tmp_path / "profile_chunk.json").read_text())
     names = {r["name"] for r in written["rows"]}
-    assert "profile_chunk/higl_safe_kinematic/planner/share" in names
+    assert f"profile_chunk/{report['agent']}_kinematic/planner/share" in names
     assert written["profile"]["module"] == report["module"]
+
+
+def test_a_kernel_inside_a_command_buffer_is_known_by_its_own_name():
+    """On a GPU, kernels replayed from a CUDA graph carry the buffer's hlo_op; their names are
+    the instructions' with '.' and '-' as '_'."""
+
+    class Ins:
+        opcode = "fusion"
+
+    parts = {"loop_add_fusion.3": ("low_update", Ins()), "input-reduce.1": ("rnd", Ins())}
+    gpu = "/device:GPU:0"
+    events = [
+        {"process": gpu, "name": "loop_add_fusion_3", "ts": 0, "dur": 1,
+         "args": {"hlo_module": "m", "hlo_op": "command_buffer_7"}},
+        {"process": gpu, "name": "x", "ts": 0, "dur": 1,
+         "args": {"hlo_module": "m", "hlo_op": "input-reduce.1"}},
+        {"process": gpu, "name": "memcpy32_post", "ts": 0, "dur": 1,
+         "args": {"hlo_module": "m", "hlo_op": "command_buffer_7"}},
+        {"process": "/host:CPU", "name": "loop_add_fusion_3", "ts": 0, "dur": 1,
+         "args": {"hlo_module": "m", "hlo_op": "loop_add_fusion.3"}},
+    ]  # fmt: skip
+    kernels = profile_chunk.kernel_events(events, "m", parts)
+    assert [k["op"] for k in kernels] == ["loop_add_fusion.3", "input-reduce.1"]
