@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call (< 5 min): every GPU benchmark of the GPU issue, each under its own time limit,
 # JSON and logs under $OUT. The paper-scale runs are separate calls: scripts/gpu_fig5.sh AGENT.
-#   device tool, carry .whl:  bash scripts/gpu_all.sh
+#   on the GPU host, .whl/ copied along:  bash scripts/gpu_all.sh
 set -u
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1

@@ -1,5 +1,6 @@
 # Sourced by the GPU scripts (from the project root): installs the wheels the device image lacks
-# from .whl/ (../shared/tools/device-wheels puts them there) unless they import already, sets
+# from .whl/ (the wheels of mujoco, mujoco-mjx, brax, py_trees, tyro and their dependencies)
+# unless they import already, sets
 # PYTHONPATH, makes $OUT (default /tmp/out) and writes the card's name to $OUT/gpu.txt ("cpu"
 # without one, for dry runs).
 if ls .whl/*.whl > /dev/null 2>&1 && ! python3 -c "import mujoco" 2> /dev/null; then

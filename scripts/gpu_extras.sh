@@ -7,7 +7,7 @@
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk)
 #   sps      training env steps/s of 1 and 24 seeds in one run (benchmarks.train_sps)
-#   device tool, carry .whl:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
+#   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u
 . scripts/gpu_env.sh

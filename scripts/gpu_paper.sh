@@ -2,7 +2,7 @@
 # The paper-scale experiment (protocol PROTOCOL, default "paper_qvel": "paper" with amendment 1,
 # HIGL's observation velocities; 3 rows from 2 trained agents x 8 seeds x 500k steps on MJX in
 # the chosen physics), in pieces of <= 5 minutes, each worth having alone:
-#   device tool, carry .whl:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
+#   on the GPU host, .whl/ copied along:  bash scripts/gpu_paper.sh            # train for BUDGET s, resumable
 #                             PIECE=table1 bash scripts/gpu_paper.sh   # once the runs are done
 #                             PIECE=figure5 bash scripts/gpu_paper.sh
 #   (PACK=1 archives $OUT's results into one .tgz; BUDGET s of training per piece, default 240;
