@@ -39,7 +39,7 @@ import tyro
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._common import chunk_config, row, write_results  # noqa: E402
-from benchmarks.train_ops import PARTS, Counter, steady_chunk  # noqa: E402
+from benchmarks.train_ops import PARTS, Counter, op_names_in_cache_key, steady_chunk  # noqa: E402
 from ebt_jax.agents.registry import default_agent  # noqa: E402
 from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
 
@@ -182,10 +182,9 @@ def profile(cfg: ProfileConfig) -> dict:
     trainer = Trainer(tcfg, log=lambda s: None)
     chunk = steady_chunk(tcfg)
     state = trainer.init_state()
-    # the parts come from op names, which the persistent compilation cache leaves out of its key
-    jax.config.update("jax_compilation_cache_include_metadata_in_key", True)
     t0 = time.perf_counter()
-    compiled = trainer._run_chunk.lower(state, jnp.int32(chunk)).compile()
+    with op_names_in_cache_key():
+        compiled = trainer._run_chunk.lower(state, jnp.int32(chunk)).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
     module = text.split("\n", 1)[0].split()[1].rstrip(",")

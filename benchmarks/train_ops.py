@@ -476,6 +476,22 @@ def gpu_threefry_lowering(enabled: bool = True):
         jax.clear_caches()
 
 
+@contextlib.contextmanager
+def op_names_in_cache_key():
+    """Compile with op names in the persistent compilation cache's key, for code that reads the
+    parts from op names (named scopes): the cache (when one is on) leaves them out of its key,
+    so the same ops compiled earlier under other scopes would come back with those names."""
+    import jax
+
+    flag = "jax_compilation_cache_include_metadata_in_key"
+    before = getattr(jax.config, flag)
+    jax.config.update(flag, True)
+    try:
+        yield
+    finally:
+        jax.config.update(flag, before)
+
+
 def loop_bounds(env) -> dict[str, int]:
     """Caps of the data-dependent loops of a program stepping ``env``: MJX's constraint solver
     iterates until it converges, at most ``opt.iterations`` times (a batched step waits for its
@@ -509,16 +525,8 @@ def count_config(cfg, gpu_rng: bool = True) -> dict:
     t0 = time.perf_counter()
     with gpu_threefry_lowering(gpu_rng):
         lowered = trainer._run_chunk.lower(state, jnp.int32(steady_chunk(cfg)))
-    # The parts come from op names (named scopes), which JAX's persistent compilation cache
-    # (when one is on) leaves out of its key: without this, the same ops compiled earlier under
-    # other scopes would come back with those scopes' names.
-    flag = "jax_compilation_cache_include_metadata_in_key"
-    before = getattr(jax.config, flag)
-    jax.config.update(flag, True)
-    try:
+    with op_names_in_cache_key():
         text = lowered.compile().as_text()
-    finally:
-        jax.config.update(flag, before)
     compile_s = time.perf_counter() - t0
     counter = Counter(text, schedule_weights(cfg), loop_bounds(trainer.env))
     counts = counter.count()
