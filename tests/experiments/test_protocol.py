@@ -190,3 +190,32 @@ def test_an_amended_protocol_changes_only_its_env_fields_and_must_say_why():
     silent = dataclasses.replace(base, name="silent", env_changes=proto.QVEL)
     with pytest.raises(ValueError, match="without an amendment"):
         silent.validate()
+
+
+PAPER_QVEL_TABLE = "experiments/results/h200_2026-12-24/table1_paper_qvel.json"
+
+
+def test_the_committed_paper_scale_table_scored_exactly_the_protocols_runs():
+    """experiments/results/h200_2026-12-24/table1_paper_qvel.json (the README's paper-scale Table
+    I): every row's labels are protocol paper_qvel's, the HIGL row read from the committed table
+    that is itself a row of the protocol, and each row's summary is what its per-episode records
+    give."""
+    from ebt_jax.results import table1 as tab1
+
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    path = os.path.join(repo, PAPER_QVEL_TABLE)
+    p = proto.get("paper_qvel")
+    with open(path) as f:
+        table = json.load(f)
+    rows = [row for row, _ in p.rows]
+    assert list(table["agents"]) == rows
+    for row in rows:
+        ex.check_protocol_row(p, row, path)
+    earlier = table["runs"]["higl"]["records_from"]
+    ex.check_protocol_row(p, "higl", os.path.join(repo, earlier))
+    recs, _ = tab1.load_records(os.path.join(os.path.dirname(path), table["records_file"]))
+    for row in rows:
+        r, s = recs[row], table["agents"][row]
+        assert len(r["violations"]) == s["episodes"] == 5 * p.episodes_per_goal * p.seeds
+        assert float(r["violations"].mean()) == pytest.approx(s["violations"]["mean"], rel=1e-9)
+        assert float(r["success"].mean()) == pytest.approx(s["success_rate"], rel=1e-9)
