@@ -3,10 +3,11 @@
 # its own time limit, results and one log under $OUT:
 #   shield   Table I of the shipped agents on MJX (chosen physics) with and without the shield,
 #            500 episodes per goal and seed (the paper's count)
-#   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves
+#   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves (resumed by a
+#            later call on the same machine; the generations so far come back under $OUT/runs/)
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk)
-#   sps      training env steps/s of 1 and 24 seeds in one run (benchmarks.train_sps)
+#   sps      training env steps/s of 1 and 24 seeds (SPS_SEEDS) in one run (benchmarks.train_sps)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u
@@ -20,14 +21,17 @@ for step in ${STEPS:-physics evolve shield}; do
     shield) run shield "${SHIELD_S:-150}" python3 -m ebt_jax.cli table1 --shipped --shield --backend mjx \
       --physics rk4_shared_contacts --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" \
       --name table1_shield_shipped_mjx --device "$card" ;;
-    evolve) run evolve "${EVOLVE_S:-120}" python3 -m ebt_jax.cli evolve --population "${POPULATION:-4096}" \
-      --generations "${GENERATIONS:-8}" --out-dir runs/evolve_4096 --results "$OUT/evolve_4096.json" ;;
+    evolve) ev=runs/evolve_${POPULATION:-4096}  # kept on a warm machine: a later call resumes it
+      run evolve "${EVOLVE_S:-120}" python3 -m ebt_jax.cli evolve --population "${POPULATION:-4096}" \
+        --generations "${GENERATIONS:-8}" --out-dir "$ev" --results "$OUT/evolve_${POPULATION:-4096}.json" \
+        $([ -f "$ev/population.npz" ] && echo --resume)
+      mkdir -p "$OUT/$ev" && cp "$ev"/*.json "$ev"/*.txt "$ev"/*.xml "$OUT/$ev/" 2> /dev/null ;;  # generations so far
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
     profile) run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
       --trace-dir /tmp/profile_chunk ;;
-    sps) run sps "${SPS_S:-280}" python3 -m benchmarks.train_sps --seeds 1 24 --envs 1 --chunk-steps 5000 \
-      --name train_sps_1_24 --results-dir "$OUT" ;;
+    sps) seeds=${SPS_SEEDS:-1 24}; run sps "${SPS_S:-280}" python3 -m benchmarks.train_sps --seeds $seeds --envs 1 \
+      --chunk-steps 5000 --name "train_sps_${seeds// /_}" --results-dir "$OUT" ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
   esac
 done
