@@ -314,7 +314,12 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
         f"{fig3_fit['nodes']:.0f} nodes) [{time.perf_counter() - t0:.0f}s with compile]"
     )
 
+    # compiled before the first generation, so that a generation's time is its own (the
+    # search's wall-clock includes the compile)
     wall0 = time.perf_counter()
+    generation = generation.lower(genomes, key).compile()
+    log(f"generation program compiled in {time.perf_counter() - wall0:.0f}s")
+    loop0 = time.perf_counter()
     spent_before = history[-1]["wall_s"] if history else 0.0
     best_ever = max(history, key=lambda h: h["best_fitness"]) if history else None
     steps_total = 0.0
@@ -357,7 +362,7 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
             json.dump({"generations": history, "fig3": fig3_fit}, f, indent=1)
         genomes, key = children, key_next
         done = gen + 1 - start
-        eta = (time.perf_counter() - wall0) / done * (cfg.generations - gen - 1)
+        eta = (time.perf_counter() - loop0) / done * (cfg.generations - gen - 1)
         log(
             f"{_bar(gen + 1, cfg.generations)} gen {gen + 1:3d}/{cfg.generations}  "
             f"best {rec['best_fitness']:.4f} (success {rec['best_success']:.2f}, "
