@@ -2,7 +2,8 @@
 # One device call (< 5 min) of the GPU issue's runs that need no paper-scale training, each under
 # its own time limit, results and one log under $OUT:
 #   shield   Table I of the shipped agents on MJX (chosen physics) with and without the shield,
-#            500 episodes per goal and seed (the paper's count)
+#            500 episodes per goal and seed (the paper's count); SHIPPED_DIR: agents from there
+#            (e.g. paper-scale ones, carried along), SHIELD_AGENTS: these rows, SHIELD_NAME: the name
 #   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves (resumed by a
 #            later call on the same machine; the generations so far come back under $OUT/runs/)
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
@@ -20,7 +21,8 @@ for step in ${STEPS:-physics evolve shield}; do
   case $step in
     shield) run shield "${SHIELD_S:-150}" python3 -m ebt_jax.cli table1 --shipped --shield --backend mjx \
       --physics rk4_shared_contacts --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" \
-      --name table1_shield_shipped_mjx --device "$card" ;;
+      ${SHIPPED_DIR:+--shipped-dir $SHIPPED_DIR} ${SHIELD_AGENTS:+--agents $SHIELD_AGENTS} \
+      --name "${SHIELD_NAME:-table1_shield_shipped_mjx}" --device "$card" ;;
     evolve) ev=runs/evolve_${POPULATION:-4096}  # kept on a warm machine: a later call resumes it
       run evolve "${EVOLVE_S:-120}" python3 -m ebt_jax.cli evolve --population "${POPULATION:-4096}" \
         --generations "${GENERATIONS:-8}" --out-dir "$ev" --results "$OUT/evolve_${POPULATION:-4096}.json" \
