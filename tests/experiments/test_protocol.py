@@ -9,6 +9,7 @@ import pytest
 
 from ebt_jax.results import experiments as ex
 from ebt_jax.results import protocol as proto
+from ebt_jax.results import table1 as tab1
 
 
 @pytest.fixture(scope="module")
@@ -200,8 +201,6 @@ def test_the_committed_paper_scale_table_scored_exactly_the_protocols_runs():
     I): every row's labels are protocol paper_qvel's, the HIGL row read from the committed table
     that is itself a row of the protocol, and each row's summary is what its per-episode records
     give."""
-    from ebt_jax.results import table1 as tab1
-
     repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     path = os.path.join(repo, PAPER_QVEL_TABLE)
     p = proto.get("paper_qvel")
@@ -213,9 +212,9 @@ def test_the_committed_paper_scale_table_scored_exactly_the_protocols_runs():
         ex.check_protocol_row(p, row, path)
     earlier = table["runs"]["higl"]["records_from"]
     ex.check_protocol_row(p, "higl", os.path.join(repo, earlier))
-    recs, _ = tab1.load_records(os.path.join(os.path.dirname(path), table["records_file"]))
+    recs, goals = tab1.load_records(os.path.join(os.path.dirname(path), table["records_file"]))
     for row in rows:
         r, s = recs[row], table["agents"][row]
-        assert len(r["violations"]) == s["episodes"] == 5 * p.episodes_per_goal * p.seeds
+        assert len(r["violations"]) == s["episodes"] == len(goals) * p.episodes_per_goal * p.seeds
         assert float(r["violations"].mean()) == pytest.approx(s["violations"]["mean"], rel=1e-9)
         assert float(r["success"].mean()) == pytest.approx(s["success_rate"], rel=1e-9)
