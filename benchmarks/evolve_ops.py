@@ -37,6 +37,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._common import row, write_results  # noqa: E402
 from benchmarks.train_ops import Counter, gpu_threefry_lowering  # noqa: E402
+from ebt_jax.evolve.search import EvolveConfig  # noqa: E402
 
 # The op_name tail of an MLP's second layer (every network here has at least two): one per
 # network pass. (The first layer's matmul can lose its op_name to a fusion.)
@@ -49,12 +50,12 @@ TICK_LOOP = "closed_call/while"
 class EvolveOpsConfig:
     """Count the ops per env step of evolve's evaluation program."""
 
-    # individuals of the counted population (the GPU issue's run: 4,096)
+    # individuals of the counted population (the GPU run's: 4,096)
     population: int = 4096
-    # episodes per goal and individual (the search's default)
-    episodes: int = 2
-    # ticks per env step at most (the search's default; the loop's cap in the count)
-    max_ticks_per_step: int = 2
+    # episodes per goal and individual (default: the search's)
+    episodes: int = EvolveConfig.episodes
+    # ticks per env step at most (default: the search's; the loop's cap in the count)
+    max_ticks_per_step: int = EvolveConfig.max_ticks_per_step
     # results file NAME.json
     name: str = "evolve_ops"
     # where the results file goes (None: benchmarks/results)
@@ -83,7 +84,7 @@ def count(cfg: EvolveOpsConfig) -> dict:
     from ebt_jax.evolve import operators as op
     from ebt_jax.evolve import search
 
-    scfg = search.EvolveConfig(
+    scfg = EvolveConfig(
         population=cfg.population,
         episodes=cfg.episodes,
         max_ticks_per_step=cfg.max_ticks_per_step,
