@@ -7,7 +7,8 @@
 #   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves (resumed by a
 #            later call on the same machine; the generations so far come back under $OUT/runs/)
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
-#   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk)
+#   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk;
+#            PROFILE_SEEDS seeds, default 8)
 #   sps      training env steps/s of 1 and 24 seeds (SPS_SEEDS) in one run (benchmarks.train_sps)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
@@ -31,7 +32,7 @@ for step in ${STEPS:-physics evolve shield}; do
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
     profile) run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
-      --trace-dir /tmp/profile_chunk ;;
+      --seeds "${PROFILE_SEEDS:-8}" --name "profile_chunk_${PROFILE_SEEDS:-8}" --trace-dir /tmp/profile_chunk ;;
     sps) seeds=${SPS_SEEDS:-1 24}; run sps "${SPS_S:-280}" python3 -m benchmarks.train_sps --seeds $seeds --envs 1 \
       --chunk-steps 5000 --name "train_sps_${seeds// /_}" --results-dir "$OUT" ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
