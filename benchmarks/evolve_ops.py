@@ -80,7 +80,6 @@ def count(cfg: EvolveOpsConfig) -> dict:
     import numpy as np
 
     from ebt_jax.agents.ebt import execute
-    from ebt_jax.agents.ebt.tree import ExecConfig
     from ebt_jax.evolve import operators as op
     from ebt_jax.evolve import search
 
@@ -100,10 +99,9 @@ def count(cfg: EvolveOpsConfig) -> dict:
     steps = len(goals) * env.episode_length
     key = jax.random.PRNGKey(scfg.eval_seed)
     bounds = {TICK_LOOP: cfg.max_ticks_per_step}
-    # the search's executor settings (search.make_evaluator's)
-    exec_cfg = ExecConfig(max_ticks_per_step=cfg.max_ticks_per_step, end_on_stall=True)
+    exec_cfg = search.exec_config(scfg)
 
-    def fig3(_):
+    def fig3():
         def one_goal(goal):
             ex = execute.execute_tree(
                 components, env, goal, key, cfg.population * cfg.episodes, exec_cfg
@@ -113,13 +111,10 @@ def count(cfg: EvolveOpsConfig) -> dict:
         return jax.lax.map(one_goal, jax.numpy.asarray(goals))
 
     out = {"steps": steps}
-    programs = {
-        "random": (lambda g: evaluate(g, key, cfg.episodes), population),
-        "fig3": (fig3, population),
-    }
-    for name, (fn, arg) in programs.items():
+    programs = {"random": lambda: evaluate(population, key, cfg.episodes), "fig3": fig3}
+    for name, fn in programs.items():
         with gpu_threefry_lowering():
-            text = jax.jit(fn).lower(arg).compile().as_text()
+            text = jax.jit(fn).lower().compile().as_text()
         counter = Counter(text, loop_bounds=bounds)
         ops = sum(counter.count().values())
         out[name] = {

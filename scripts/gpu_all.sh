@@ -3,10 +3,7 @@
 # JSON and logs under $OUT. The paper-scale runs are separate calls: scripts/gpu_fig5.sh AGENT.
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_all.sh
 set -u
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1
+. scripts/gpu_env.sh
 # one log for all (at most 8 files come back from $OUT)
 run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T))" | tee -a "$OUT/all.log"; timeout "$limit" "$@" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$OUT/all.log"; echo "rc=$? ($(date +%T))"; }
 run env_sps   60  python3 -m benchmarks.env_sps --batches 1,1024,16384,65536,262144 --steps 100 --repeats 2 --c-steps 5000

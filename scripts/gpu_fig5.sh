@@ -5,10 +5,7 @@
 # warm machine continues it: RESUME=1 bash scripts/gpu_fig5.sh AGENT BUDGET.
 set -u
 AGENT=${1:-higl_safe}; BUDGET=${2:-230}
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu.txt" 2>&1
+. scripts/gpu_env.sh
 RUN=/tmp/runs/gpu_paper_$AGENT
 EXTRA=""; [ "${RESUME:-0}" = 1 ] && EXTRA="--resume"
 timeout $((BUDGET + 120)) python3 -m ebt_jax.cli train paper-$AGENT --num-seeds 4 --out-dir "$RUN" \

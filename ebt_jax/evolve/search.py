@@ -117,12 +117,17 @@ def fig3_genome(max_nodes: int) -> op.Genome:
     return op.from_program(execute.fig3_structure(max_nodes))
 
 
+def exec_config(cfg: EvolveConfig) -> ExecConfig:
+    """The executor settings every evaluation of the search runs under."""
+    return ExecConfig(max_ticks_per_step=cfg.max_ticks_per_step, end_on_stall=True)
+
+
 def make_evaluator(components: Any, env: Any, goals: np.ndarray, cfg: EvolveConfig):
     """`evaluate(genomes [P, N], key) -> stats {success, violations, steps, stalls} [G, P, E]`,
     pure: every individual runs the same E starts per goal (one lax.map over goals)."""
 
     table = execute.structure_table()
-    exec_cfg = ExecConfig(max_ticks_per_step=cfg.max_ticks_per_step, end_on_stall=True)
+    exec_cfg = exec_config(cfg)
     goals = jnp.asarray(goals, jnp.float32)
 
     def evaluate(genomes: op.Genome, key: jax.Array, episodes: int) -> dict:
