@@ -192,7 +192,9 @@ class Table1Config:
     # rows already scored in an earlier table, ROW=TABLE_JSON (that table's JSON; its records
     # file beside it): read, not executed, e.g. a row whose runs were trained and executed on
     # another machine. Its goals, episodes per goal and evaluation key must be this table's and,
-    # with a protocol, its labels the protocol's (seeds, budget, checkpoint, preset, physics)
+    # with a protocol, its labels the protocol's (seeds, budget, checkpoint, preset, physics);
+    # with --shield, the row's "+ shield" twin is read from the same table (e.g. two partial
+    # tables of one set of runs made into one)
     records_from: tuple[str, ...] = ()
     # add a row "<agent> + shield" for every row: the same runs and episode starts, every move
     # through the safety shield (ebt_jax.agents.ebt.shield), the only change
@@ -252,9 +254,8 @@ class Table1Config:
             raise ValueError(f"--records-from: {sorted(set(read) - set(self.agents))} are not rows")
         if set(read) & set(rows):
             raise ValueError(f"rows {sorted(set(read) & set(rows))} given both a run and records")
-        if read and (self.shield or self.tree is not None):
-            raise ValueError("rows read with --records-from get no shield or tree twins: leave out "
-                             "--shield/--tree")  # fmt: skip
+        if read and self.tree is not None:
+            raise ValueError("rows read with --records-from get no tree twins: leave out --tree")
         if self.tree is not None:
             if not any(AGENTS[a].executor == "tree" for a in self.agents):
                 raise ValueError(
@@ -348,19 +349,25 @@ def _table_row_label(table: Mapping, row: str, path: str) -> dict:
     return dict(table["runs"][row])
 
 
-def read_table_row(path: str, row: str, cfg: Table1Config) -> tuple[dict, dict, dict | None]:
+def read_table_row(
+    path: str, row: str, cfg: Table1Config, shield: bool = False
+) -> tuple[dict, dict, dict | None]:
     """Row ``row`` of the table written at ``path`` (its JSON; the records file beside it):
     ``(records, labels, tree complexity)``, checked to be a row of the table ``cfg`` makes (the
-    same goals, episodes per goal and evaluation key; its own runs executed as written, no shield
-    or user tree). ValueError naming the first thing that differs."""
+    same goals, episodes per goal and evaluation key; its own runs executed as written, no user
+    tree, and through the shield exactly when ``shield``, i.e. ``row`` is a "+ shield" twin).
+    ValueError naming the first thing that differs."""
     table = _read_table_json(path)
     label = _table_row_label(table, row, path)
     for key in ("episodes_per_goal", "eval_seed"):
         if table.get(key) != getattr(cfg, key):
             raise ValueError(f"--records-from: {path} has {key} {table.get(key)!r}; this table "
                              f"{getattr(cfg, key)!r}")  # fmt: skip
-    if label.get("shield") or "tree_file" in label:
-        raise ValueError(f"--records-from: row {row} of {path} is a shield or tree twin")
+    if "tree_file" in label:
+        raise ValueError(f"--records-from: row {row} of {path} is a tree twin")
+    if bool(label.get("shield")) != shield:
+        raise ValueError(f"--records-from: row {row} of {path} was executed "
+                         f"{'without' if shield else 'through'} the shield")  # fmt: skip
     if cfg.backend is not None and label["backend"] != cfg.backend:
         raise ValueError(f"--records-from: row {row} of {path} executed on {label['backend']}; "
                          f"this table on {cfg.backend}")  # fmt: skip
@@ -374,6 +381,19 @@ def read_table_row(path: str, row: str, cfg: Table1Config) -> tuple[dict, dict, 
     label["device"] = device[row] if isinstance(device, dict) else device
     label["records_from"] = path
     return tab1.check_records(row, recs[row], len(goals)), label, table["agents"][row]["tree"]
+
+
+# Labels in which a row and its "+ shield" twin differ: how each was executed.
+EXECUTION_LABELS = ("shield", "executor_fn", "execution_wall_s", "device", "records_from")
+
+
+def check_shield_twin(label: Mapping, twin: Mapping, row: str, path: str) -> None:
+    """The "+ shield" twin read from ``path`` executed the same runs as its row: their labels
+    agree but for how each was executed. ValueError naming the first label that differs."""
+    for key in sorted((set(label) | set(twin)) - set(EXECUTION_LABELS)):
+        if label.get(key) != twin.get(key):
+            raise ValueError(f"--records-from: in {path}, row {row}{SHIELD_SUFFIX} has {key} "
+                             f"{twin.get(key)!r}, row {row} {label.get(key)!r}")  # fmt: skip
 
 
 def check_protocol_row(p: proto.Protocol, row: str, path: str, best: bool = False) -> None:
@@ -485,9 +505,12 @@ def run_table1(
 
     # rows of earlier tables read (and checked against this one) before anything is loaded
     records, labels, trees = {}, {}, {}
-    for name, path in cfg.rows_from_records().items():
-        records[name], labels[name], trees[name] = read_table_row(path, name, cfg)
-        log(f"== {name}: {records[name]['success'].size} episodes read from {path}")
+    for base, path in cfg.rows_from_records().items():
+        for name in (base, f"{base}{SHIELD_SUFFIX}")[: 1 + cfg.shield]:
+            records[name], labels[name], trees[name] = read_table_row(path, name, cfg, name != base)
+            log(f"== {name}: {records[name]['success'].size} episodes read from {path}")
+        if cfg.shield:
+            check_shield_twin(labels[base], labels[f"{base}{SHIELD_SUFFIX}"], base, path)
     device = cfg.device or device_kind()
     # every row's runs loaded, moved and checked (goals, pooling) before any is executed
     executed = [a for a in cfg.agents if a not in records]
@@ -555,9 +578,12 @@ def run_table1(
         if i + 1 < len(jobs):  # the rows so far, kept should a later row not finish
             write(partial, pending=[job[0] for job in jobs[i + 1 :]])
     out = write(cfg.name)
-    for path in tab1.table_paths(cfg.out_dir, partial).values():
-        if os.path.exists(path):
-            os.remove(path)
+    partial_paths = tab1.table_paths(cfg.out_dir, partial)
+    sources = {os.path.realpath(p) for p in cfg.rows_from_records().values()}
+    if os.path.realpath(partial_paths["json"]) not in sources:  # a partial read is kept
+        for path in partial_paths.values():
+            if os.path.exists(path):
+                os.remove(path)
     log(f"wrote {', '.join(out['paths'].values())}")
     return out
 

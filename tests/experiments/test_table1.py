@@ -1,6 +1,7 @@
 """Table I end to end at a tiny budget: every number recomputed from the raw per-episode records."""
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -407,6 +408,43 @@ def test_shield_rows_come_from_the_same_runs_with_zero_violations(tiny_table1, t
         assert records[f"{a}_shield"]["violations"].sum() == 0
         assert out["table"]["runs"][f"{a}_shield"]["shield"] is True
     assert out["table"]["agents"]["higl_shield"]["violations"]["mean"] == 0.0
+    # read back with --records-from and --shield: each row and its twin come from the table,
+    # nothing is executed, and the table is the one the rows were executed for; the source here
+    # is the new table's own partial name, and it is kept (it is read, not left over)
+    (tmp_path / "read").mkdir()
+    source = tmp_path / "read" / "again_partial.json"
+    shutil.copy(out["paths"]["json"], source)
+    shutil.copy(out["paths"]["records"], tmp_path / "read")
+    read = ex.Table1Config(agents=("higl", "ebt"), episodes_per_goal=cfg.episodes_per_goal,
+                           goals=cfg.goals, out_dir=str(tmp_path / "read"), name="again",
+                           shield=True, records_from=(f"higl={source}", f"ebt={source}"))  # fmt: skip
+
+    def executed(*args):
+        raise AssertionError("a row read from records was executed")
+
+    nothing = {"policy": executed, "tree": executed}
+    again_out = ex.run_table1(read, executors=nothing, log=lambda s: None)
+    assert again_out["table"]["agents"] == out["table"]["agents"]
+    assert again_out["table"]["p_values"] == out["table"]["p_values"]
+    assert again_out["table"]["runs"]["ebt_shield"]["records_from"] == str(source)
+    assert source.exists() and os.path.exists(again_out["paths"]["json"])
+    twin_changed = json.loads(open(out["paths"]["json"]).read())
+    twin_changed["runs"]["ebt_shield"]["steps"] = 1
+    twin_changed["runs"]["higl"]["shield"] = True
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(twin_changed))
+    assert os.path.dirname(out["paths"]["records"]) == str(tmp_path)  # beside edited.json
+    refused = {
+        # a table without shield twins, a twin whose runs differ, a twin read as a plain row
+        "has no row 'higl_shield'": ("higl", tiny_table1["paths"]["json"], True),
+        "row ebt_shield has steps 1": ("ebt", str(edited), True),
+        "row higl of .* executed through the shield": ("higl", str(edited), False),
+    }
+    for message, (row, path, shield) in refused.items():
+        bad = dataclasses.replace(read, agents=(row,), records_from=(f"{row}={path}",),
+                                  shield=shield)  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            ex.run_table1(bad, executors=nothing, log=lambda s: None)
     # the shielded HIGL row's executor without the shield: the HIGL row itself
     from ebt_jax.agents import ebt
 
