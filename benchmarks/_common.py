@@ -135,17 +135,23 @@ def write_results(
     results_dir: str | Path | None = None,
     print_it: bool = True,
     extra: Mapping[str, Any] | None = None,
+    device: str | None = None,
+    versions_of_run: Mapping[str, str] | None = None,
 ) -> Path:
     """Write benchmarks/results/<name>.json in the docs/design.md#benchmarks format (and print
-    the table); ``extra``: further top-level keys (a benchmark's detailed report)."""
+    the table); ``extra``: further top-level keys (a benchmark's detailed report); ``device``,
+    ``versions_of_run``: those of the measurement, when the rows are computed from earlier
+    results (default: this machine's)."""
     rows = [row(r["name"], r["batch"], r["value"], r["unit"]) for r in rows]
     ratios = {k: float(v) for k, v in (ratios or {}).items()}
     out_dir = Path(results_dir) if results_dir is not None else RESULTS_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{name}.json"
     payload = {
-        "device": device_name(),
-        "versions": versions(extra_versions),
+        "device": device if device is not None else device_name(),
+        "versions": dict(versions_of_run)
+        if versions_of_run is not None
+        else versions(extra_versions),
         "rows": rows,
         "ratios": ratios,
         **dict(extra or {}),
