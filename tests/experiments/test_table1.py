@@ -511,3 +511,34 @@ def test_tree_option_errors_come_before_training(tmp_path):
         ex.Table1Config(tree=str(bad)).validate()
     with pytest.raises(ValueError, match="no row of \\['higl'\\] is executed by the tree"):
         ex.Table1Config(agents=("higl",), tree=str(bad)).validate()
+
+
+SHIELD_TABLES = (
+    "experiments/results/table1_shield_shipped_mjx.json",
+    "experiments/results/h200_2026-12-24/table1_shield_paper_mjx.json",
+)
+
+
+@pytest.mark.parametrize("path", SHIELD_TABLES)
+def test_a_committed_shield_table_is_its_sources_rows_and_its_twins_never_violate(path):
+    """The README's shield tables made with --records-from from GPU tables: every row's records
+    are its source table's records of that row, episode by episode, its summary is what they
+    give, and no shielded episode has a violation."""
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with open(os.path.join(repo, path)) as f:
+        table = json.load(f)
+    recs, _ = t1.load_records(os.path.join(repo, os.path.dirname(path), table["records_file"]))
+    twins = [row for row in table["agents"] if row.endswith(ex.SHIELD_SUFFIX)]
+    assert twins and len(twins) * 2 == len(table["agents"])
+    for row, label in table["runs"].items():
+        source = os.path.join(repo, label["records_from"])
+        with open(source) as f:
+            source_file = json.load(f)["records_file"]
+        theirs, _ = t1.load_records(os.path.join(os.path.dirname(source), source_file))
+        for field in t1.RECORD_FIELDS:
+            np.testing.assert_array_equal(recs[row][field], theirs[row][field])
+        summary = table["agents"][row]
+        assert float(recs[row]["violations"].mean()) == pytest.approx(summary["violations"]["mean"])
+        assert label["shield"] == (row in twins)
+    for row in twins:
+        assert recs[row]["violations"].sum() == 0
