@@ -267,10 +267,10 @@ DEFAULT_EVOLVE = EvolveConfig()
 def evolve(config: Annotated[EvolveConfig, tyro.conf.arg(name="")] = DEFAULT_EVOLVE) -> None:
     """Evolve execution-tree structures by genetic programming over the Fig. 3 leaves: random
     initial trees, subtree crossover and mutation, tournament selection, elitism; fitness =
-    success - λ·violations - μ·nodes from batched episodes on the five goals with a trained
-    agent's leaves (one compiled call per generation). Writes the population (resumable with
-    --resume), the best tree (text, BehaviorTree.CPP XML, JSON) every generation, and at the
-    end --results (JSON, fitness PNG, the best tree beside Fig. 3)."""
+    success - λ·violations - μ·nodes - ν·steps/T (T the episode length) from batched episodes on
+    the five goals with a trained agent's leaves (one compiled call per generation). Writes the
+    population (resumable with --resume), the best tree (text, BehaviorTree.CPP XML, JSON) every
+    generation, and at the end --results (JSON, fitness PNG, the best tree beside Fig. 3)."""
     from ebt_jax.evolve.search import evolve as run_evolve
 
     try:

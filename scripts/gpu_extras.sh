@@ -5,7 +5,9 @@
 #            500 episodes per goal and seed (the paper's count); SHIPPED_DIR: agents from there
 #            (e.g. paper-scale ones, carried along), SHIELD_AGENTS: these rows, SHIELD_NAME: the name
 #   evolve   `ebt-jax evolve` at population 4,096 on the shipped HIGL Safe's leaves (resumed by a
-#            later call on the same machine; the generations so far come back under $OUT/runs/)
+#            later call on the same machine; the generations so far come back under $OUT/runs/);
+#            EVOLVE_ARGS: further flags (e.g. "--steps-weight 0.2"), EVOLVE_DIR / EVOLVE_NAME: its run
+#            directory and result name
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk;
 #            PROFILE_SEEDS seeds, default 8)
@@ -24,10 +26,10 @@ for step in ${STEPS:-physics evolve shield}; do
       --physics rk4_shared_contacts --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" \
       ${SHIPPED_DIR:+--shipped-dir $SHIPPED_DIR} ${SHIELD_AGENTS:+--agents $SHIELD_AGENTS} \
       --name "${SHIELD_NAME:-table1_shield_shipped_mjx}" --device "$card" ;;
-    evolve) ev=runs/evolve_${POPULATION:-4096}  # kept on a warm machine: a later call resumes it
+    evolve) ev=${EVOLVE_DIR:-runs/evolve_${POPULATION:-4096}}  # kept on a warm machine: a later call resumes it
       run evolve "${EVOLVE_S:-120}" python3 -m ebt_jax.cli evolve --population "${POPULATION:-4096}" \
-        --generations "${GENERATIONS:-8}" --out-dir "$ev" --results "$OUT/evolve_${POPULATION:-4096}.json" \
-        $([ -f "$ev/population.npz" ] && echo --resume)
+        --generations "${GENERATIONS:-8}" --out-dir "$ev" --results "$OUT/${EVOLVE_NAME:-evolve_${POPULATION:-4096}}.json" \
+        $([ -f "$ev/population.npz" ] && echo --resume) ${EVOLVE_ARGS:-}
       mkdir -p "$OUT/$ev" && cp "$ev"/*.json "$ev"/*.txt "$ev"/*.xml "$OUT/$ev/" 2> /dev/null ;;  # generations so far
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;

@@ -6,10 +6,11 @@ genome into a program (`bt.assemble`), executes all individuals x episodes x goa
 trained agent's learned leaves (`execute_tree` with a stacked program: the mixed-shape
 `bt.tick_batch`), scores them and breeds the next population.
 
-Fitness = success - lambda * violations - mu * nodes, with success the fraction of episodes
-that end within the success radius and violations the mean safety violations per episode over
-the goals; every individual runs the same episode starts (common random numbers), and Fig. 3 is
-scored by the same call.
+Fitness = success - lambda * violations - mu * nodes - nu * steps / episode length, with success
+the fraction of episodes that end within the success radius, violations the mean safety
+violations per episode and steps the mean env steps of an episode over the goals; every
+individual runs the same episode starts (common random numbers), and Fig. 3 is scored by the
+same call.
 
 State written to `out_dir` after every generation (resumable; numpy .npz and JSON, no pickle):
 `population.npz` (genomes, fitness, breeding key, generation), `history.json` (per-generation
@@ -65,6 +66,10 @@ class EvolveConfig:
     violation_weight: float = 1.0
     # mu: fitness cost of one node
     size_weight: float = 0.01
+    # nu: fitness cost of an episode's env steps as a fraction of the search's episode length
+    # (0: time is not scored, and a tree that never ends its episodes, staying at the goal, is
+    # worth one that ends them there; > 0 prefers trees that finish, Table I's timesteps)
+    steps_weight: float = 0.0
     # bound on ticks per env step (a slot without an action after this many is a stall;
     # Fig. 3 needs at most 2)
     max_ticks_per_step: int = 2
@@ -105,8 +110,8 @@ class EvolveConfig:
             raise ValueError(
                 f"breeding.elites ({self.breeding.elites}) must be < population ({self.population})"
             )
-        if self.violation_weight < 0 or self.size_weight < 0:
-            raise ValueError("violation_weight and size_weight must be >= 0")
+        if min(self.violation_weight, self.size_weight, self.steps_weight) < 0:
+            raise ValueError("violation_weight, size_weight and steps_weight must be >= 0")
         if not self.goals:
             raise ValueError("goals: need at least one goal")
 
@@ -148,13 +153,21 @@ def make_evaluator(components: Any, env: Any, goals: np.ndarray, cfg: EvolveConf
     return evaluate
 
 
-def fitness_of(stats: dict, genomes: op.Genome, cfg: EvolveConfig) -> dict:
-    """{fitness, success, violations, nodes} per individual [P] from stats [G, P, E]."""
+def fitness_of(stats: dict, genomes: op.Genome, cfg: EvolveConfig, episode_length: int) -> dict:
+    """{fitness, success, violations, steps, nodes} per individual [P] from stats [G, P, E] of
+    episodes of `episode_length` env steps; steps is the mean episode's."""
     success = jnp.mean(stats["success"], axis=(0, 2))
     violations = jnp.mean(stats["violations"], axis=(0, 2))
+    steps = jnp.mean(stats["steps"], axis=(0, 2))
     nodes = op.num_nodes(genomes).astype(jnp.float32)
-    fit = success - cfg.violation_weight * violations - cfg.size_weight * nodes
-    return {"fitness": fit, "success": success, "violations": violations, "nodes": nodes}
+    fit = (
+        success
+        - cfg.violation_weight * violations
+        - cfg.size_weight * nodes
+        - cfg.steps_weight * steps / episode_length
+    )
+    return {"fitness": fit, "success": success, "violations": violations, "steps": steps,
+            "nodes": nodes}  # fmt: skip
 
 
 def load_components(cfg: EvolveConfig):
@@ -286,12 +299,13 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
     table = execute.structure_table()
     alphabet = op.Alphabet.of(table, max_children=cfg.max_children)
     eval_key = jax.random.PRNGKey(cfg.eval_seed)
-    evaluate = make_evaluator(components, search_env(env, cfg), goals, cfg)
+    searched = search_env(env, cfg)
+    evaluate = make_evaluator(components, searched, goals, cfg)
 
     @jax.jit
     def generation(genomes, key):
         stats = evaluate(genomes, eval_key, cfg.episodes)
-        scores = fitness_of(stats, genomes, cfg)
+        scores = fitness_of(stats, genomes, cfg, searched.episode_length)
         k_next, key = jax.random.split(key)
         children = op.next_generation(k_next, genomes, scores["fitness"], alphabet, cfg.breeding)
         steps = jnp.sum(stats["steps"])
@@ -310,7 +324,11 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
     t0 = time.perf_counter()
     fig3 = jax.tree.map(lambda x: x[None], fig3_genome(cfg.max_nodes))
     fig3_scores = jax.device_get(
-        jax.jit(lambda g: fitness_of(evaluate(g, eval_key, cfg.episodes), g, cfg))(fig3)
+        jax.jit(
+            lambda g: fitness_of(
+                evaluate(g, eval_key, cfg.episodes), g, cfg, searched.episode_length
+            )
+        )(fig3)
     )
     fig3_fit = {k: float(v[0]) for k, v in fig3_scores.items()}
     log(
@@ -343,6 +361,7 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
             "mean_fitness": float(fit.mean()),
             "best_success": float(scores["success"][b]),
             "best_violations": float(scores["violations"][b]),
+            "best_steps": float(scores["steps"][b]),
             "best_nodes": int(scores["nodes"][b]),
             "mean_nodes": float(np.mean(scores["nodes"])),
             "stalls": float(stalls),
@@ -371,7 +390,8 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
         log(
             f"{_bar(gen + 1, cfg.generations)} gen {gen + 1:3d}/{cfg.generations}  "
             f"best {rec['best_fitness']:.4f} (success {rec['best_success']:.2f}, "
-            f"viol {rec['best_violations']:.2f}, {rec['best_nodes']} nodes)  "
+            f"viol {rec['best_violations']:.2f}, {rec['best_steps']:.0f} steps, "
+            f"{rec['best_nodes']} nodes)  "
             f"mean {rec['mean_fitness']:.3f}  fig3 {fig3_fit['fitness']:.4f}  "
             f"{float(steps) / dt:9.0f} env-steps/s  {dt:5.1f}s/gen  ETA {eta:5.0f}s"
         )
@@ -444,6 +464,7 @@ def _summary(cfg, history, fig3_fit, best_doc, final, wall, run) -> dict:
         "goals": [list(g) for g in cfg.goals],
         "violation_weight": cfg.violation_weight,
         "size_weight": cfg.size_weight,
+        "steps_weight": cfg.steps_weight,
         "wall_clock_s": wall,
         "env_steps": float(sum(h["env_steps"] for h in history)),
         "best": {
@@ -487,7 +508,7 @@ def _write_results(cfg, summary, history, fig3_fit, best_g) -> None:
     ax.plot(gens, [h["mean_fitness"] for h in history], label="population mean")
     ax.axhline(fig3_fit["fitness"], color="k", ls="--", label="Fig. 3 (same evaluation)")
     ax.set_xlabel("generation")
-    ax.set_ylabel("fitness = success - λ·violations - μ·nodes")
+    ax.set_ylabel("fitness = success - λ·violations - μ·nodes - ν·steps/T")
     ax.set_title(f"evolve: population {cfg.population}, {cfg.run}")
     ax.legend(loc="lower right")
     fig.tight_layout()

@@ -54,3 +54,32 @@ def test_evolve_writes_every_generation_resumes_and_summarises(tmp_path, capsys)
         )[3],
         2,
     )
+
+
+def test_fitness_scores_success_violations_size_and_optionally_time():
+    """Two trees of the same size that reach every goal without violations: one ends its
+    episodes at the goal after 100 of 500 steps, the other runs to the horizon. Without a time
+    cost they tie; with steps_weight nu the second costs nu * (500 - 100) / 500 more."""
+    import jax.numpy as jnp
+
+    genomes = search.fig3_genome(17)
+    two = search.jax.tree.map(lambda x: jnp.stack([x, x]), genomes)
+    ones = jnp.ones((1, 2, 3))
+    stats = {"success": ones, "violations": 0.0 * ones,
+             "steps": jnp.stack([100.0 * ones[:, 0], 500.0 * ones[:, 1]], axis=1)}  # fmt: skip
+    untimed = search.fitness_of(stats, two, search.EvolveConfig(), episode_length=500)
+    assert untimed["fitness"][0] == untimed["fitness"][1] == pytest.approx(1.0 - 0.01 * 17)
+    np.testing.assert_allclose(untimed["steps"], [100.0, 500.0])
+    timed = search.fitness_of(stats, two, search.EvolveConfig(steps_weight=0.5), episode_length=500)
+    np.testing.assert_allclose(
+        timed["fitness"], untimed["fitness"] - 0.5 * np.array([0.2, 1.0]), rtol=1e-6
+    )
+    stats["violations"] = (
+        stats["violations"].at[0, 0, 0].set(3.0)
+    )  # 3 violations in one of 3 episodes
+    np.testing.assert_allclose(
+        search.fitness_of(stats, two, search.EvolveConfig(), 500)["fitness"],
+        untimed["fitness"] - np.array([1.0, 0.0]), rtol=1e-6,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="steps_weight must be >= 0"):
+        search.EvolveConfig(steps_weight=-0.1)
