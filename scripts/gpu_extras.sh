@@ -8,6 +8,8 @@
 #            later call on the same machine; the generations so far come back under $OUT/runs/);
 #            EVOLVE_ARGS: further flags (e.g. "--steps-weight 0.2"), EVOLVE_DIR / EVOLVE_NAME: its run
 #            directory and result name
+#   tree     Table I of the shipped EBT and its twin executed by the tree file TREE (default: the
+#            time-costed evolved tree) on MJX (chosen physics), 500 episodes per goal
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk;
 #            PROFILE_SEEDS seeds, default 8)
@@ -31,6 +33,9 @@ for step in ${STEPS:-physics evolve shield}; do
         --generations "${GENERATIONS:-8}" --out-dir "$ev" --results "$OUT/${EVOLVE_NAME:-evolve_${POPULATION:-4096}}.json" \
         $([ -f "$ev/population.npz" ] && echo --resume) ${EVOLVE_ARGS:-}
       mkdir -p "$OUT/$ev" && cp "$ev"/*.json "$ev"/*.txt "$ev"/*.xml "$OUT/$ev/" 2> /dev/null ;;  # generations so far
+    tree) run tree "${TREE_S:-150}" python3 -m ebt_jax.cli table1 --shipped --agents ebt \
+      --tree "${TREE:-experiments/results/evolve_timed_best.xml}" --backend mjx --physics rk4_shared_contacts \
+      --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" --device "$card" ;;
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
     profile) run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
