@@ -302,10 +302,14 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
     searched = search_env(env, cfg)
     evaluate = make_evaluator(components, searched, goals, cfg)
 
+    def score(genomes):
+        """(fitness_of's scores, the stats) of one evaluation of `genomes`."""
+        stats = evaluate(genomes, eval_key, cfg.episodes)
+        return fitness_of(stats, genomes, cfg, searched.episode_length), stats
+
     @jax.jit
     def generation(genomes, key):
-        stats = evaluate(genomes, eval_key, cfg.episodes)
-        scores = fitness_of(stats, genomes, cfg, searched.episode_length)
+        scores, stats = score(genomes)
         k_next, key = jax.random.split(key)
         children = op.next_generation(k_next, genomes, scores["fitness"], alphabet, cfg.breeding)
         steps = jnp.sum(stats["steps"])
@@ -323,13 +327,7 @@ def evolve(cfg: EvolveConfig, log: Callable[[str], None] = print) -> dict:
     # Fig. 3 under the same evaluation (the same call, a population of one)
     t0 = time.perf_counter()
     fig3 = jax.tree.map(lambda x: x[None], fig3_genome(cfg.max_nodes))
-    fig3_scores = jax.device_get(
-        jax.jit(
-            lambda g: fitness_of(
-                evaluate(g, eval_key, cfg.episodes), g, cfg, searched.episode_length
-            )
-        )(fig3)
-    )
+    fig3_scores = jax.device_get(jax.jit(lambda g: score(g)[0])(fig3))
     fig3_fit = {k: float(v[0]) for k, v in fig3_scores.items()}
     log(
         f"Fig. 3 under this evaluation: fitness {fig3_fit['fitness']:.4f} (success "

@@ -506,11 +506,12 @@ def run_table1(
     # rows of earlier tables read (and checked against this one) before anything is loaded
     records, labels, trees = {}, {}, {}
     for base, path in cfg.rows_from_records().items():
-        for name in (base, f"{base}{SHIELD_SUFFIX}")[: 1 + cfg.shield]:
-            records[name], labels[name], trees[name] = read_table_row(path, name, cfg, name != base)
+        twin = f"{base}{SHIELD_SUFFIX}"
+        for name in [base, twin] if cfg.shield else [base]:
+            records[name], labels[name], trees[name] = read_table_row(path, name, cfg, name == twin)
             log(f"== {name}: {records[name]['success'].size} episodes read from {path}")
         if cfg.shield:
-            check_shield_twin(labels[base], labels[f"{base}{SHIELD_SUFFIX}"], base, path)
+            check_shield_twin(labels[base], labels[twin], base, path)
     device = cfg.device or device_kind()
     # every row's runs loaded, moved and checked (goals, pooling) before any is executed
     executed = [a for a in cfg.agents if a not in records]
