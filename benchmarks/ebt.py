@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -141,12 +142,13 @@ def trained_workload(source: str, backend: str, batch: int, landmarks: int | Non
     return Workload(trainer.env, tuple(batches), batch // len(goals), describe)
 
 
-def measure(workload: Workload, repeats: int) -> dict[str, dict]:
+def measure(workload: Workload, repeats: int, label: str = "") -> dict[str, dict]:
     """{executor: {"steps_per_s", "seconds", "steps", "success"}} of one workload: the two
     executors timed alternately (a busy machine slows both alike), each at its fastest of
     `repeats` runs over all its batches; steps are the env steps its episodes took (ended on
     success or at the episode length), success the fraction of its episodes that reached the
-    goal."""
+    goal. Each run's time is printed as it ends (`label` first), so a run stopped part-way
+    still shows what it measured."""
     config = ebt.ExecConfig()
 
     def runner(executor):
@@ -161,15 +163,20 @@ def measure(workload: Workload, repeats: int) -> dict[str, dict]:
     fns = {executor: runner(executor) for executor in ebt.EXECUTORS}
     out = {}
     for executor, fn in fns.items():
+        t0 = time.perf_counter()
         stats = jax.device_get(fn())
         out[executor] = {
             "steps": float(sum(np.sum(st["steps"]) for st in stats)),
             "success": float(np.mean([st["success"] for st in stats])),
         }
+        print(f"{label}{executor}: first run {time.perf_counter() - t0:.1f}s (compile and run), "
+              f"{out[executor]['steps']:.0f} env steps", flush=True)  # fmt: skip
     best = dict.fromkeys(fns, float("inf"))
-    for _ in range(repeats):
+    for r in range(repeats):
         for executor, fn in fns.items():
-            best[executor] = min(best[executor], time_fn(fn, repeats=1, warmup=0))
+            seconds = time_fn(fn, repeats=1, warmup=0)
+            best[executor] = min(best[executor], seconds)
+            print(f"{label}{executor}: run {r + 1}/{repeats} {seconds:.2f}s", flush=True)
     for executor, o in out.items():
         o["seconds"] = best[executor]
         o["steps_per_s"] = o["steps"] / best[executor]
@@ -332,7 +339,7 @@ def main(argv=None) -> dict:
                         )
                     else:
                         work = trained_workload(item, backend, args.batch, args.landmarks)
-                    measured = measure(work, args.repeats)
+                    measured = measure(work, args.repeats, f"{item} on {backend}: ")
                     for executor, m in measured.items():
                         rows.append(
                             {

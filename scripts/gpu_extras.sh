@@ -19,7 +19,8 @@
 #   precision  benchmarks.matmul_precision: the trainer's layer shapes at 24 seeds under each dot algorithm
 #   bt_tick  benchmarks.bt_tick with both join modes and the compiled ops per tick (--ops)
 #   ebt      benchmarks.ebt's execution section at batch EBT_BATCH (default 65,535: 13,107 episodes
-#            per Table I goal) on the shipped EBT and the fresh workload, EBT_BACKENDS (twin and MJX)
+#            per Table I goal) on the shipped EBT and the fresh workload (EBT_COMPONENTS), EBT_BACKENDS
+#            (twin and MJX; both on MJX do not finish in 280 s on an H100)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u
@@ -54,7 +55,7 @@ for step in ${STEPS:-physics evolve shield}; do
       --compare-join --ops --repeats 3 --results-dir "$OUT" ;;
     run_all) run run_all "${RUN_ALL_S:-280}" python3 benchmarks/run_all.py --results-dir "$OUT" ${RUN_ALL_ARGS:-} ;;
     ebt) run ebt "${EBT_S:-200}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
-      --components shipped:ebt,fresh --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" ;;
+      --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
   esac
 done

@@ -91,8 +91,9 @@ def cursor_dtype(max_nodes: int) -> Any:
 # row per node), "pack" (rows packed into uint32 words: fewer, larger fusions) or "pack_split"
 # (as "pack", the words behind an optimisation barrier: each word is computed once in its own
 # kernel and unpacked in another, not recomputed for every entry it unpacks to; XLA removes the
-# barrier before fusing on CPU, where it is "pack"); "auto": pack on accelerators, stack on CPU,
-# where it is the faster of the two.
+# barrier before fusing on CPU, where it is "pack"); "auto": pack_split on accelerators (the
+# fastest of the three at every batch on an H100, benchmarks/results/h100_2026-12-24_2235/),
+# stack on CPU, where it is the faster of the two that differ there.
 JOIN_MODES = ("auto", "stack", "pack", "pack_split")
 
 
@@ -102,7 +103,7 @@ def resolve_join(join: str) -> str:
         raise ValueError(f"join must be one of {JOIN_MODES}, got {join!r}")
     if join != "auto":
         return join
-    return "stack" if jax.default_backend() == "cpu" else "pack"
+    return "stack" if jax.default_backend() == "cpu" else "pack_split"
 
 
 # ---------------------------------------------------------------------------------------------

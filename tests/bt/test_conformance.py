@@ -201,3 +201,14 @@ def test_device_assembled_population_matches_py_trees(encoded_cases, table, path
         ):
             bad.append((k, spec))
     assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
+
+
+@pytest.mark.parametrize(("backend", "mode"), [("cpu", "stack"), ("gpu", "pack_split")])
+def test_auto_join_is_the_measured_fastest_of_its_backend(monkeypatch, backend, mode):
+    """`join="auto"` takes stack on CPU and pack_split on accelerators (benchmarks/README.md,
+    "Tick join mode"); a named mode is kept and an unknown one refused by name."""
+    monkeypatch.setattr(runtime.jax, "default_backend", lambda: backend)
+    assert runtime.resolve_join("auto") == mode
+    assert runtime.resolve_join("pack") == "pack"
+    with pytest.raises(ValueError, match="join must be one of"):
+        runtime.resolve_join("packed")
