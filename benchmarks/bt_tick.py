@@ -3,6 +3,7 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
 
     python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]
                                  [--join auto|stack|pack|pack_split] [--compare-join] [--ops]
+                                 [--profile]
                                  [--results-dir DIR]
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
@@ -14,13 +15,21 @@ and blackboards first. `--ops`: also what each program compiles to on this devic
 (the scan body's top-level operations, one per kernel, counted as `benchmarks.train_ops` counts
 them: rows `ops/<name>`; the operations inside its fusions, the per-element work a tick
 recomputes: rows `fused/<name>`), ratios `tree_vs_lax_ops` and `tree_vs_lax_fused` at the largest
-batch. Writes benchmarks/results/bt_tick.json.
+batch. `--profile`: each timed program at the largest batch run once more under `jax.profiler`
+(`benchmarks.profile_chunk`'s reading of the trace: the device's kernels, or XLA's host thunks on
+a CPU), per tick: wall-clock, kernels, kernel time, and the busy fraction (kernel time's union
+over the wall-clock; well below 1, the tick waits on launches). Rows
+`profile/{wall_us,kernels,kernel_us}/<name>` (per tick) and `profile/busy_fraction/<name>`, ratio
+`tree_vs_lax_kernel_us`: where the tree's extra time goes, into kernels or between them.
+Writes benchmarks/results/bt_tick.json.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import tempfile
+import time
 from typing import Literal
 
 import jax
@@ -168,6 +177,42 @@ def compiled_ops(run: functools.partial, ticks: int) -> tuple[float, float]:
     return ops / ticks, inner / ticks
 
 
+def profiled(run: functools.partial, ticks: int) -> dict[str, float]:
+    """Per tick of one of :func:`make_runs`' programs, run once under ``jax.profiler`` after a
+    warm-up: ``wall_us``, ``kernels``, ``kernel_us`` and ``busy_fraction`` (see the module
+    docstring)."""
+    from benchmarks.profile_chunk import busy_us, kernel_events, trace_events
+    from benchmarks.train_ops import Counter
+
+    compiled = run.func.lower(*run.args).compile()
+    text = compiled.as_text()
+    module = text.split("\n", 1)[0].split()[1].rstrip(",")
+    parts = Counter(text).part_by_instruction()
+    jax.block_until_ready(compiled(*run.args))
+    with tempfile.TemporaryDirectory(prefix="bt_tick_trace_") as trace_dir:
+        with jax.profiler.trace(trace_dir):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(*run.args))
+            wall = time.perf_counter() - t0
+        kernels = kernel_events(trace_events(trace_dir), module, parts)
+    if not kernels:
+        raise RuntimeError(f"bt_tick --profile: the trace has no kernels of module {module}")
+    return {
+        "wall_us": wall * 1e6 / ticks,
+        "kernels": len(kernels) / ticks,
+        "kernel_us": sum(e["dur"] for e in kernels) / ticks,
+        "busy_fraction": busy_us(kernels) / (wall * 1e6),
+    }
+
+
+PROFILE_UNITS = {
+    "wall_us": "µs per tick (traced run)",
+    "kernels": "kernels per tick",
+    "kernel_us": "kernel µs per tick",
+    "busy_fraction": "kernel time's union / wall-clock",
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class BtTickConfig:
     """Ticks per second of the compiled tree against a hand-written lax tick."""
@@ -186,6 +231,8 @@ class BtTickConfig:
     compare_join: bool = False
     # add each program's compiled operations per tick (rows ops/*, fused/*)
     ops: bool = False
+    # trace each program once at the largest batch (rows profile/*)
+    profile: bool = False
     # where the results file goes (None: benchmarks/results)
     results_dir: str | None = None
 
@@ -195,7 +242,7 @@ def main(argv: list[str] | None = None) -> dict:
     batches = [int(x) for x in args.batches.split(",") if x]
     if not batches or min(batches) < 1 or args.ticks < 1:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")
-    rows, seconds, counts = [], {}, {}
+    rows, seconds, counts, profiles = [], {}, {}, {}
     for batch in batches:
         tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks, args.join)
         # Same root statuses and final blackboards, or the comparison means nothing.
@@ -217,6 +264,11 @@ def main(argv: list[str] | None = None) -> dict:
                          "unit": "top-level ops per tick"})  # fmt: skip
             rows.append({"name": f"fused/{name}", "batch": batch, "value": fused,
                          "unit": "ops inside fusions per tick"})  # fmt: skip
+        for name, fn in timed if args.profile and batch == max(batches) else ():
+            profiles[name] = profiled(fn, args.ticks)
+            for key, value in profiles[name].items():
+                rows.append({"name": f"profile/{key}/{name}", "batch": batch, "value": value,
+                             "unit": PROFILE_UNITS[key]})  # fmt: skip
         for name, fn in timed:
             t = time_fn(fn, repeats=args.repeats)
             seconds[(name, batch)] = t
@@ -236,6 +288,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.ops:
         ratios["tree_vs_lax_ops"] = counts[("tree", big)][0] / counts[("lax", big)][0]
         ratios["tree_vs_lax_fused"] = counts[("tree", big)][1] / counts[("lax", big)][1]
+    if args.profile:
+        ratios["tree_vs_lax_kernel_us"] = (
+            profiles["tree"]["kernel_us"] / profiles["lax"]["kernel_us"]
+        )
     print(f"device: {device_name()}, ticks per scan: {args.ticks}, join: {args.join}")
     write_results("bt_tick", rows, ratios, results_dir=args.results_dir)
     return {"rows": rows, "ratios": ratios}

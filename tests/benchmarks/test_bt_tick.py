@@ -40,3 +40,23 @@ def test_compiled_ops_counts_a_scan_per_tick():
     # the body's ops are counted once per tick: per tick, the counts do not grow with the ticks
     assert 1 <= ops_large <= ops_small
     assert fused_large == fused_small >= 3  # sin, multiply, add fused into the loop body
+
+
+def test_bt_tick_profile_rows_come_from_a_trace_of_each_program(tmp_path):
+    """`--profile` traces each program at the largest batch only: per tick, kernels and kernel
+    time from the trace (XLA's host thunks on CPU), a busy fraction in (0, 1], and the ratio
+    from the rows."""
+    argv = ["--batches", "1,4", "--ticks", "3", "--repeats", "1", "--profile"]
+    out = bt_tick.main([*argv, "--results-dir", str(tmp_path)])
+    values = {(r["name"], r["batch"]): r["value"] for r in out["rows"]}
+    for name in ("tree", "lax"):
+        assert (f"profile/kernels/{name}", 1) not in values
+        assert values[(f"profile/kernels/{name}", 4)] >= 1
+        kernel_us = values[(f"profile/kernel_us/{name}", 4)]
+        assert 0 < kernel_us
+        assert 0 < values[(f"profile/busy_fraction/{name}", 4)] <= 1
+        # the kernels' union fits in the traced run's wall-clock
+        busy = values[(f"profile/busy_fraction/{name}", 4)] * values[(f"profile/wall_us/{name}", 4)]
+        assert busy <= kernel_us * (1 + 1e-9)
+    ratio = values[("profile/kernel_us/tree", 4)] / values[("profile/kernel_us/lax", 4)]
+    assert abs(out["ratios"]["tree_vs_lax_kernel_us"] - ratio) < 1e-12
