@@ -159,7 +159,10 @@ class Table1Config:
     seeds: int = 2
     # environment steps per seed when training (None: the preset's)
     total_steps: int | None = None
-    # continue interrupted trainings from their checkpoints
+    # continue interrupted trainings from their checkpoints; with a protocol, also take the rows
+    # an interrupted table of the same name finished from its rows-so-far files
+    # (<out_dir>/<name>_partial.*), so only the rest are executed and the table is the one an
+    # uninterrupted run writes
     resume: bool = False
     # where trained runs are written: <runs_dir>/table1_<preset>_<agent>
     runs_dir: str = "runs"
@@ -424,6 +427,35 @@ def check_protocol_row(p: proto.Protocol, row: str, path: str, best: bool = Fals
                              f"{label.get(key)!r} (protocol: {value!r})")  # fmt: skip
 
 
+def partial_json(out_dir: str, name: str) -> str:
+    """The JSON of table ``name``'s rows-so-far files (written while later rows execute)."""
+    return tab1.table_paths(out_dir, f"{name}{PARTIAL_SUFFIX}")["json"]
+
+
+def resumed_rows(
+    cfg: Table1Config, name: str, rows: Sequence[str], log: Callable[[str], None] = print
+) -> tuple[str, ...]:
+    """``ROW=<partial JSON>`` for each of ``rows`` (not already read with ``records_from``) that
+    the rows-so-far files of an interrupted table ``name`` hold, with its "+ shield" twin under
+    --shield; none when there are no such files."""
+    path = partial_json(cfg.out_dir, name)
+    if not os.path.isfile(path):
+        return ()
+    if cfg.tree is not None:
+        raise ValueError(f"--resume: rows read from {path} get no tree twins; leave out --tree "
+                         "or move the rows-so-far files away")  # fmt: skip
+    done = set(_read_table_json(path).get("runs", {}))
+    given = cfg.rows_from_records()
+    out = tuple(
+        f"{row}={path}"
+        for row in rows
+        if row not in given and row in done and (not cfg.shield or row + SHIELD_SUFFIX in done)
+    )
+    if out:
+        log(f"== resuming {path}: rows {', '.join(r.split('=')[0] for r in out)} are read")
+    return out
+
+
 def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Table1Config:
     """The Table I config of ``cfg.protocol``: exactly its rows and runs (each checked against the
     protocol: a missing, mismatched or unfinished run is an error), episodes, goals and key."""
@@ -431,6 +463,12 @@ def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Ta
         raise ValueError("table1 --protocol reads the protocol's runs: leave out --run/--shipped")
     p = proto.get(cfg.protocol, cfg.protocol_runs_root)
     suffix = "@best" if cfg.protocol_best else ""
+    name = cfg.name
+    if name == Table1Config.name:
+        name = f"table1_{p.name}" + ("_best" if cfg.protocol_best else "")
+    if cfg.resume:
+        resumed = resumed_rows(cfg, name, [row for row, _ in p.rows], log)
+        cfg = dataclasses.replace(cfg, records_from=cfg.records_from + resumed)
     read = cfg.rows_from_records()
     unknown = sorted(set(read) - {row for row, _ in p.rows})
     if unknown:
@@ -441,9 +479,6 @@ def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Ta
         f"{row}={proto.check_run(p, agent)}{suffix}" for row, agent in p.rows if row not in read
     )
     log(f"== protocol {p.name}: {', '.join(runs + cfg.records_from)}")
-    name = cfg.name
-    if name == Table1Config.name:
-        name = f"table1_{p.name}" + ("_best" if cfg.protocol_best else "")
     return dataclasses.replace(
         cfg,
         agents=tuple(row for row, _ in p.rows),
@@ -466,9 +501,13 @@ def run_table1(
 
     ``executors`` overrides :func:`default_executors` by name (``"policy"``, ``"tree"``).
     """
+    # the user's own --records-from tables (a table resumed from its rows-so-far files is not one)
+    given = {os.path.realpath(p) for p in cfg.rows_from_records().values()}
     if cfg.protocol is not None:
         cfg = protocol_table1(cfg, log)
     cfg.validate()
+    partial = f"{cfg.name}{PARTIAL_SUFFIX}"
+    own_partial = os.path.realpath(partial_json(cfg.out_dir, cfg.name))
     program = None if cfg.tree is None else ebt.read_tree(cfg.tree)
     if cfg.tree is not None and cfg.name == Table1Config.name:
         cfg = dataclasses.replace(cfg, name=f"{cfg.name}{TREE_INFIX}{ebt.tree_stem(cfg.tree)}")
@@ -507,9 +546,12 @@ def run_table1(
     records, labels, trees = {}, {}, {}
     for base, path in cfg.rows_from_records().items():
         twin = f"{base}{SHIELD_SUFFIX}"
+        resumed = os.path.realpath(path) == own_partial and own_partial not in given
         for name in [base, twin] if cfg.shield else [base]:
             records[name], labels[name], trees[name] = read_table_row(path, name, cfg, name == twin)
             log(f"== {name}: {records[name]['success'].size} episodes read from {path}")
+            if resumed:  # a row this table executed before it was stopped: its labels as written
+                labels[name] = _table_row_label(_read_table_json(path), name, path)
         if cfg.shield:
             check_shield_twin(labels[base], labels[twin], base, path)
     device = cfg.device or device_kind()
@@ -547,7 +589,6 @@ def run_table1(
         recs, done = {a: records[a] for a in order}, {a: trees[a] for a in order}
         return tab1.write_table1(cfg.out_dir, recs, goals, meta, name, paper_table1(), done)
 
-    partial = f"{cfg.name}{PARTIAL_SUFFIX}"
     for i, (name, agent, exec_name, shielded, tree) in enumerate(jobs):
         if tree is not None:
             fn = ebt.tree_executor(tree, shield=shielded)
@@ -580,8 +621,7 @@ def run_table1(
             write(partial, pending=[job[0] for job in jobs[i + 1 :]])
     out = write(cfg.name)
     partial_paths = tab1.table_paths(cfg.out_dir, partial)
-    sources = {os.path.realpath(p) for p in cfg.rows_from_records().values()}
-    if os.path.realpath(partial_paths["json"]) not in sources:  # a partial read is kept
+    if own_partial not in given:  # a partial the user read with --records-from is kept
         for path in partial_paths.values():
             if os.path.exists(path):
                 os.remove(path)

@@ -71,6 +71,38 @@ def test_a_table_stopped_mid_way_keeps_the_rows_it_finished(protocol_root, tmp_p
     assert (tmp_path / partial["records_file"]).exists()
 
 
+def test_resume_executes_only_the_rows_a_stopped_table_did_not_finish(
+    protocol_root, protocol_table, tmp_path
+):
+    """--resume after a stop: the finished rows come from the rows-so-far files, only the rest
+    is executed, and the table is the one the uninterrupted run wrote (no row marked as read;
+    the rows-so-far files gone)."""
+
+    def stopped(*args):
+        raise KeyboardInterrupt
+
+    def executed_again(*args):
+        raise AssertionError("a finished row was executed again")
+
+    cfg = ex.Table1Config(protocol="tiny", protocol_runs_root=str(protocol_root),
+                          out_dir=str(tmp_path))  # fmt: skip
+    with pytest.raises(KeyboardInterrupt):
+        ex.run_table1(cfg, executors={"tree": stopped}, log=lambda s: None)
+    lines = []
+    out = ex.run_table1(dataclasses.replace(cfg, resume=True),
+                        executors={"policy": executed_again}, log=lines.append)  # fmt: skip
+    assert any(line.startswith("== resuming") and "higl, higl_safe" in line for line in lines)
+    table, full = out["table"], protocol_table["table"]
+    assert table["agents"] == full["agents"] and table["p_values"] == full["p_values"]
+    assert not any("records_from" in label for label in table["runs"].values())
+    assert table["runs"]["higl"]["execution_wall_s"] > 0
+    assert not (tmp_path / "table1_tiny_partial.json").exists()
+    # a complete table leaves nothing to resume: --resume then executes every row
+    with pytest.raises(AssertionError, match="executed again"):
+        ex.run_table1(dataclasses.replace(cfg, resume=True),
+                      executors={"policy": executed_again}, log=lambda s: None)  # fmt: skip
+
+
 def test_a_row_read_from_an_earlier_table_of_the_protocol_is_that_table_s_row(
     protocol_root, protocol_table, tmp_path
 ):
