@@ -506,11 +506,11 @@ def run_table1(
     if cfg.protocol is not None:
         cfg = protocol_table1(cfg, log)
     cfg.validate()
-    partial = f"{cfg.name}{PARTIAL_SUFFIX}"
-    own_partial = os.path.realpath(partial_json(cfg.out_dir, cfg.name))
     program = None if cfg.tree is None else ebt.read_tree(cfg.tree)
     if cfg.tree is not None and cfg.name == Table1Config.name:
         cfg = dataclasses.replace(cfg, name=f"{cfg.name}{TREE_INFIX}{ebt.tree_stem(cfg.tree)}")
+    partial = f"{cfg.name}{PARTIAL_SUFFIX}"
+    own_partial = os.path.realpath(partial_json(cfg.out_dir, cfg.name))
     execs = {**default_executors(), **(executors or {})}
     goals = np.asarray(cfg.goals, np.float32)
     if not cfg.shipped:
