@@ -30,7 +30,7 @@ import dataclasses
 import functools
 import tempfile
 import time
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -45,6 +45,8 @@ from ebt_jax.agents.ebt.demo import StubNav, fig3_tree, stub_blackboard, stub_le
 from ebt_jax.bt.runtime import JOIN_MODES
 
 R, S, F = (int(bt.Status.RUNNING), int(bt.Status.SUCCESS), int(bt.Status.FAILURE))
+# the join modes --compare-join times, each as a row tree_<mode>
+NAMED_JOINS = tuple(m for m in JOIN_MODES if m != "auto")
 
 
 def _sel(mask, new, old):
@@ -143,13 +145,21 @@ def make_runs(batch: int, ticks: int, join: str = "auto"):
     )
 
 
-def compiled_ops(run: functools.partial, ticks: int) -> tuple[float, float]:
+def compile_run(run: functools.partial) -> Any:
+    """One of :func:`make_runs`' programs compiled ahead of time for its own inputs."""
+    return run.func.lower(*run.args).compile()
+
+
+def compiled_ops(
+    run: functools.partial, ticks: int, compiled: Any | None = None
+) -> tuple[float, float]:
     """``(top-level ops, ops inside fusions)`` per tick of one of :func:`make_runs`' programs as
     this device compiles it (``benchmarks.train_ops.Counter``'s rules: a fusion is one op,
-    bookkeeping is none, a loop counts its trip count times its body)."""
+    bookkeeping is none, a loop counts its trip count times its body); ``compiled``: its
+    :func:`compile_run`, when already made."""
     from benchmarks.train_ops import _TRIP, BOOKKEEPING, Counter
 
-    text = run.func.lower(*run.args).compile().as_text()
+    text = (compiled or compile_run(run)).as_text()
     counter = Counter(text)
     ops = sum(counter.count().values())
 
@@ -177,16 +187,15 @@ def compiled_ops(run: functools.partial, ticks: int) -> tuple[float, float]:
     return ops / ticks, inner / ticks
 
 
-def profiled(run: functools.partial, ticks: int) -> dict[str, float]:
-    """Per tick of one of :func:`make_runs`' programs, run once under ``jax.profiler`` after a
-    warm-up: ``wall_us``, ``kernels``, ``kernel_us`` and ``busy_fraction`` (see the module
-    docstring)."""
-    from benchmarks.profile_chunk import busy_us, kernel_events, trace_events
+def profiled(run: functools.partial, ticks: int, compiled: Any) -> dict[str, float]:
+    """Per tick of one of :func:`make_runs`' programs (``compiled``: its :func:`compile_run`),
+    run once under ``jax.profiler`` after a warm-up: ``wall_us``, ``kernels``, ``kernel_us`` and
+    ``busy_fraction`` (see the module docstring)."""
+    from benchmarks.profile_chunk import busy_us, kernel_events, module_name, trace_events
     from benchmarks.train_ops import Counter
 
-    compiled = run.func.lower(*run.args).compile()
     text = compiled.as_text()
-    module = text.split("\n", 1)[0].split()[1].rstrip(",")
+    module = module_name(text)
     parts = Counter(text).part_by_instruction()
     jax.block_until_ready(compiled(*run.args))
     with tempfile.TemporaryDirectory(prefix="bt_tick_trace_") as trace_dir:
@@ -253,19 +262,21 @@ def main(argv: list[str] | None = None) -> dict:
         if args.traced:
             timed.append(("tree_traced", traced_fn))
         if args.compare_join:
-            for mode in (m for m in JOIN_MODES if m != "auto"):
+            for mode in NAMED_JOINS:
                 fn = make_runs(batch, args.ticks, mode)[0]
                 jax.block_until_ready(fn())  # compile under this mode
                 timed.append((f"tree_{mode}", fn))
+        profile = args.profile and batch == max(batches)
+        compiled = {n: compile_run(fn) for n, fn in timed} if args.ops or profile else {}
         for name, fn in timed if args.ops else ():
-            ops, fused = compiled_ops(fn, args.ticks)
+            ops, fused = compiled_ops(fn, args.ticks, compiled[name])
             counts[(name, batch)] = (ops, fused)
             rows.append({"name": f"ops/{name}", "batch": batch, "value": ops,
                          "unit": "top-level ops per tick"})  # fmt: skip
             rows.append({"name": f"fused/{name}", "batch": batch, "value": fused,
                          "unit": "ops inside fusions per tick"})  # fmt: skip
-        for name, fn in timed if args.profile and batch == max(batches) else ():
-            profiles[name] = profiled(fn, args.ticks)
+        for name, fn in timed if profile else ():
+            profiles[name] = profiled(fn, args.ticks, compiled[name])
             for key, value in profiles[name].items():
                 rows.append({"name": f"profile/{key}/{name}", "batch": batch, "value": value,
                              "unit": PROFILE_UNITS[key]})  # fmt: skip
@@ -282,7 +293,7 @@ def main(argv: list[str] | None = None) -> dict:
             )
     big = max(batches)
     ratios = {"tree_vs_lax": seconds[("tree", big)] / seconds[("lax", big)]}
-    for name in ["tree_traced", *(f"tree_{m}" for m in JOIN_MODES if m != "auto")]:
+    for name in ["tree_traced", *(f"tree_{m}" for m in NAMED_JOINS)]:
         if (name, big) in seconds:
             ratios[f"{name}_vs_lax"] = seconds[(name, big)] / seconds[("lax", big)]
     if args.ops:

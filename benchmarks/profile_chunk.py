@@ -97,6 +97,12 @@ def trace_events(trace_dir: str) -> list[dict]:
     return out
 
 
+def module_name(hlo_text: str) -> str:
+    """The HLO module name of a compiled program's text (its first line), as trace events name
+    it in ``args.hlo_module``."""
+    return hlo_text.split("\n", 1)[0].split()[1].rstrip(",")
+
+
 def kernel_name(instruction: str) -> str:
     """The name XLA gives the GPU kernel of an HLO instruction (``.`` and ``-`` become ``_``)."""
     return instruction.replace(".", "_").replace("-", "_")
@@ -187,7 +193,7 @@ def profile(cfg: ProfileConfig) -> dict:
         compiled = trainer._run_chunk.lower(state, jnp.int32(chunk)).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
-    module = text.split("\n", 1)[0].split()[1].rstrip(",")
+    module = module_name(text)
     counter = Counter(text)
     parts = counter.part_by_instruction()
     state, _ = compiled(state, jnp.int32(chunk))

@@ -91,9 +91,8 @@ def cursor_dtype(max_nodes: int) -> Any:
 # row per node), "pack" (rows packed into uint32 words: fewer, larger fusions) or "pack_split"
 # (as "pack", the words behind an optimisation barrier: each word is computed once in its own
 # kernel and unpacked in another, not recomputed for every entry it unpacks to; XLA removes the
-# barrier before fusing on CPU, where it is "pack"); "auto": pack_split on accelerators (the
-# fastest of the three at every batch on an H100, benchmarks/results/h100_2026-12-24_2235/),
-# stack on CPU, where it is the faster of the two that differ there.
+# barrier before fusing on CPU, where it is "pack"); "auto": pack_split on accelerators, stack
+# on CPU, each the fastest measured there (benchmarks/README.md, "Tick join mode").
 JOIN_MODES = ("auto", "stack", "pack", "pack_split")
 
 

@@ -446,14 +446,14 @@ def resumed_rows(
                          "or move the rows-so-far files away")  # fmt: skip
     done = set(_read_table_json(path).get("runs", {}))
     given = cfg.rows_from_records()
-    out = tuple(
-        f"{row}={path}"
+    finished = [
+        row
         for row in rows
         if row not in given and row in done and (not cfg.shield or row + SHIELD_SUFFIX in done)
-    )
-    if out:
-        log(f"== resuming {path}: rows {', '.join(r.split('=')[0] for r in out)} are read")
-    return out
+    ]
+    if finished:
+        log(f"== resuming {path}: rows {', '.join(finished)} are read")
+    return tuple(f"{row}={path}" for row in finished)
 
 
 def protocol_table1(cfg: Table1Config, log: Callable[[str], None] = print) -> Table1Config:
