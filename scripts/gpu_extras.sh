@@ -21,7 +21,7 @@
 #            trace of each program at the largest batch (--profile)
 #   ebt      benchmarks.ebt's execution section at batch EBT_BATCH (default 65,535: 13,107 episodes
 #            per Table I goal) on the shipped EBT and the fresh workload (EBT_COMPONENTS), EBT_BACKENDS
-#            (twin and MJX; on MJX a smaller EBT_BATCH, e.g. 16385, is what fits one call)
+#            (twin and MJX)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u

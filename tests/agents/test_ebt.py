@@ -220,23 +220,27 @@ def test_tree_with_the_goal_alone_acts_exactly_as_the_policy(higl_components):
 
 
 def test_the_move_deferred_to_the_slot_end_gives_the_same_records(higl_components):
-    """ExecConfig.defer_move: SafeMoveTo's move once per slot, for the episodes that moved (130
-    episodes: moves gathered into 65 or run whole), equals the move inside every tick."""
+    """ExecConfig.defer_move: SafeMoveTo's move once per slot, for the episodes that moved, over
+    the whole batch (the default) or gathered (compact_move; 130 episodes: into 65 or run
+    whole), equals the move inside every tick."""
     agent, state, env, landmarks = higl_components
     comp = ebt.from_higl(agent, state, landmarks)
     key, E = jax.random.PRNGKey(5), 130
     assert ebt.ExecConfig().compact(E) == (65,)
-    runs = [
-        jax.device_get(
-            ebt.run("tree", comp, env, (0.0, 8.0), key, E, ebt.ExecConfig(defer_move=d), True)
-        )
-        for d in (True, False)
+    configs = [
+        ebt.ExecConfig(),
+        ebt.ExecConfig(compact_move=True),
+        ebt.ExecConfig(defer_move=False),
     ]
-    deferred, in_tick = runs
+    runs = [
+        jax.device_get(ebt.run("tree", comp, env, (0.0, 8.0), key, E, cfg, True)) for cfg in configs
+    ]
+    deferred, gathered, in_tick = runs
     assert int(np.sum(deferred.records.valid)) > E * 10  # episodes moved, and switched landmark
     assert int(np.sum(deferred.records.ticks > 1)) > 0
-    for a, b in zip(jax.tree.leaves(deferred), jax.tree.leaves(in_tick), strict=True):
-        np.testing.assert_array_equal(a, b)
+    for other in (gathered, in_tick):
+        for a, b in zip(jax.tree.leaves(deferred), jax.tree.leaves(other), strict=True):
+            np.testing.assert_array_equal(a, b)
     # what lets the executor defer it: nothing ticks after SafeMoveTo in a tick of Fig. 3
     program = execute.fig3_structure()
     assert bt.ends_its_tick(program, "SafeMoveTo", (S.SUCCESS, S.RUNNING))

@@ -308,7 +308,7 @@ def execute_tree(
             more, tick, c0
         )
         if defer:  # nothing ticked after the move in its tick, nor in the slot after that tick
-            bb = bt.map_masked(move, moved, bb, bb, compact or ())
+            bb = bt.map_masked(move, moved, bb, bb, (compact or ()) if config.compact_move else ())
         ticked_now = pending0
         end_status = jnp.where(ticked_now[:, None], state.status, end_status)
         finished = finished | done | (bb.steps >= T)

@@ -116,6 +116,11 @@ class ExecConfig:
     # tick (bt.ends_its_tick: Fig. 3 does); the same records, with one env step per slot where
     # the tick-until-action loop otherwise steps the env in every tick some episode moves in
     defer_move: bool = True
+    # the deferred move on the moving episodes alone, gathered as the leaves are (compact):
+    # every sub-batch size compiles its own env step, so on MJX the compile time grows with the
+    # number of sizes (log of the batch); False: one env step over the batch when some episode
+    # moves, as `execute_policy` steps it
+    compact_move: bool = False
     # an episode whose slot hits max_ticks_per_step without an action ends there (a stuck
     # tree; the search over structures stops paying for it); False: it loses the slot only
     end_on_stall: bool = False
