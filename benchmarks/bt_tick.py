@@ -3,7 +3,7 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
 
     python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]
                                  [--join auto|stack|pack|pack_split] [--compare-join] [--ops]
-                                 [--profile]
+                                 [--profile] [--dump-dir DIR]
                                  [--results-dir DIR]
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
@@ -21,6 +21,9 @@ a CPU), per tick: wall-clock, kernels, kernel time, and the busy fraction (kerne
 over the wall-clock; well below 1, the tick waits on launches). Rows
 `profile/{wall_us,kernels,kernel_us}/<name>` (per tick) and `profile/busy_fraction/<name>`, ratio
 `tree_vs_lax_kernel_us`: where the tree's extra time goes, into kernels or between them.
+`--dump-dir DIR`: the programs at the largest batch written there, each one's optimised HLO
+(`bt_tick_<name>.hlo.txt`) and, with `--profile`, its kernels slowest first with their time and
+launches per tick, the ops inside each fusion and its output shape (`bt_tick_<name>_kernels.json`).
 Writes benchmarks/results/bt_tick.json.
 """
 
@@ -28,8 +31,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
+import os
+import re
 import tempfile
 import time
+from collections import defaultdict
 from typing import Any, Literal
 
 import jax
@@ -150,6 +157,18 @@ def compile_run(run: functools.partial) -> Any:
     return run.func.lower(*run.args).compile()
 
 
+def fused_ops(counter: Any, computation: str) -> int:
+    """Ops inside one fused computation of a ``benchmarks.train_ops.Counter`` (nested fusions
+    too; bookkeeping is none)."""
+    from benchmarks.train_ops import BOOKKEEPING
+
+    return sum(
+        1 + (fused_ops(counter, i.attr("calls")) if i.opcode == "fusion" else 0)
+        for i in counter.comps[computation]
+        if i.opcode not in BOOKKEEPING
+    )
+
+
 def compiled_ops(
     run: functools.partial, ticks: int, compiled: Any | None = None
 ) -> tuple[float, float]:
@@ -157,24 +176,17 @@ def compiled_ops(
     this device compiles it (``benchmarks.train_ops.Counter``'s rules: a fusion is one op,
     bookkeeping is none, a loop counts its trip count times its body); ``compiled``: its
     :func:`compile_run`, when already made."""
-    from benchmarks.train_ops import _TRIP, BOOKKEEPING, Counter
+    from benchmarks.train_ops import _TRIP, Counter
 
     text = (compiled or compile_run(run)).as_text()
     counter = Counter(text)
     ops = sum(counter.count().values())
 
-    def fused(name: str) -> int:  # ops inside one fused computation (nested fusions too)
-        return sum(
-            1 + (fused(i.attr("calls")) if i.opcode == "fusion" else 0)
-            for i in counter.comps[name]
-            if i.opcode not in BOOKKEEPING
-        )
-
     def inside(name: str) -> float:  # ops inside the fusions a computation runs, loops weighted
         total = 0.0
         for i in counter.comps[name]:
             if i.opcode == "fusion":
-                total += fused(i.attr("calls"))
+                total += fused_ops(counter, i.attr("calls"))
             elif i.opcode == "while":
                 total += int(_TRIP.search(i.line).group(1)) * inside(i.attr("body"))
             elif i.opcode == "conditional":
@@ -187,16 +199,21 @@ def compiled_ops(
     return ops / ticks, inner / ticks
 
 
-def profiled(run: functools.partial, ticks: int, compiled: Any) -> dict[str, float]:
+def profiled(
+    run: functools.partial, ticks: int, compiled: Any
+) -> tuple[dict[str, float], list[dict]]:
     """Per tick of one of :func:`make_runs`' programs (``compiled``: its :func:`compile_run`),
     run once under ``jax.profiler`` after a warm-up: ``wall_us``, ``kernels``, ``kernel_us`` and
-    ``busy_fraction`` (see the module docstring)."""
+    ``busy_fraction`` (see the module docstring); and its kernels, slowest first, each as
+    ``{"op", "opcode", "us_per_tick", "launches_per_tick", "fused_ops", "shape"}`` (its HLO
+    instruction, the ops inside it when a fusion, its output shape)."""
     from benchmarks.profile_chunk import busy_us, kernel_events, module_name, trace_events
     from benchmarks.train_ops import Counter
 
     text = compiled.as_text()
     module = module_name(text)
-    parts = Counter(text).part_by_instruction()
+    counter = Counter(text)
+    parts = counter.part_by_instruction()
     jax.block_until_ready(compiled(*run.args))
     with tempfile.TemporaryDirectory(prefix="bt_tick_trace_") as trace_dir:
         with jax.profiler.trace(trace_dir):
@@ -206,12 +223,34 @@ def profiled(run: functools.partial, ticks: int, compiled: Any) -> dict[str, flo
         kernels = kernel_events(trace_events(trace_dir), module, parts)
     if not kernels:
         raise RuntimeError(f"bt_tick --profile: the trace has no kernels of module {module}")
-    return {
+    summary = {
         "wall_us": wall * 1e6 / ticks,
         "kernels": len(kernels) / ticks,
         "kernel_us": sum(e["dur"] for e in kernels) / ticks,
         "busy_fraction": busy_us(kernels) / (wall * 1e6),
     }
+    time_us: dict[str, float] = defaultdict(float)
+    launches: dict[str, int] = defaultdict(int)
+    for e in kernels:
+        time_us[e["op"]] += e["dur"]
+        launches[e["op"]] += 1
+    table = []
+    for op in sorted(time_us, key=lambda o: -time_us[o]):
+        ins = parts[op][1]
+        shape = re.match(
+            r"\s*(?:ROOT\s+)?%?[\w.\-]+\s*=\s*(.*?)\s+" + re.escape(ins.opcode), ins.line
+        )
+        table.append(
+            {
+                "op": op,
+                "opcode": ins.opcode,
+                "us_per_tick": time_us[op] / ticks,
+                "launches_per_tick": launches[op] / ticks,
+                "fused_ops": fused_ops(counter, ins.attr("calls")) if ins.opcode == "fusion" else 1,
+                "shape": shape.group(1) if shape else "",
+            }
+        )
+    return summary, table
 
 
 PROFILE_UNITS = {
@@ -242,6 +281,10 @@ class BtTickConfig:
     ops: bool = False
     # trace each program once at the largest batch (rows profile/*)
     profile: bool = False
+    # write each compiled program's optimised HLO at the largest batch into this folder
+    # (bt_tick_<name>.hlo.txt; with --ops or --profile), and with --profile its kernels, slowest
+    # first (bt_tick_<name>_kernels.json): what to read when the tree's tick costs more than lax's
+    dump_dir: str | None = None
     # where the results file goes (None: benchmarks/results)
     results_dir: str | None = None
 
@@ -251,6 +294,10 @@ def main(argv: list[str] | None = None) -> dict:
     batches = [int(x) for x in args.batches.split(",") if x]
     if not batches or min(batches) < 1 or args.ticks < 1:
         raise ValueError(f"bt_tick: need batches >= 1 and ticks >= 1, got {batches}, {args.ticks}")
+    if args.dump_dir is not None:
+        if not (args.ops or args.profile):
+            raise ValueError("bt_tick: --dump-dir writes the programs --ops or --profile compiles")
+        os.makedirs(args.dump_dir, exist_ok=True)
     rows, seconds, counts, profiles = [], {}, {}, {}
     for batch in batches:
         tree_fn, traced_fn, lax_fn = make_runs(batch, args.ticks, args.join)
@@ -268,6 +315,10 @@ def main(argv: list[str] | None = None) -> dict:
                 timed.append((f"tree_{mode}", fn))
         profile = args.profile and batch == max(batches)
         compiled = {n: compile_run(fn) for n, fn in timed} if args.ops or profile else {}
+        dump = args.dump_dir is not None and batch == max(batches)
+        for name in compiled if dump else ():
+            with open(os.path.join(args.dump_dir, f"bt_tick_{name}.hlo.txt"), "w") as f:
+                f.write(compiled[name].as_text())
         for name, fn in timed if args.ops else ():
             ops, fused = compiled_ops(fn, args.ticks, compiled[name])
             counts[(name, batch)] = (ops, fused)
@@ -276,7 +327,12 @@ def main(argv: list[str] | None = None) -> dict:
             rows.append({"name": f"fused/{name}", "batch": batch, "value": fused,
                          "unit": "ops inside fusions per tick"})  # fmt: skip
         for name, fn in timed if profile else ():
-            profiles[name] = profiled(fn, args.ticks, compiled[name])
+            profiles[name], kernels = profiled(fn, args.ticks, compiled[name])
+            if dump:
+                with open(os.path.join(args.dump_dir, f"bt_tick_{name}_kernels.json"), "w") as f:
+                    json.dump(
+                        {"batch": batch, "ticks": args.ticks, "kernels": kernels}, f, indent=1
+                    )
             for key, value in profiles[name].items():
                 rows.append({"name": f"profile/{key}/{name}", "batch": batch, "value": value,
                              "unit": PROFILE_UNITS[key]})  # fmt: skip

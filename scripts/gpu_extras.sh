@@ -17,8 +17,9 @@
 #            SPS_PRECISION: JAX's default matmul precision for the run (e.g. tensorfloat32)
 #   run_all  benchmarks/run_all.py (RUN_ALL_ARGS: further flags, e.g. "--skip train,train_ops")
 #   precision  benchmarks.matmul_precision: the trainer's layer shapes at 24 seeds under each dot algorithm
-#   bt_tick  benchmarks.bt_tick with every join mode, the compiled ops per tick (--ops) and a
-#            trace of each program at the largest batch (--profile)
+#   bt_tick  benchmarks.bt_tick with every join mode, the compiled ops per tick (--ops), a
+#            trace of each program at the largest batch (--profile), each program's HLO and
+#            kernels (--dump-dir)
 #   ebt      benchmarks.ebt's execution section at batch EBT_BATCH (default 65,535: 13,107 episodes
 #            per Table I goal) on the shipped EBT and the fresh workload (EBT_COMPONENTS), EBT_BACKENDS
 #            (twin and MJX)
@@ -53,7 +54,7 @@ for step in ${STEPS:-physics evolve shield}; do
       --name "train_sps_${seeds// /_}${SPS_PRECISION:+_$SPS_PRECISION}" --results-dir "$OUT" ;;
     precision) run precision "${PRECISION_S:-90}" python3 -m benchmarks.matmul_precision --results-dir "$OUT" ;;
     bt_tick) run bt_tick "${BT_TICK_S:-90}" python3 -m benchmarks.bt_tick --batches 1,1024,65536,262144 \
-      --compare-join --ops --profile --repeats 3 --results-dir "$OUT" ;;
+      --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT" ;;
     run_all) run run_all "${RUN_ALL_S:-280}" python3 benchmarks/run_all.py --results-dir "$OUT" ${RUN_ALL_ARGS:-} ;;
     ebt) run ebt "${EBT_S:-200}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
       --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" ;;

@@ -7,6 +7,7 @@ import json
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from benchmarks import bt_tick
 
@@ -45,11 +46,22 @@ def test_compiled_ops_counts_a_scan_per_tick():
 def test_bt_tick_profile_rows_come_from_a_trace_of_each_program(tmp_path):
     """`--profile` traces each program at the largest batch only: per tick, kernels and kernel
     time from the trace (XLA's host thunks on CPU), a busy fraction in (0, 1], and the ratio
-    from the rows."""
+    from the rows; `--dump-dir` writes each program's HLO and its kernels, which add up to the
+    rows."""
+    dump = tmp_path / "dump"
     argv = ["--batches", "1,4", "--ticks", "3", "--repeats", "1", "--profile"]
-    out = bt_tick.main([*argv, "--results-dir", str(tmp_path)])
+    out = bt_tick.main([*argv, "--results-dir", str(tmp_path), "--dump-dir", str(dump)])
     values = {(r["name"], r["batch"]): r["value"] for r in out["rows"]}
     for name in ("tree", "lax"):
+        assert "HloModule" in (dump / f"bt_tick_{name}.hlo.txt").read_text()
+        table = json.loads((dump / f"bt_tick_{name}_kernels.json").read_text())
+        assert table["batch"] == 4 and table["ticks"] == 3
+        kernels = table["kernels"]
+        times = [k["us_per_tick"] for k in kernels]
+        assert times == sorted(times, reverse=True) and all(k["fused_ops"] >= 1 for k in kernels)
+        assert sum(times) == pytest.approx(values[(f"profile/kernel_us/{name}", 4)])
+        launches = sum(k["launches_per_tick"] for k in kernels)
+        assert launches == pytest.approx(values[(f"profile/kernels/{name}", 4)])
         assert (f"profile/kernels/{name}", 1) not in values
         assert values[(f"profile/kernels/{name}", 4)] >= 1
         kernel_us = values[(f"profile/kernel_us/{name}", 4)]
@@ -60,3 +72,10 @@ def test_bt_tick_profile_rows_come_from_a_trace_of_each_program(tmp_path):
         assert busy <= kernel_us * (1 + 1e-9)
     ratio = values[("profile/kernel_us/tree", 4)] / values[("profile/kernel_us/lax", 4)]
     assert abs(out["ratios"]["tree_vs_lax_kernel_us"] - ratio) < 1e-12
+
+
+def test_dump_dir_needs_a_compiled_program(tmp_path):
+    with pytest.raises(ValueError, match="--dump-dir writes the programs --ops or --profile"):
+        bt_tick.main(
+            ["--batches", "4", "--dump-dir", str(tmp_path), "--results-dir", str(tmp_path)]
+        )
