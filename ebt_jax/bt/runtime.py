@@ -238,7 +238,11 @@ def _pack_unpack(xs: list[Any], bits: int, dtype: Any, split: bool = False) -> j
 
     XLA fuses each output row of a stack separately and recomputes the shared control logic in
     every row; packing makes one fused computation per 32-bit word instead. `split`: the words
-    pass an optimisation barrier, so that no fusion unpacking a word also computes it.
+    pass an optimisation barrier, so that no fusion unpacking a word also computes it. The
+    unpack is elementwise over the entries (a select of each entry's word by a constant mask):
+    a concatenate of per-word pieces, or a stack of the words, is a kernel of its own that
+    costs more than the tick's control logic (benchmarks/README.md, "Where the tick's time
+    goes").
     """
     per = 32 // bits
     words = []
@@ -250,12 +254,15 @@ def _pack_unpack(xs: list[Any], bits: int, dtype: Any, split: bool = False) -> j
     if split:
         words = list(lax.optimization_barrier(tuple(words)))
     mask = jnp.uint32((1 << bits) - 1)
-    parts = []
-    for w, word in enumerate(words):
-        count = min(per, len(xs) - w * per)
-        shifts = jnp.asarray(np.arange(count) * bits, jnp.uint32)
-        parts.append((word >> shifts) & mask)
-    return jnp.concatenate(parts).astype(dtype)
+    # entry i is bits [bits * (i % per), ...) of word i // per: each entry selects its word by a
+    # constant mask (elementwise, no concatenate or stack of the words), then one shift and mask
+    n = len(xs)
+    word_of = np.arange(n) // per
+    chosen = jnp.broadcast_to(words[-1], (n,))
+    for w in range(len(words) - 2, -1, -1):
+        chosen = jnp.where(word_of == w, words[w], chosen)
+    shifts = jnp.asarray((np.arange(n) % per) * bits, jnp.uint32)
+    return ((chosen >> shifts) & mask).astype(dtype)
 
 
 class _Traced:
