@@ -2,14 +2,15 @@
 written as plain `lax` code, with the same cheap stub leaves, batched with vmap inside a scan.
 
     python -m benchmarks.bt_tick [--batches 1,1024,65536] [--ticks 100] [--traced]
-                                 [--join auto|stack|pack|pack_split] [--compare-join] [--ops]
+                                 [--join auto|stack|pack|pack_split|pack_shared] [--compare-join] [--ops]
                                  [--profile] [--dump-dir DIR]
                                  [--results-dir DIR]
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
 `lax`, optionally `tree_traced` (program passed as data: one compilation for any structure,
-slow by design) and `tree_stack` / `tree_pack` / `tree_pack_split` (the specialised path with
-each way of rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES). Ratio `tree_vs_lax` = tree
+slow by design) and `tree_stack` / `tree_pack` / `tree_pack_split` / `tree_pack_shared` (the
+specialised path with each way of rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES,
+each checked against `lax`'s root statuses). Ratio `tree_vs_lax` = tree
 time / lax time at the largest batch. Both versions are checked to give the same root statuses
 and blackboards first. `--ops`: also what each program compiles to on this device, per tick
 (the scan body's top-level operations, one per kernel, counted as `benchmarks.train_ops` counts
@@ -311,7 +312,8 @@ def main(argv: list[str] | None = None) -> dict:
         if args.compare_join:
             for mode in NAMED_JOINS:
                 fn = make_runs(batch, args.ticks, mode)[0]
-                jax.block_until_ready(fn())  # compile under this mode
+                r_mode, _ = fn()  # compiled under this mode, and the same tick
+                np.testing.assert_array_equal(np.asarray(r_mode), np.asarray(r_lax))
                 timed.append((f"tree_{mode}", fn))
         profile = args.profile and batch == max(batches)
         compiled = {n: compile_run(fn) for n, fn in timed} if args.ops or profile else {}

@@ -91,9 +91,11 @@ def cursor_dtype(max_nodes: int) -> Any:
 # row per node), "pack" (rows packed into uint32 words: fewer, larger fusions) or "pack_split"
 # (as "pack", the words behind an optimisation barrier: each word is computed once in its own
 # kernel and unpacked in another, not recomputed for every entry it unpacks to; XLA removes the
-# barrier before fusing on CPU, where it is "pack"); "auto": pack_split on accelerators, stack
-# on CPU, each the fastest measured there (benchmarks/README.md, "Tick join mode").
-JOIN_MODES = ("auto", "stack", "pack", "pack_split")
+# barrier before fusing on CPU, where it is "pack"), "pack_shared" (as "pack_split", with each
+# node's status and cursor packed into one entry of the same words: one unpack kernel for both
+# vectors, not one each); "auto": pack_split on accelerators, stack on CPU, each the fastest
+# measured there (benchmarks/README.md, "Tick join mode").
+JOIN_MODES = ("auto", "stack", "pack", "pack_split", "pack_shared")
 
 
 def resolve_join(join: str) -> str:
@@ -184,9 +186,33 @@ class _Static:
 
     def _stack(self, xs: list[Any], dtype: Any, bits: int = 0) -> jax.Array:
         """The array of per-node scalars `xs` (through packed words in the pack join modes)."""
-        if bits and self.join_mode in ("pack", "pack_split"):
-            return _pack_unpack(xs, bits, dtype, split=self.join_mode == "pack_split")
+        if bits and self.join_mode in ("pack", "pack_split", "pack_shared"):
+            return _pack_unpack(xs, bits, dtype, split=self.join_mode != "pack")
         return jnp.stack([jnp.asarray(x, dtype) for x in xs])
+
+    def join_status_cursor(
+        self, status: tuple, cursor: tuple, cursor_bits: int
+    ) -> tuple[jax.Array, jax.Array]:
+        """`join` of the status (int8, 2 bits) and cursor vectors, each given as (entries, base,
+        base entries, dtype). In the pack_shared mode, when both changed: entry i of the shared
+        words is status i | cursor i << 2, unpacked once and split."""
+        (s_xs, s_base, s_items, s_dtype), (c_xs, c_base, c_items, c_dtype) = status, cursor
+        changed = [
+            any(v is not b for v, b in zip(xs, items, strict=True))
+            for xs, items in ((s_xs, s_items), (c_xs, c_items))
+        ]
+        if self.join_mode != "pack_shared" or not all(changed):
+            return (
+                self.join(s_xs, s_dtype, s_base, s_items, bits=2),
+                self.join(c_xs, c_dtype, c_base, c_items, bits=cursor_bits),
+            )
+        two = jnp.uint32(2)
+        xs = [
+            jnp.asarray(sv).astype(jnp.uint32) | (jnp.asarray(cv).astype(jnp.uint32) << two)
+            for sv, cv in zip(s_xs, c_xs, strict=True)
+        ]
+        both = _pack_unpack(xs, 2 + cursor_bits, jnp.uint32, split=True)
+        return (both & jnp.uint32(3)).astype(s_dtype), (both >> two).astype(c_dtype)
 
     @staticmethod
     def get(vec: list, i: int) -> Any:
@@ -291,6 +317,11 @@ class _Traced:
         x: jax.Array, dtype: Any, base: Any = None, base_items: Any = None, bits: int = 0
     ) -> jax.Array:
         return x.astype(dtype)
+
+    def join_status_cursor(
+        self, status: tuple, cursor: tuple, cursor_bits: int
+    ) -> tuple[jax.Array, jax.Array]:
+        return status[0].astype(status[3]), cursor[0].astype(cursor[3])
 
     def get(self, vec: jax.Array, i: Any) -> Any:
         # a reduction over a one-hot row, not a gather (as `put`); indices outside the vector
@@ -729,10 +760,14 @@ def _end(
     """The tree state after the walk ``x`` and which nodes it ticked (bool, ``status0``'s shape);
     the bit widths let a concrete program's vectors be rebuilt through packed words."""
     cursor_bits = max(1, int(store.size).bit_length())
-    status = store.join(x.status, jnp.int8, status0, base[0], bits=2)
+    status, cursor = store.join_status_cursor(
+        (x.status, status0, base[0], jnp.int8),
+        (x.cursor, state.cursor, base[1], state.cursor.dtype),
+        cursor_bits,
+    )
     new_state = TreeState(
         status=status,
-        cursor=store.join(x.cursor, state.cursor.dtype, state.cursor, base[1], bits=cursor_bits),
+        cursor=cursor,
         count=store.join(x.count, jnp.int32, state.count, base[2]),
     )
     no_flags = store.flags(store.size)

@@ -87,7 +87,7 @@ def test_batched_random_trees_match_py_trees(cases):
     assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
 
 
-@pytest.mark.parametrize("join", ["stack", "pack", "pack_split"])
+@pytest.mark.parametrize("join", ["stack", "pack", "pack_split", "pack_shared"])
 @pytest.mark.parametrize("k", range(3))
 def test_specialised_path_matches_py_trees(cases, k, join):
     # The largest trees: more than 16 nodes packs statuses into two words.
@@ -111,6 +111,10 @@ def test_pack_split_puts_the_packed_words_behind_a_barrier(cases):
 
     assert "optimization_barrier" in lowered("pack_split")
     assert "optimization_barrier" not in lowered("pack")
+    # pack_shared: the status and cursor vectors come out of one barrier'd set of words, so the
+    # tick has one barrier fewer than pack_split's (status, cursor and ticked flags: three)
+    split, shared = lowered("pack_split"), lowered("pack_shared")
+    assert split.count("optimization_barrier") == shared.count("optimization_barrier") + 1
 
 
 # ---------------------------------------------------------------------------------------------
