@@ -201,13 +201,15 @@ def compiled_ops(
 
 
 def profiled(
-    run: functools.partial, ticks: int, compiled: Any
+    run: functools.partial, ticks: int, compiled: Any, unit: str = "tick"
 ) -> tuple[dict[str, float], list[dict]]:
-    """Per tick of one of :func:`make_runs`' programs (``compiled``: its :func:`compile_run`),
-    run once under ``jax.profiler`` after a warm-up: ``wall_us``, ``kernels``, ``kernel_us`` and
-    ``busy_fraction`` (see the module docstring); and its kernels, slowest first, each as
-    ``{"op", "opcode", "us_per_tick", "launches_per_tick", "fused_ops", "shape"}`` (its HLO
-    instruction, the ops inside it when a fusion, its output shape)."""
+    """Per tick of one of :func:`make_runs`' programs (``compiled``: its :func:`compile_run`;
+    any partial of a jitted function over its arguments, with ``ticks`` the steps of one call
+    and ``unit`` their name), run once under ``jax.profiler`` after a warm-up: ``wall_us``,
+    ``kernels``, ``kernel_us`` and ``busy_fraction`` (see the module docstring); and its
+    kernels, slowest first, each as ``{"op", "opcode", "us_per_tick", "launches_per_tick",
+    "fused_ops", "shape", "source"}`` (its HLO instruction, the ops inside it when a fusion, its
+    output shape, the JAX operation it came from; ``tick`` being ``unit``)."""
     from benchmarks.profile_chunk import busy_us, kernel_events, module_name, trace_events
     from benchmarks.train_ops import Counter
 
@@ -223,7 +225,7 @@ def profiled(
             wall = time.perf_counter() - t0
         kernels = kernel_events(trace_events(trace_dir), module, parts)
     if not kernels:
-        raise RuntimeError(f"bt_tick --profile: the trace has no kernels of module {module}")
+        raise RuntimeError(f"profile: the trace has no kernels of module {module}")
     summary = {
         "wall_us": wall * 1e6 / ticks,
         "kernels": len(kernels) / ticks,
@@ -245,10 +247,11 @@ def profiled(
             {
                 "op": op,
                 "opcode": ins.opcode,
-                "us_per_tick": time_us[op] / ticks,
-                "launches_per_tick": launches[op] / ticks,
+                f"us_per_{unit}": time_us[op] / ticks,
+                f"launches_per_{unit}": launches[op] / ticks,
                 "fused_ops": fused_ops(counter, ins.attr("calls")) if ins.opcode == "fusion" else 1,
                 "shape": shape.group(1) if shape else "",
+                "source": ins.op_name,
             }
         )
     return summary, table

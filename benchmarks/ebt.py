@@ -11,7 +11,7 @@
                              [--episode-length 500] [--hidden 300,300] [--repeats 3]
                              [--landmarks 20] [--train-preset paper]
                              [--train-seeds 1] [--train-chunk-steps N] [--train-repeats 3]
-                             [--results-dir DIR]
+                             [--results-dir DIR] [--profile-dir DIR]
 
 A section not run this time keeps its rows, ratios and workload from the existing ebt.json
 (marked `"carried_from_previous_file": true` in its workload entry): each ratio is computed from
@@ -36,13 +36,18 @@ Execution workloads (`--components`, each measured in this run):
 Steps/s counts the env steps the episodes actually took; the executors are timed alternately,
 each at its fastest of `repeats` runs (the machine may be shared).
 `training_{agent}_{preset}` rows are env steps/s (all seeds), ratio `ebt_vs_higl_safe_training`.
+`--profile-dir DIR`: each executor also traced once on each workload's first batch, its kernels
+per env-step slot written there slowest first with the JAX operation each came from (where the
+tree's execution spends what the policy's does not).
 Writes benchmarks/results/ebt.json.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -140,6 +145,40 @@ def trained_workload(source: str, backend: str, batch: int, landmarks: int | Non
         "episode_length": trainer.env.episode_length,
     }
     return Workload(trainer.env, tuple(batches), batch // len(goals), describe)
+
+
+def profile_workload(workload: Workload, out_dir: str, name: str) -> None:
+    """Each executor's program on the workload's first batch, run once under ``jax.profiler``
+    (``bt_tick.profiled``): ``<out_dir>/ebt_<name>_<executor>_kernels.json`` (per env-step slot,
+    the episode length per run: wall-clock, kernels, kernel time; the kernels slowest first, each
+    with the JAX operation it came from) and the optimised HLO beside it."""
+    from benchmarks.bt_tick import compile_run, profiled
+    from ebt_jax.agents.ebt import execute
+
+    comp, goal, key = workload.batches[0]
+    slots = workload.env.episode_length
+    for executor in ebt.EXECUTORS:
+        fn = jax.jit(
+            functools.partial(
+                execute._run_jit,
+                executor=executor,
+                env=workload.env,
+                num_episodes=workload.episodes,
+                config=ebt.ExecConfig(),
+                record=False,
+            )
+        )
+        run = functools.partial(fn, comp, goal, key)
+        compiled = compile_run(run)
+        summary, kernels = profiled(run, slots, compiled, unit="slot")
+        stem = Path(out_dir) / f"ebt_{name}_{executor}"
+        stem.with_suffix(".hlo.txt").write_text(compiled.as_text())
+        payload = {"episodes": workload.episodes, "slots": slots, "summary": summary}
+        Path(f"{stem}_kernels.json").write_text(
+            json.dumps({**payload, "kernels": kernels}, indent=1)
+        )
+        print(f"{name} {executor}: {summary['kernel_us']:.1f} kernel-µs per slot, "
+              f"{summary['kernels']:.1f} kernels, busy {summary['busy_fraction']:.2f}", flush=True)  # fmt: skip
 
 
 def measure(workload: Workload, repeats: int, label: str = "") -> dict[str, dict]:
@@ -300,6 +339,9 @@ class EbtBenchConfig:
     train_repeats: int = 3
     # where the results file goes (None: benchmarks/results)
     results_dir: str | None = None
+    # also trace each executor once on each execution workload's first batch and write its
+    # kernels and HLO into this folder (ebt_<workload>_<backend>_<executor>_kernels.json)
+    profile_dir: str | None = None
 
 
 def main(argv=None) -> dict:
@@ -310,6 +352,10 @@ def main(argv=None) -> dict:
         raise ValueError(f"--sections: unknown {unknown}; choose from {tuple(SECTIONS)}")
     hidden = tuple(int(h) for h in args.hidden.split(","))
     workloads = parse_components(args.components, args.batch)
+    if args.profile_dir is not None:
+        if "execution" not in sections:
+            raise ValueError("--profile-dir traces the execution section: add it to --sections")
+        Path(args.profile_dir).mkdir(parents=True, exist_ok=True)
     previous = _previous(args.results_dir)
     carry = [s for s in SECTIONS if s not in sections]
     if carry and previous and previous.get("device") != device_name():
@@ -340,6 +386,9 @@ def main(argv=None) -> dict:
                     else:
                         work = trained_workload(item, backend, args.batch, args.landmarks)
                     measured = measure(work, args.repeats, f"{item} on {backend}: ")
+                    if args.profile_dir is not None:
+                        name = re.sub(r"\W+", "_", f"{item}_{backend}").strip("_")
+                        profile_workload(work, args.profile_dir, name)
                     for executor, m in measured.items():
                         rows.append(
                             {

@@ -22,7 +22,7 @@
 #            kernels (--dump-dir)
 #   ebt      benchmarks.ebt's execution section at batch EBT_BATCH (default 65,535: 13,107 episodes
 #            per Table I goal) on the shipped EBT and the fresh workload (EBT_COMPONENTS), EBT_BACKENDS
-#            (twin and MJX)
+#            (twin and MJX); EBT_PROFILE=1: each executor's kernels too (--profile-dir)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u
@@ -57,7 +57,8 @@ for step in ${STEPS:-physics evolve shield}; do
       --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT" ;;
     run_all) run run_all "${RUN_ALL_S:-280}" python3 benchmarks/run_all.py --results-dir "$OUT" ${RUN_ALL_ARGS:-} ;;
     ebt) run ebt "${EBT_S:-200}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
-      --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" ;;
+      --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" \
+      ${EBT_PROFILE:+--profile-dir "$OUT/ebt_profile"} ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
   esac
 done

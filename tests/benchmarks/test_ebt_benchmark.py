@@ -4,6 +4,7 @@ one line when it cannot run."""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 
@@ -63,3 +64,29 @@ def test_trained_workload_is_table1s_execution_of_the_run():
         stats = jax.device_get(ebt.run("policy", comp, work.env, goal, key, work.episodes).stats)
         for name in ("success", "steps", "violations"):
             np.testing.assert_array_equal(stats[name], report[name][i, 0], err_msg=name)
+
+
+def test_profile_dir_writes_each_executors_kernels(tmp_path):
+    """`--profile-dir`: each executor traced once on the workload, its kernels per env-step slot
+    slowest first (adding up to its summary), the slowest named by the JAX operation it came from, and
+    its HLO beside them; the timed rows are still written."""
+    prof = tmp_path / "profile"
+    argv = ["--sections", "execution", "--batch", "8", "--components", "fresh", "--backends",
+            "kinematic", "--episode-length", "6", "--hidden", "8,8", "--repeats", "1",
+            "--results-dir", str(tmp_path), "--profile-dir", str(prof)]  # fmt: skip
+    ratios = bench.main(argv)
+    assert ratios["tree_vs_policy_execution_fresh_kinematic"] > 0
+    for executor in ebt.EXECUTORS:
+        data = json.loads((prof / f"ebt_fresh_kinematic_{executor}_kernels.json").read_text())
+        assert data["slots"] == 6 and data["episodes"] == 8
+        times = [k["us_per_slot"] for k in data["kernels"]]
+        assert times == sorted(times, reverse=True)
+        assert sum(times) == pytest.approx(data["summary"]["kernel_us"])
+        # the slowest kernel comes from the jitted executor (copies XLA adds have no source)
+        assert data["kernels"][0]["source"].startswith("jit(")
+        assert "HloModule" in (prof / f"ebt_fresh_kinematic_{executor}.hlo.txt").read_text()
+
+
+def test_profile_dir_needs_the_execution_section(tmp_path):
+    with pytest.raises(ValueError, match="--profile-dir traces the execution section"):
+        bench.main(["--sections", "training", "--profile-dir", str(tmp_path)])
