@@ -195,13 +195,14 @@ class _Static:
     ) -> tuple[jax.Array, jax.Array]:
         """`join` of the status (int8, 2 bits) and cursor vectors, each given as (entries, base,
         base entries, dtype). In the pack_shared mode, when both changed: entry i of the shared
-        words is status i | cursor i << 2, unpacked once and split."""
+        words is status i | cursor i << 2, unpacked once and split (separate joins where that
+        entry would not fit in a 32-bit word)."""
         (s_xs, s_base, s_items, s_dtype), (c_xs, c_base, c_items, c_dtype) = status, cursor
         changed = [
             any(v is not b for v, b in zip(xs, items, strict=True))
             for xs, items in ((s_xs, s_items), (c_xs, c_items))
         ]
-        if self.join_mode != "pack_shared" or not all(changed):
+        if self.join_mode != "pack_shared" or not all(changed) or 2 + cursor_bits > 32:
             return (
                 self.join(s_xs, s_dtype, s_base, s_items, bits=2),
                 self.join(c_xs, c_dtype, c_base, c_items, bits=cursor_bits),
@@ -270,6 +271,8 @@ def _pack_unpack(xs: list[Any], bits: int, dtype: Any, split: bool = False) -> j
     costs more than the tick's control logic (benchmarks/README.md, "Where the tick's time
     goes").
     """
+    if not 1 <= bits <= 32:
+        raise ValueError(f"packed entries take 1 to 32 bits, got {bits}")
     per = 32 // bits
     words = []
     for w in range(0, len(xs), per):

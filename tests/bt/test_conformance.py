@@ -117,6 +117,26 @@ def test_pack_split_puts_the_packed_words_behind_a_barrier(cases):
     assert split.count("optimization_barrier") == shared.count("optimization_barrier") + 1
 
 
+def test_pack_shared_joins_separately_when_an_entry_outgrows_a_word(cases):
+    """A shared entry is 2 status bits and the cursor's bits: past 32 bits it cannot be packed,
+    and the two vectors are joined apart (the same values as stacking them)."""
+    program = max(cases, key=lambda case: case[3].num_nodes)[3]
+    store = runtime._Static(program, join="pack_shared")
+    n = store.size
+    status = [jnp.int8(i % 4) for i in range(n)]
+    cursor = [jnp.int32((7 * i) % n) for i in range(n)]
+    s_base, c_base = jnp.zeros(n, jnp.int8), jnp.zeros(n, jnp.int32)
+    s_items, c_items = store.split(s_base), store.split(c_base)
+    for cursor_bits in (max(1, n.bit_length()), 31):
+        got_s, got_c = store.join_status_cursor(
+            (status, s_base, s_items, jnp.int8), (cursor, c_base, c_items, jnp.int32), cursor_bits
+        )
+        np.testing.assert_array_equal(got_s, np.arange(n) % 4)
+        np.testing.assert_array_equal(got_c, (7 * np.arange(n)) % n)
+    with pytest.raises(ValueError, match="1 to 32 bits"):
+        runtime._pack_unpack(cursor, 33, jnp.int32)
+
+
 # ---------------------------------------------------------------------------------------------
 # Structure as data: random trees (leaves reused) encoded, assembled on device, stacked and
 # ticked as one mixed-shape population, against py_trees.
