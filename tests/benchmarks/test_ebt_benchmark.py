@@ -82,8 +82,11 @@ def test_profile_dir_writes_each_executors_kernels(tmp_path):
         times = [k["us_per_slot"] for k in data["kernels"]]
         assert times == sorted(times, reverse=True)
         assert sum(times) == pytest.approx(data["summary"]["kernel_us"])
-        # the slowest kernel comes from the jitted executor (copies XLA adds have no source)
-        assert data["kernels"][0]["source"].startswith("jit(")
+        # kernels are named by the JAX operation they came from in the jitted executor (the
+        # networks' matmuls among them), or by the argument a copy reads; copies XLA adds have
+        # no source. Which kernel is slowest at this size is timing, not asserted.
+        ops = [k["source"] for k in data["kernels"] if k["source"].startswith("jit(")]
+        assert any(s.endswith("dot_general") for s in ops), ops[:5]
         assert "HloModule" in (prof / f"ebt_fresh_kinematic_{executor}.hlo.txt").read_text()
 
 
