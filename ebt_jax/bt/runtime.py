@@ -179,10 +179,14 @@ class _Static:
         self, xs: list[Any], dtype: Any, base: jax.Array, base_items: list[Any], bits: int = 0
     ) -> jax.Array:
         """Rebuild an array; entries never written are taken from `base` untouched."""
-        changed = [i for i, (v, b) in enumerate(zip(xs, base_items, strict=True)) if v is not b]
-        if not changed:
+        if not self._written(xs, base_items):
             return base.astype(dtype)
         return self._stack(xs, dtype, bits)
+
+    @staticmethod
+    def _written(xs: list[Any], base_items: list[Any]) -> bool:
+        """Whether the walk wrote any entry of the vector `xs` (split from `base_items`)."""
+        return any(v is not b for v, b in zip(xs, base_items, strict=True))
 
     def _stack(self, xs: list[Any], dtype: Any, bits: int = 0) -> jax.Array:
         """The array of per-node scalars `xs` (through packed words in the pack join modes)."""
@@ -198,11 +202,8 @@ class _Static:
         words is status i | cursor i << 2, unpacked once and split (separate joins where that
         entry would not fit in a 32-bit word)."""
         (s_xs, s_base, s_items, s_dtype), (c_xs, c_base, c_items, c_dtype) = status, cursor
-        changed = [
-            any(v is not b for v, b in zip(xs, items, strict=True))
-            for xs, items in ((s_xs, s_items), (c_xs, c_items))
-        ]
-        if self.join_mode != "pack_shared" or not all(changed) or 2 + cursor_bits > 32:
+        both_written = self._written(s_xs, s_items) and self._written(c_xs, c_items)
+        if self.join_mode != "pack_shared" or not both_written or 2 + cursor_bits > 32:
             return (
                 self.join(s_xs, s_dtype, s_base, s_items, bits=2),
                 self.join(c_xs, c_dtype, c_base, c_items, bits=cursor_bits),

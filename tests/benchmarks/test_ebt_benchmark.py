@@ -68,8 +68,8 @@ def test_trained_workload_is_table1s_execution_of_the_run():
 
 def test_profile_dir_writes_each_executors_kernels(tmp_path):
     """`--profile-dir`: each executor traced once on the workload, its kernels per env-step slot
-    slowest first (adding up to its summary), the slowest named by the JAX operation it came from, and
-    its HLO beside them; the timed rows are still written."""
+    slowest first (adding up to its summary), named by the JAX operations they came from, and its
+    HLO beside them; the timed rows are still written."""
     prof = tmp_path / "profile"
     argv = ["--sections", "execution", "--batch", "8", "--components", "fresh", "--backends",
             "kinematic", "--episode-length", "6", "--hidden", "8,8", "--repeats", "1",
