@@ -7,12 +7,13 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
                                  [--results-dir DIR]
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
-`lax`, optionally `tree_traced` (program passed as data: one compilation for any structure,
+`lax`, `tree_packed` (as `tree`, its state carried as a `bt.PackedTreeState`: the per-node
+vectors stay in the words the tick computes), optionally `tree_traced` (program passed as data: one compilation for any structure,
 slow by design) and `tree_stack` / `tree_pack` / `tree_pack_split` / `tree_pack_shared` (the
 specialised path with each way of rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES,
-each checked against `lax`'s root statuses). Ratio `tree_vs_lax` = tree
-time / lax time at the largest batch. Both versions are checked to give the same root statuses
-and blackboards first. `--ops`: also what each program compiles to on this device, per tick
+each checked against `lax`'s root statuses). Ratios `tree_vs_lax` = tree time / lax time at the
+largest batch, `tree_packed_vs_lax` and one for each further row. The versions are checked to
+give the same root statuses (and tree and lax the same blackboards) first. `--ops`: also what each program compiles to on this device, per tick
 (the scan body's top-level operations, one per kernel, counted as `benchmarks.train_ops` counts
 them: rows `ops/<name>`; the operations inside its fusions, the per-element work a tick
 recomputes: rows `fused/<name>`), ratios `tree_vs_lax_ops` and `tree_vs_lax_fused` at the largest
@@ -104,12 +105,16 @@ def lax_tick(mem: jax.Array, b: StubNav, leaves) -> tuple[jax.Array, jax.Array, 
     return root, mem, b
 
 
-def make_runs(batch: int, ticks: int, join: str = "auto"):
+def make_runs(batch: int, ticks: int, join: str = "auto", packed: bool = False):
+    """(tree, traced, lax) runs of `ticks` ticks over `batch` trees; `packed`: the tree's state
+    is carried as a `bt.PackedTreeState`."""
     leaves = stub_leaves()
     example = stub_blackboard()
     program = bt.compile(fig3_tree(leaves), example_blackboard=example)
     bbs = jax.vmap(stub_blackboard)(jnp.linspace(0.0, 0.5, batch))
     states = jax.vmap(lambda _: bt.init(program))(jnp.arange(batch))
+    if packed:
+        states = bt.pack_state(states)
     mems = jnp.zeros((batch, 3), jnp.int32)
 
     @jax.jit
@@ -309,7 +314,9 @@ def main(argv: list[str] | None = None) -> dict:
         (r_tree, b_tree), (r_lax, b_lax) = tree_fn(), lax_fn()
         np.testing.assert_array_equal(np.asarray(r_tree), np.asarray(r_lax))
         np.testing.assert_allclose(np.asarray(b_tree.pos), np.asarray(b_lax.pos), rtol=1e-6)
-        timed = [("tree", tree_fn), ("lax", lax_fn)]
+        packed_fn = make_runs(batch, args.ticks, args.join, packed=True)[0]
+        np.testing.assert_array_equal(np.asarray(packed_fn()[0]), np.asarray(r_lax))
+        timed = [("tree", tree_fn), ("lax", lax_fn), ("tree_packed", packed_fn)]
         if args.traced:
             timed.append(("tree_traced", traced_fn))
         if args.compare_join:
@@ -354,16 +361,17 @@ def main(argv: list[str] | None = None) -> dict:
             )
     big = max(batches)
     ratios = {"tree_vs_lax": seconds[("tree", big)] / seconds[("lax", big)]}
-    for name in ["tree_traced", *(f"tree_{m}" for m in NAMED_JOINS)]:
+    for name in ["tree_packed", "tree_traced", *(f"tree_{m}" for m in NAMED_JOINS)]:
         if (name, big) in seconds:
             ratios[f"{name}_vs_lax"] = seconds[(name, big)] / seconds[("lax", big)]
     if args.ops:
         ratios["tree_vs_lax_ops"] = counts[("tree", big)][0] / counts[("lax", big)][0]
         ratios["tree_vs_lax_fused"] = counts[("tree", big)][1] / counts[("lax", big)][1]
     if args.profile:
-        ratios["tree_vs_lax_kernel_us"] = (
-            profiles["tree"]["kernel_us"] / profiles["lax"]["kernel_us"]
-        )
+        for name in ("tree", "tree_packed"):
+            ratios[f"{name}_vs_lax_kernel_us"] = (
+                profiles[name]["kernel_us"] / profiles["lax"]["kernel_us"]
+            )
     print(f"device: {device_name()}, ticks per scan: {args.ticks}, join: {args.join}")
     write_results("bt_tick", rows, ratios, results_dir=args.results_dir)
     return {"rows": rows, "ratios": ratios}

@@ -10,7 +10,8 @@ Parts (each shrinkable by its flags, each reusing its own benchmark's functions)
 1. **env**: environment steps/s by batch, MJX and the kinematic twin (`env_sps.env_rate`),
    and MuJoCo C single-thread (`env_sps.mujoco_c_rate`). Rows `env/<backend>` by batch.
 2. **tree overhead**: the Fig. 3 tree vs the same logic in plain `lax` (`bt_tick.make_runs`),
-   rows `bt_tick/{tree,lax}` by batch, ratio `tree_vs_lax` at the largest batch.
+   rows `bt_tick/{tree,lax,tree_packed}` by batch (`tree_packed`: the tree's state carried as
+   a `bt.PackedTreeState`), ratios `tree_vs_lax` and `tree_packed_vs_lax` at the largest batch.
 3. **Table I workload**: `--goals` of the paper's five execution goals × `--episodes-per-goal`
    (paper 5 × 500 = 2,500 episodes of 500 steps), executed by the Fig. 3 tree (`ebt.run`'s
    jitted executor, one compile, then every goal timed) on MJX and on the kinematic twin.
@@ -105,12 +106,14 @@ def part_bt_tick(args) -> tuple[list[dict], dict]:
     rows, secs = [], {}
     for b in _ints(args.tick_batches):
         tree_fn, _, lax_fn = bt_tick.make_runs(b, args.ticks)
-        for name, fn in (("tree", tree_fn), ("lax", lax_fn)):
+        packed_fn = bt_tick.make_runs(b, args.ticks, packed=True)[0]
+        for name, fn in (("tree", tree_fn), ("lax", lax_fn), ("tree_packed", packed_fn)):
             t = time_fn(fn, repeats=args.repeats)
             secs[(name, b)] = t
             rows.append(row(f"bt_tick/{name}", b, b * args.ticks / t, "env ticks/s (stub leaves)"))
     big = max(_ints(args.tick_batches))
-    return rows, {"tree_vs_lax": secs[("tree", big)] / secs[("lax", big)]}
+    ratios = {f"{n}_vs_lax": secs[(n, big)] / secs[("lax", big)] for n in ("tree", "tree_packed")}
+    return rows, ratios
 
 
 def table1_runner(env: PointMaze, episodes: int):

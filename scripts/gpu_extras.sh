@@ -19,10 +19,11 @@
 #   precision  benchmarks.matmul_precision: the trainer's layer shapes at 24 seeds under each dot algorithm
 #   bt_tick  benchmarks.bt_tick with every join mode, the compiled ops per tick (--ops), a
 #            trace of each program at the largest batch (--profile), each program's HLO and
-#            kernels (--dump-dir)
+#            kernels (--dump-dir, as bt_tick_dump.tgz)
 #   ebt      benchmarks.ebt's execution section at batch EBT_BATCH (default 65,535: 13,107 episodes
 #            per Table I goal) on the shipped EBT and the fresh workload (EBT_COMPONENTS), EBT_BACKENDS
-#            (twin and MJX); EBT_PROFILE=1: each executor's kernels too (--profile-dir)
+#            (twin and MJX); EBT_PROFILE=1: each executor's kernels too (--profile-dir, as
+#            ebt_profile.tgz)
 #   on the GPU host, .whl/ copied along:  bash scripts/gpu_extras.sh        (STEPS="evolve shield" picks and orders;
 #                             the default is "physics evolve shield"; profile and sps when named)
 set -u
@@ -31,6 +32,8 @@ card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
 log="$OUT/gpu_extras.log"
 run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T), limit ${limit}s)" | tee -a "$log"
   timeout "$limit" "$@" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"; echo "rc=${PIPESTATUS[0]} ($(date +%T))" | tee -a "$log"; }
+# a folder of many files as one archive (few files come back from a device call)
+bundle() { [ -d "$OUT/$1" ] && tar czf "$OUT/$1.tgz" -C "$OUT" "$1" && rm -r "${OUT:?}/$1"; }
 for step in ${STEPS:-physics evolve shield}; do
   case $step in
     shield) run shield "${SHIELD_S:-150}" python3 -m ebt_jax.cli table1 --shipped --shield --backend mjx \
@@ -54,11 +57,13 @@ for step in ${STEPS:-physics evolve shield}; do
       --name "train_sps_${seeds// /_}${SPS_PRECISION:+_$SPS_PRECISION}" --results-dir "$OUT" ;;
     precision) run precision "${PRECISION_S:-90}" python3 -m benchmarks.matmul_precision --results-dir "$OUT" ;;
     bt_tick) run bt_tick "${BT_TICK_S:-90}" python3 -m benchmarks.bt_tick --batches 1,1024,65536,262144 \
-      --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT" ;;
+      --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT"
+      bundle bt_tick_dump ;;
     run_all) run run_all "${RUN_ALL_S:-280}" python3 benchmarks/run_all.py --results-dir "$OUT" ${RUN_ALL_ARGS:-} ;;
     ebt) run ebt "${EBT_S:-200}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
       --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" \
-      ${EBT_PROFILE:+--profile-dir "$OUT/ebt_profile"} ;;
+      ${EBT_PROFILE:+--profile-dir "$OUT/ebt_profile"}
+      bundle ebt_profile ;;
     *) echo "unknown step $step" | tee -a "$log" ;;
   esac
 done

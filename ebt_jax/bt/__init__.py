@@ -7,7 +7,9 @@ Write a tree with the node classes, `compile` it to arrays, `init` its state, `t
     status, state, bb, trace = bt.tick(program, state, bb)
 
 For B episodes in lockstep, `bt.tick_batch(program, states, bbs)` gives the results of
-`jax.vmap(bt.tick)` but computes a leaf only on ticks where some element ticks it.
+`jax.vmap(bt.tick)` but computes a leaf only on ticks where some element ticks it. A state
+carried through many ticks can be packed (`bt.pack_state`: each node's status and cursor in a
+few uint32 words, `bt.unpack_state` back): both ticks take and return it, with the same results.
 
 Two specialisations of one tick: close over the program (`jax.jit(lambda s, b:
 bt.tick(program, s, b))`) for code specialised to the structure (fast), or pass it as an
@@ -76,7 +78,17 @@ from ebt_jax.bt.nodes import (
     Timeout,
 )
 from ebt_jax.bt.read import TreeFileError, read_btcpp_xml, read_tree_file
-from ebt_jax.bt.runtime import Trace, TreeState, init, map_masked, tick, tick_batch
+from ebt_jax.bt.runtime import (
+    PackedTreeState,
+    Trace,
+    TreeState,
+    init,
+    map_masked,
+    pack_state,
+    tick,
+    tick_batch,
+    unpack_state,
+)
 
 __all__ = [
     "Action",
@@ -91,6 +103,7 @@ __all__ = [
     "Node",
     "OneShot",
     "OneShotPolicy",
+    "PackedTreeState",
     "Parallel",
     "PassThrough",
     "Program",
@@ -117,12 +130,14 @@ __all__ = [
     "encoding",
     "index",
     "init",
+    "pack_state",
     "read_btcpp_xml",
     "read_tree_file",
     "stack",
     "structure_arrays",
     "tick",
     "tick_batch",
+    "unpack_state",
     "map_masked",
     "ends_its_tick",
     "ascii_tree",

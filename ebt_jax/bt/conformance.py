@@ -243,11 +243,13 @@ def tick_clock():
         py_trees.decorators.time = original
 
 
-def run_ebt(program: bt.Program, cond, act, ticks: int, join: str = "auto"):
+def run_ebt(program: bt.Program, cond, act, ticks: int, join: str = "auto", packed: bool = False):
     """Tick ``program`` ``ticks`` times on the scripted blackboard (a ``lax.scan``; jit/vmap-able
     over programs of one leaf table): statuses [T, max_nodes], calls [T, La], trail [T];
-    ``join``: how a concrete program's per-node vectors are rebuilt (``bt.tick``'s)."""
+    ``join``: how a concrete program's per-node vectors are rebuilt (``bt.tick``'s); ``packed``:
+    the state is carried as a ``bt.PackedTreeState``."""
     bb = make_blackboard(cond, act)
+    state0 = bt.pack_state(bt.init(program)) if packed else bt.init(program)
 
     def body(carry, t):
         state, b = carry
@@ -255,7 +257,7 @@ def run_ebt(program: bt.Program, cond, act, ticks: int, join: str = "auto"):
         _, state, b, trace = bt.tick(program, state, b, join=join)
         return (state, b), (trace.status, b["calls"], b["trail"])
 
-    _, out = lax.scan(body, (bt.init(program), bb), jnp.arange(ticks))
+    _, out = lax.scan(body, (state0, bb), jnp.arange(ticks))
     return out
 
 

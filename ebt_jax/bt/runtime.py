@@ -78,6 +78,85 @@ def init(program: Program, example_blackboard: Any = None) -> TreeState:
     )
 
 
+@struct.dataclass
+class PackedTreeState:
+    """A `TreeState` with each node's status and cursor in one entry of uint32 words.
+
+    words: tuple of uint32 arrays [...] (one per word; entry i = status | cursor << 2, in bits
+    [bits * (i % per), ...) of word i // per, `bits` = 2 + the cursor's bits, `per` = 32 //
+    bits); count: int32 [..., max_nodes] as in `TreeState`. `tick` and `tick_batch` take and
+    return it in place of a `TreeState` (same statuses and traces). Carried through a scan of
+    `jax.vmap(bt.tick)`, its words are what the tick's control logic computes: the per-node
+    vectors are never unpacked into memory between ticks (on accelerators that unpack is a
+    kernel per vector, benchmarks/README.md, "Where the tick's time goes"). `pack_state` /
+    `unpack_state` convert.
+    """
+
+    words: tuple[jax.Array, ...]
+    count: jax.Array
+
+
+def _cursor_bits(max_nodes: int) -> int:
+    """Bits that hold every cursor value of a tree of `max_nodes` nodes."""
+    return max(1, int(max_nodes).bit_length())
+
+
+def _entry_layout(max_nodes: int) -> tuple[int, int, int]:
+    """(bits per entry, entries per word, words) of a PackedTreeState of `max_nodes` nodes."""
+    bits = 2 + _cursor_bits(max_nodes)
+    if bits > 32:
+        raise ValueError(f"a packed tree state holds up to 2**30 - 1 nodes, got {max_nodes}")
+    per = 32 // bits
+    return bits, per, -(-int(max_nodes) // per)
+
+
+def pack_state(state: TreeState) -> PackedTreeState:
+    """`state` (arrays [..., max_nodes]) as a PackedTreeState (words [...])."""
+    n = int(state.status.shape[-1])
+    bits, per, num_words = _entry_layout(n)
+    cmask = jnp.uint32((1 << (bits - 2)) - 1)
+    entries = state.status.astype(jnp.uint32) & jnp.uint32(3)
+    entries = entries | ((state.cursor.astype(jnp.uint32) & cmask) << jnp.uint32(2))
+    items = [entries[..., i] for i in range(n)]
+    return PackedTreeState(words=tuple(_pack_words(items, bits)), count=state.count)
+
+
+def unpack_state(state: PackedTreeState) -> TreeState:
+    """The TreeState of a PackedTreeState (its count's last axis gives max_nodes)."""
+    n = int(state.count.shape[-1])
+    bits, per, num_words = _entry_layout(n)
+    if len(state.words) != num_words:
+        raise ValueError(
+            f"a packed state of {n} nodes has {num_words} words, got {len(state.words)}"
+        )
+    entries = _unpack_words(list(state.words), n, bits)
+    return TreeState(
+        status=(entries & jnp.uint32(3)).astype(jnp.int8),
+        cursor=(entries >> jnp.uint32(2)).astype(cursor_dtype(n)),
+        count=state.count,
+    )
+
+
+def _split_packed(state: PackedTreeState) -> tuple[list[Any], list[Any]]:
+    """A packed state's per-node status (int8) and cursor entries, each from its word."""
+    n = int(state.count.shape[-1])
+    bits, per, _ = _entry_layout(n)
+    emask, three, two = jnp.uint32((1 << bits) - 1), jnp.uint32(3), jnp.uint32(2)
+    status, cursor = [], []
+    for i in range(n):
+        e = (jnp.asarray(state.words[i // per]) >> jnp.uint32(bits * (i % per))) & emask
+        status.append((e & three).astype(jnp.int8))
+        cursor.append((e >> two).astype(cursor_dtype(n)))
+    return status, cursor
+
+
+def _root_status(state: TreeState | PackedTreeState) -> jax.Array:
+    """The root's status, int8 [...] (entry 0 of word 0 in a packed state)."""
+    if isinstance(state, PackedTreeState):
+        return (jnp.asarray(state.words[0]) & jnp.uint32(3)).astype(jnp.int8)
+    return state.status[..., 0]
+
+
 def cursor_dtype(max_nodes: int) -> Any:
     """Smallest signed integer dtype holding node indices < max_nodes."""
     if max_nodes <= 127:
@@ -93,7 +172,7 @@ def cursor_dtype(max_nodes: int) -> Any:
 # kernel and unpacked in another, not recomputed for every entry it unpacks to; XLA removes the
 # barrier before fusing on CPU, where it is "pack"), "pack_shared" (as "pack_split", with each
 # node's status and cursor packed into one entry of the same words: one unpack kernel for both
-# vectors, not one each); "auto": pack_split on accelerators, stack on CPU, each the fastest
+# vectors, not one each); "auto": pack_shared on accelerators, stack on CPU, each the fastest
 # measured there (benchmarks/README.md, "Tick join mode").
 JOIN_MODES = ("auto", "stack", "pack", "pack_split", "pack_shared")
 
@@ -104,7 +183,7 @@ def resolve_join(join: str) -> str:
         raise ValueError(f"join must be one of {JOIN_MODES}, got {join!r}")
     if join != "auto":
         return join
-    return "stack" if jax.default_backend() == "cpu" else "pack_split"
+    return "stack" if jax.default_backend() == "cpu" else "pack_shared"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -266,12 +345,14 @@ def _pack_unpack(xs: list[Any], bits: int, dtype: Any, split: bool = False) -> j
 
     XLA fuses each output row of a stack separately and recomputes the shared control logic in
     every row; packing makes one fused computation per 32-bit word instead. `split`: the words
-    pass an optimisation barrier, so that no fusion unpacking a word also computes it. The
-    unpack is elementwise over the entries (a select of each entry's word by a constant mask):
-    a concatenate of per-word pieces, or a stack of the words, is a kernel of its own that
-    costs more than the tick's control logic (benchmarks/README.md, "Where the tick's time
-    goes").
+    pass an optimisation barrier, so that no fusion unpacking a word also computes it.
     """
+    return _unpack_words(_pack_words(xs, bits, split), len(xs), bits).astype(dtype)
+
+
+def _pack_words(xs: list[Any], bits: int, split: bool = False) -> list[jax.Array]:
+    """Entries `xs` (each below 2**bits, any equal shapes) packed into uint32 words, `32 //
+    bits` entries a word; `split`: the words pass an optimisation barrier."""
     if not 1 <= bits <= 32:
         raise ValueError(f"packed entries take 1 to 32 bits, got {bits}")
     per = 32 // bits
@@ -283,16 +364,30 @@ def _pack_unpack(xs: list[Any], bits: int, dtype: Any, split: bool = False) -> j
         words.append(word)
     if split:
         words = list(lax.optimization_barrier(tuple(words)))
+    return words
+
+
+def _unpack_words(words: list[Any], n: int, bits: int) -> jax.Array:
+    """The `n` entries of `bits` bits packed in `words` (each [...]): uint32 [..., n].
+
+    Elementwise over the entries (a select of each entry's word by a constant mask): a
+    concatenate of per-word pieces, or a stack of the words, is a kernel of its own that costs
+    more than the tick's control logic (benchmarks/README.md, "Where the tick's time goes").
+    """
+    if not 1 <= bits <= 32:
+        raise ValueError(f"packed entries take 1 to 32 bits, got {bits}")
+    per = 32 // bits
+    words = [jnp.asarray(w, jnp.uint32)[..., None] for w in words]
+    shape = jnp.broadcast_shapes(*(w.shape for w in words))[:-1] + (n,)
     mask = jnp.uint32((1 << bits) - 1)
     # entry i is bits [bits * (i % per), ...) of word i // per: each entry selects its word by a
     # constant mask (elementwise, no concatenate or stack of the words), then one shift and mask
-    n = len(xs)
     word_of = np.arange(n) // per
-    chosen = jnp.broadcast_to(words[-1], (n,))
+    chosen = jnp.broadcast_to(words[-1], shape)
     for w in range(len(words) - 2, -1, -1):
         chosen = jnp.where(word_of == w, words[w], chosen)
     shifts = jnp.asarray((np.arange(n) % per) * bits, jnp.uint32)
-    return ((chosen >> shifts) & mask).astype(dtype)
+    return (chosen >> shifts) & mask
 
 
 class _Traced:
@@ -698,14 +793,20 @@ def _concrete(program: Program) -> bool:
 
 
 def tick(
-    program: Program, state: TreeState, blackboard: Any, join: str = "auto"
-) -> tuple[jax.Array, TreeState, Any, Trace]:
+    program: Program, state: TreeState | PackedTreeState, blackboard: Any, join: str = "auto"
+) -> tuple[jax.Array, TreeState | PackedTreeState, Any, Trace]:
     """Tick the tree once: `(root_status int8[], state, blackboard, trace)`.
 
     Pure and jit/vmap/scan-able. Arrays of `state` are [max_nodes]; vmap over leading axes of
     any of (program, state, blackboard). `join` (JOIN_MODES): how a concrete program's tick
-    rebuilds its per-node vectors; performance only, the results are the same.
+    rebuilds its per-node vectors; performance only, the results are the same. A
+    `PackedTreeState` comes back packed: a concrete program's tick returns the words its
+    control logic computes (behind an optimisation barrier), whatever `join`.
     """
+    packed = isinstance(state, PackedTreeState)
+    if not _concrete(program) and packed:
+        root, new_state, bb, trace = tick(program, unpack_state(state), blackboard, join)
+        return root, pack_state(new_state), bb, trace
     if _concrete(program):
         if np.ndim(program.kind) != 1:
             raise ValueError(
@@ -715,9 +816,10 @@ def tick(
         store: _Static | _Traced = _Static(program, join)
     else:
         store = _Traced(program)
-    if state.status.shape != (store.size,):
+    if state.count.shape != (store.size,) or (not packed and state.status.shape != (store.size,)):
+        shape = state.count.shape if packed else state.status.shape
         raise ValueError(
-            f"tick: state.status has shape {state.status.shape}, expected ({store.size},) "
+            f"tick: the state's vectors have shape {shape}, expected ({store.size},) "
             f"for max_nodes={store.size}; use bt.init(program)"
         )
     t = _Ticker(program, store)
@@ -735,17 +837,28 @@ def tick(
 
         x = lax.fori_loop(0, 2 * store.size, body, x)
     new_state, ticked = _end(store, x, state, status0, base)
-    trace = Trace(status=new_state.status, ticked=ticked, acted=x.acted)
-    return new_state.status[0], new_state, x.blackboard, trace
+    status = unpack_state(new_state).status if packed else new_state.status
+    trace = Trace(status=status, ticked=ticked, acted=x.acted)
+    return _root_status(new_state), new_state, x.blackboard, trace
 
 
 def _begin(
-    store: _Static | _Traced, state: TreeState, blackboard: Any, acted: jax.Array
-) -> tuple[_Ctx, jax.Array, tuple]:
+    store: _Static | _Traced,
+    state: TreeState | PackedTreeState,
+    blackboard: Any,
+    acted: jax.Array,
+) -> tuple[_Ctx, jax.Array | None, tuple]:
     """The walk's context at the start of a tick: ``state``'s vectors in ``store``'s form, and
-    the int8 status and those vectors, from which :func:`_end` keeps what the walk left alone."""
-    status0 = state.status.astype(jnp.int8)
-    base = (store.split(status0), store.split(state.cursor), store.split(state.count))
+    the int8 status (None for a packed state) and those vectors, from which :func:`_end` keeps
+    what the walk left alone. A packed state (concrete programs only) is read entry by entry
+    from its words."""
+    if isinstance(state, PackedTreeState):
+        status0 = None
+        status_items, cursor_items = _split_packed(state)
+    else:
+        status0 = state.status.astype(jnp.int8)
+        status_items, cursor_items = store.split(status0), store.split(state.cursor)
+    base = (status_items, cursor_items, store.split(state.count))
     x = _Ctx(
         status=base[0],
         cursor=base[1],
@@ -759,24 +872,35 @@ def _begin(
 
 
 def _end(
-    store: _Static | _Traced, x: _Ctx, state: TreeState, status0: jax.Array, base: tuple
-) -> tuple[TreeState, jax.Array]:
-    """The tree state after the walk ``x`` and which nodes it ticked (bool, ``status0``'s shape);
-    the bit widths let a concrete program's vectors be rebuilt through packed words."""
-    cursor_bits = max(1, int(store.size).bit_length())
+    store: _Static | _Traced,
+    x: _Ctx,
+    state: TreeState | PackedTreeState,
+    status0: jax.Array | None,
+    base: tuple,
+) -> tuple[TreeState | PackedTreeState, jax.Array]:
+    """The tree state after the walk ``x`` (packed as ``state`` is) and which nodes it ticked
+    (bool, the count's shape); the bit widths let a concrete program's vectors be rebuilt
+    through packed words."""
+    no_flags = store.flags(store.size)
+    ticked = store.join(x.active, bool, jnp.zeros(state.count.shape, bool), no_flags, bits=1)
+    count = store.join(x.count, jnp.int32, state.count, base[2])
+    cursor_bits = _cursor_bits(store.size)
+    if isinstance(state, PackedTreeState):
+        if not (store._written(x.status, base[0]) or store._written(x.cursor, base[1])):
+            return PackedTreeState(words=state.words, count=count), ticked
+        two = jnp.uint32(2)
+        entries = [
+            jnp.asarray(sv).astype(jnp.uint32) | (jnp.asarray(cv).astype(jnp.uint32) << two)
+            for sv, cv in zip(x.status, x.cursor, strict=True)
+        ]
+        words = _pack_words(entries, 2 + cursor_bits, split=True)
+        return PackedTreeState(words=tuple(words), count=count), ticked
     status, cursor = store.join_status_cursor(
         (x.status, status0, base[0], jnp.int8),
         (x.cursor, state.cursor, base[1], state.cursor.dtype),
         cursor_bits,
     )
-    new_state = TreeState(
-        status=status,
-        cursor=cursor,
-        count=store.join(x.count, jnp.int32, state.count, base[2]),
-    )
-    no_flags = store.flags(store.size)
-    ticked = store.join(x.active, bool, jnp.zeros(status0.shape, bool), no_flags, bits=1)
-    return new_state, ticked
+    return TreeState(status=status, cursor=cursor, count=count), ticked
 
 
 def map_masked(fn: Any, mask: Any, operand: Any, out: Any, compact: tuple[int, ...] = ()) -> Any:
@@ -827,11 +951,11 @@ def map_masked(fn: Any, mask: Any, operand: Any, out: Any, compact: tuple[int, .
 
 def tick_batch(
     program: Program,
-    state: TreeState,
+    state: TreeState | PackedTreeState,
     blackboard: Any,
     mask: Any = None,
     compact: int | tuple[int, ...] | None = None,
-) -> tuple[jax.Array, TreeState, Any, Trace]:
+) -> tuple[jax.Array, TreeState | PackedTreeState, Any, Trace]:
     """Tick B trees in lockstep, computing a leaf only when some of them ticks it.
 
     Same results as `jax.vmap(lambda s, b: bt.tick(program, s, b))` (docs/design.md#trees: "a
@@ -851,6 +975,11 @@ def tick_batch(
     blackboard unchanged, trace all INVALID-untouched / not ticked / acted -1). Returns
     `(root_status int8 [B], state, blackboard, trace)` with a leading B axis on every array.
     """
+    if isinstance(state, PackedTreeState):  # ticked unpacked: its vectors are [B, N] arrays
+        root, new_state, bb, trace = tick_batch(
+            program, unpack_state(state), blackboard, mask=mask, compact=compact
+        )
+        return root, pack_state(new_state), bb, trace
     mixed = not _concrete(program) or np.ndim(program.kind) != 1
     if mixed and np.ndim(program.kind) not in (1, 2):
         raise ValueError(

@@ -19,12 +19,17 @@ def test_bt_tick_ops_rows_and_ratios(tmp_path):
     assert data["rows"] == out["rows"]
     values = {(r["name"], r["batch"]): r["value"] for r in data["rows"]}
     for batch in (1, 4):
-        for name in ("tree", "lax"):
+        for name in ("tree", "lax", "tree_packed"):
             assert values[(name, batch)] > 0
             # every kernel of a tick is at least one op; each fusion holds at least one op
             assert values[(f"ops/{name}", batch)] >= 1
             assert values[(f"fused/{name}", batch)] >= 1
-    assert set(data["ratios"]) == {"tree_vs_lax", "tree_vs_lax_ops", "tree_vs_lax_fused"}
+    assert set(data["ratios"]) == {
+        "tree_vs_lax",
+        "tree_packed_vs_lax",
+        "tree_vs_lax_ops",
+        "tree_vs_lax_fused",
+    }
     ops = values[("ops/tree", 4)] / values[("ops/lax", 4)]
     assert abs(data["ratios"]["tree_vs_lax_ops"] - ops) < 1e-12
 
@@ -52,7 +57,7 @@ def test_bt_tick_profile_rows_come_from_a_trace_of_each_program(tmp_path):
     argv = ["--batches", "1,4", "--ticks", "3", "--repeats", "1", "--profile"]
     out = bt_tick.main([*argv, "--results-dir", str(tmp_path), "--dump-dir", str(dump)])
     values = {(r["name"], r["batch"]): r["value"] for r in out["rows"]}
-    for name in ("tree", "lax"):
+    for name in ("tree", "lax", "tree_packed"):
         assert "HloModule" in (dump / f"bt_tick_{name}.hlo.txt").read_text()
         table = json.loads((dump / f"bt_tick_{name}_kernels.json").read_text())
         assert table["batch"] == 4 and table["ticks"] == 3
@@ -70,8 +75,9 @@ def test_bt_tick_profile_rows_come_from_a_trace_of_each_program(tmp_path):
         # the kernels' union fits in the traced run's wall-clock
         busy = values[(f"profile/busy_fraction/{name}", 4)] * values[(f"profile/wall_us/{name}", 4)]
         assert busy <= kernel_us * (1 + 1e-9)
-    ratio = values[("profile/kernel_us/tree", 4)] / values[("profile/kernel_us/lax", 4)]
-    assert abs(out["ratios"]["tree_vs_lax_kernel_us"] - ratio) < 1e-12
+    for name in ("tree", "tree_packed"):
+        ratio = values[(f"profile/kernel_us/{name}", 4)] / values[("profile/kernel_us/lax", 4)]
+        assert abs(out["ratios"][f"{name}_vs_lax_kernel_us"] - ratio) < 1e-12
 
 
 def test_dump_dir_needs_a_compiled_program(tmp_path):

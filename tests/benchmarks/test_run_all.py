@@ -43,12 +43,14 @@ def test_tiny_run_writes_well_formed_json(tmp_path):
         "env/kinematic",
         "env/mujoco_c",
         "bt_tick/tree",
+        "bt_tick/tree_packed",
         "train_ops/kinematic",
         "reference_agree/success",
     ):
         assert name in names, name
     assert set(data["ratios"]) == {
         "tree_vs_lax",
+        "tree_packed_vs_lax",
         "table1_vs_reference",
         "table1_vs_reference_matmul_bound",
         "table1_vs_reference_env_bound",

@@ -7,6 +7,8 @@ compiled vmap over stacked programs (the traced path); a few trees also run thro
 specialised path (program closed over).
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,9 +55,9 @@ def cases(table):
     return out
 
 
-def _run(program, cond, act, join="auto"):
+def _run(program, cond, act, join="auto", packed=False):
     """Tick one program TICKS times; statuses [T, N], calls [T, La], trail [T]."""
-    return run_ebt(program, cond, act, TICKS, join)
+    return run_ebt(program, cond, act, TICKS, join, packed)
 
 
 def test_random_trees_cover_every_kind_and_depth(cases):
@@ -99,6 +101,67 @@ def test_specialised_path_matches_py_trees(cases, k, join):
     np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))
     np.testing.assert_array_equal(np.asarray(calls), ref["calls"])
     np.testing.assert_array_equal(np.asarray(trail), ref["trail"])
+
+
+@pytest.mark.parametrize("join", ["stack", "pack_split"])
+def test_packed_state_matches_py_trees(cases, join):
+    """A state carried packed (`bt.pack_state`) ticks as the unpacked one: the specialised path
+    on the largest trees (more than one word), the traced path on a vmapped batch."""
+    largest = sorted(range(len(cases)), key=lambda i: -cases[i][3].num_nodes)[:2]
+    for k in largest:
+        spec, cond, act, program, ref = cases[k]
+        run = jax.jit(functools.partial(_run, program, join=join, packed=True))
+        status, calls, trail = run(cond, act)
+        n = program.num_nodes
+        np.testing.assert_array_equal(np.asarray(status)[:, :n], ref["status"], err_msg=str(spec))
+        np.testing.assert_array_equal(np.asarray(calls), ref["calls"])
+        np.testing.assert_array_equal(np.asarray(trail), ref["trail"])
+    some = cases[:: len(cases) // 50]
+    programs = bt.stack([c[3] for c in some])
+    conds, acts = (jnp.asarray(np.stack([c[i] for c in some])) for i in (1, 2))
+    run = jax.vmap(lambda p, c, a: _run(p, c, a, join, True))
+    status = np.asarray(jax.jit(run)(programs, conds, acts)[0])
+    for k, (spec, _, _, program, ref) in enumerate(some):
+        np.testing.assert_array_equal(status[k, :, : program.num_nodes], ref["status"], str(spec))
+
+
+@pytest.mark.parametrize("max_nodes", [1, 5, 20, 127, 128, 1000])
+def test_pack_state_round_trips(max_nodes):
+    """pack_state / unpack_state keep every status and cursor (entries 2 + cursor bits wide,
+    several to a word) over leading axes; a state with the wrong number of words is refused."""
+    rng = np.random.default_rng(max_nodes)
+    shape = (3, 2, max_nodes)
+    state = bt.TreeState(
+        status=jnp.asarray(rng.integers(0, 4, shape), jnp.int8),
+        cursor=jnp.asarray(rng.integers(0, max_nodes, shape), runtime.cursor_dtype(max_nodes)),
+        count=jnp.asarray(rng.integers(0, 9, shape), jnp.int32),
+    )
+    packed = bt.pack_state(state)
+    bits = 2 + max(1, max_nodes.bit_length())
+    assert len(packed.words) == -(-max_nodes // (32 // bits))
+    assert all(w.shape == (3, 2) and w.dtype == jnp.uint32 for w in packed.words)
+    back = bt.unpack_state(packed)
+    for name in ("status", "cursor", "count"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(state, name))
+        assert getattr(back, name).dtype == getattr(state, name).dtype
+    with pytest.raises(ValueError, match="words"):
+        bt.unpack_state(packed.replace(words=packed.words + (packed.words[0],)))
+
+
+def test_packed_state_through_tick_batch(cases):
+    """tick_batch takes and returns a packed state, with the unpacked state's results."""
+    spec, cond, act, program, _ = max(cases, key=lambda c: c[3].num_nodes)
+    B = 4
+    bbs = jax.vmap(lambda _: make_blackboard(cond, act))(jnp.arange(B))
+    bbs = dict(bbs, t=jnp.zeros((B,), jnp.int32))
+    states = jax.vmap(lambda _: bt.init(program))(jnp.arange(B))
+    mask = jnp.asarray([True, False, True, True])
+    root, new, _, trace = bt.tick_batch(program, states, bbs, mask=mask)
+    root_p, new_p, _, trace_p = bt.tick_batch(program, bt.pack_state(states), bbs, mask=mask)
+    assert isinstance(new_p, bt.PackedTreeState)
+    np.testing.assert_array_equal(root_p, root)
+    np.testing.assert_array_equal(trace_p.status, trace.status)
+    np.testing.assert_array_equal(bt.unpack_state(new_p).cursor, new.cursor)
 
 
 def test_pack_split_puts_the_packed_words_behind_a_barrier(cases):
@@ -227,9 +290,9 @@ def test_device_assembled_population_matches_py_trees(encoded_cases, table, path
     assert not bad, f"{len(bad)} trees differ from py_trees, first: {bad[0]}"
 
 
-@pytest.mark.parametrize(("backend", "mode"), [("cpu", "stack"), ("gpu", "pack_split")])
+@pytest.mark.parametrize(("backend", "mode"), [("cpu", "stack"), ("gpu", "pack_shared")])
 def test_auto_join_is_the_measured_fastest_of_its_backend(monkeypatch, backend, mode):
-    """`join="auto"` takes stack on CPU and pack_split on accelerators (benchmarks/README.md,
+    """`join="auto"` takes stack on CPU and pack_shared on accelerators (benchmarks/README.md,
     "Tick join mode"); a named mode is kept and an unknown one refused by name."""
     monkeypatch.setattr(runtime.jax, "default_backend", lambda: backend)
     assert runtime.resolve_join("auto") == mode
