@@ -121,14 +121,28 @@ def pack_state(state: TreeState) -> PackedTreeState:
     return PackedTreeState(words=tuple(_pack_words(items, bits)), count=state.count)
 
 
+def _check_packed(state: PackedTreeState) -> tuple[int, int]:
+    """(max_nodes, bits per entry) of a packed state; ValueError if its words do not match."""
+    n = int(state.count.shape[-1])
+    bits, _, num_words = _entry_layout(n)
+    if not isinstance(state.words, tuple) or len(state.words) != num_words:
+        got = len(state.words) if isinstance(state.words, tuple) else type(state.words).__name__
+        raise ValueError(
+            f"a packed state of {n} nodes has a tuple of {num_words} words, got {got}; "
+            "use bt.pack_state"
+        )
+    for w in state.words:
+        if jnp.dtype(w.dtype) != jnp.uint32 or jnp.shape(w) != state.count.shape[:-1]:
+            raise ValueError(
+                f"a packed state's words are uint32 of shape {state.count.shape[:-1]}, got "
+                f"{jnp.dtype(w.dtype)} {jnp.shape(w)}; use bt.pack_state"
+            )
+    return n, bits
+
+
 def unpack_state(state: PackedTreeState) -> TreeState:
     """The TreeState of a PackedTreeState (its count's last axis gives max_nodes)."""
-    n = int(state.count.shape[-1])
-    bits, per, num_words = _entry_layout(n)
-    if len(state.words) != num_words:
-        raise ValueError(
-            f"a packed state of {n} nodes has {num_words} words, got {len(state.words)}"
-        )
+    n, bits = _check_packed(state)
     entries = _unpack_words(list(state.words), n, bits)
     return TreeState(
         status=(entries & jnp.uint32(3)).astype(jnp.int8),
@@ -139,8 +153,8 @@ def unpack_state(state: PackedTreeState) -> TreeState:
 
 def _split_packed(state: PackedTreeState) -> tuple[list[Any], list[Any]]:
     """A packed state's per-node status (int8) and cursor entries, each from its word."""
-    n = int(state.count.shape[-1])
-    bits, per, _ = _entry_layout(n)
+    n, bits = _check_packed(state)
+    per = 32 // bits
     emask, three, two = jnp.uint32((1 << bits) - 1), jnp.uint32(3), jnp.uint32(2)
     status, cursor = [], []
     for i in range(n):

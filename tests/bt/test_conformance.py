@@ -146,6 +146,8 @@ def test_pack_state_round_trips(max_nodes):
         assert getattr(back, name).dtype == getattr(state, name).dtype
     with pytest.raises(ValueError, match="words"):
         bt.unpack_state(packed.replace(words=packed.words + (packed.words[0],)))
+    with pytest.raises(ValueError, match="uint32"):
+        bt.unpack_state(packed.replace(words=tuple(w.astype(jnp.int32) for w in packed.words)))
 
 
 def test_packed_state_through_tick_batch(cases):
