@@ -63,7 +63,8 @@ class Trace:
 
 
 def init(program: Program, example_blackboard: Any = None) -> TreeState:
-    """Fresh tree state (all INVALID), shape [..., max_nodes] like `program.kind`.
+    """Fresh tree state (all INVALID), shape [..., max_nodes] like `program.kind`; `pack_state`
+    makes it a `PackedTreeState` (the cheaper carry through a scan of vmapped ticks).
 
     With `example_blackboard`, first checks every leaf fn's output shapes and dtypes
     (`bt.validate_leaves`), so that errors name the leaf before any tick is traced.
