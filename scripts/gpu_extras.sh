@@ -32,7 +32,7 @@ card=$(tail -n 1 "$OUT/gpu.txt" | cut -d, -f1)
 log="$OUT/gpu_extras.log"
 run() { local name=$1 limit=$2; shift 2; echo "== $name ($(date +%T), limit ${limit}s)" | tee -a "$log"
   timeout "$limit" "$@" 2>&1 | grep -v "import warp\|mujoco_warp" >> "$log"; echo "rc=${PIPESTATUS[0]} ($(date +%T))" | tee -a "$log"; }
-# a folder of many files as one archive (few files come back from a device call)
+# a folder of many files (HLO dumps, kernel tables) as one archive beside the results
 bundle() { [ -d "$OUT/$1" ] && tar czf "$OUT/$1.tgz" -C "$OUT" "$1" && rm -r "${OUT:?}/$1"; }
 for step in ${STEPS:-physics evolve shield}; do
   case $step in
