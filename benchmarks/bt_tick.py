@@ -8,14 +8,15 @@ written as plain `lax` code, with the same cheap stub leaves, batched with vmap 
 
 Rows: env-ticks/s per batch for `tree` (compiled program closed over: the specialised path),
 `lax`, `tree_packed` (as `tree`, its state carried as a `bt.PackedTreeState`: the per-node
-vectors stay in the words the tick computes), optionally `tree_traced` (program passed as data: one compilation for any structure,
-slow by design) and `tree_stack` / `tree_pack` / `tree_pack_split` / `tree_pack_shared` (the
-specialised path with each way of rebuilding per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES,
-each checked against `lax`'s root statuses). Ratios `tree_vs_lax` = tree time / lax time at the
-largest batch, `tree_packed_vs_lax` and one for each further row. The versions are checked to
-give the same root statuses (and tree and lax the same blackboards) first. `--ops`: also what each program compiles to on this device, per tick
-(the scan body's top-level operations, one per kernel, counted as `benchmarks.train_ops` counts
-them: rows `ops/<name>`; the operations inside its fusions, the per-element work a tick
+vectors stay in the words the tick computes), optionally `tree_traced` (program passed as data:
+one compilation for any structure, slow by design) and `tree_stack` / `tree_pack` /
+`tree_pack_split` / `tree_pack_shared` (the specialised path with each way of rebuilding
+per-node vectors, see ebt_jax.bt.runtime.JOIN_MODES, each checked against `lax`'s root
+statuses). Ratios `tree_vs_lax` = tree time / lax time at the largest batch, `tree_packed_vs_lax`
+and one for each further row. The versions are checked to give the same root statuses (and tree
+and lax the same blackboards) first. `--ops`: also what each program compiles to on this device,
+per tick (the scan body's top-level operations, one per kernel, counted as `benchmarks.train_ops`
+counts them: rows `ops/<name>`; the operations inside its fusions, the per-element work a tick
 recomputes: rows `fused/<name>`), ratios `tree_vs_lax_ops` and `tree_vs_lax_fused` at the largest
 batch. `--profile`: each timed program at the largest batch run once more under `jax.profiler`
 (`benchmarks.profile_chunk`'s reading of the trace: the device's kernels, or XLA's host thunks on

@@ -111,13 +111,23 @@ def _entry_layout(max_nodes: int) -> tuple[int, int, int]:
     return bits, per, -(-int(max_nodes) // per)
 
 
+def _shared_entry(status: Any, cursor: Any) -> jax.Array:
+    """A node's entry in shared packed words: its status (2 bits) with its cursor above it."""
+    return jnp.asarray(status).astype(jnp.uint32) | (
+        jnp.asarray(cursor).astype(jnp.uint32) << jnp.uint32(2)
+    )
+
+
+def _entry_parts(entry: jax.Array, cursor_dt: Any) -> tuple[jax.Array, jax.Array]:
+    """(status int8, cursor) of shared entries (`_shared_entry`'s inverse)."""
+    return (entry & jnp.uint32(3)).astype(jnp.int8), (entry >> jnp.uint32(2)).astype(cursor_dt)
+
+
 def pack_state(state: TreeState) -> PackedTreeState:
     """`state` (arrays [..., max_nodes]) as a PackedTreeState (words [...])."""
     n = int(state.status.shape[-1])
-    bits, per, num_words = _entry_layout(n)
-    cmask = jnp.uint32((1 << (bits - 2)) - 1)
-    entries = state.status.astype(jnp.uint32) & jnp.uint32(3)
-    entries = entries | ((state.cursor.astype(jnp.uint32) & cmask) << jnp.uint32(2))
+    bits = _entry_layout(n)[0]
+    entries = _shared_entry(state.status, state.cursor)
     items = [entries[..., i] for i in range(n)]
     return PackedTreeState(words=tuple(_pack_words(items, bits)), count=state.count)
 
@@ -144,24 +154,21 @@ def _check_packed(state: PackedTreeState) -> tuple[int, int]:
 def unpack_state(state: PackedTreeState) -> TreeState:
     """The TreeState of a PackedTreeState (its count's last axis gives max_nodes)."""
     n, bits = _check_packed(state)
-    entries = _unpack_words(list(state.words), n, bits)
-    return TreeState(
-        status=(entries & jnp.uint32(3)).astype(jnp.int8),
-        cursor=(entries >> jnp.uint32(2)).astype(cursor_dtype(n)),
-        count=state.count,
-    )
+    status, cursor = _entry_parts(_unpack_words(list(state.words), n, bits), cursor_dtype(n))
+    return TreeState(status=status, cursor=cursor, count=state.count)
 
 
 def _split_packed(state: PackedTreeState) -> tuple[list[Any], list[Any]]:
     """A packed state's per-node status (int8) and cursor entries, each from its word."""
     n, bits = _check_packed(state)
     per = 32 // bits
-    emask, three, two = jnp.uint32((1 << bits) - 1), jnp.uint32(3), jnp.uint32(2)
+    emask = jnp.uint32((1 << bits) - 1)
     status, cursor = [], []
     for i in range(n):
         e = (jnp.asarray(state.words[i // per]) >> jnp.uint32(bits * (i % per))) & emask
-        status.append((e & three).astype(jnp.int8))
-        cursor.append((e >> two).astype(cursor_dtype(n)))
+        s, c = _entry_parts(e, cursor_dtype(n))
+        status.append(s)
+        cursor.append(c)
     return status, cursor
 
 
@@ -302,13 +309,10 @@ class _Static:
                 self.join(s_xs, s_dtype, s_base, s_items, bits=2),
                 self.join(c_xs, c_dtype, c_base, c_items, bits=cursor_bits),
             )
-        two = jnp.uint32(2)
-        xs = [
-            jnp.asarray(sv).astype(jnp.uint32) | (jnp.asarray(cv).astype(jnp.uint32) << two)
-            for sv, cv in zip(s_xs, c_xs, strict=True)
-        ]
+        xs = [_shared_entry(sv, cv) for sv, cv in zip(s_xs, c_xs, strict=True)]
         both = _pack_unpack(xs, 2 + cursor_bits, jnp.uint32, split=True)
-        return (both & jnp.uint32(3)).astype(s_dtype), (both >> two).astype(c_dtype)
+        status, cursor = _entry_parts(both, c_dtype)
+        return status.astype(s_dtype), cursor
 
     @staticmethod
     def get(vec: list, i: int) -> Any:
@@ -903,12 +907,8 @@ def _end(
     if isinstance(state, PackedTreeState):
         if not (store._written(x.status, base[0]) or store._written(x.cursor, base[1])):
             return PackedTreeState(words=state.words, count=count), ticked
-        two = jnp.uint32(2)
-        entries = [
-            jnp.asarray(sv).astype(jnp.uint32) | (jnp.asarray(cv).astype(jnp.uint32) << two)
-            for sv, cv in zip(x.status, x.cursor, strict=True)
-        ]
-        words = _pack_words(entries, 2 + cursor_bits, split=True)
+        entries = [_shared_entry(sv, cv) for sv, cv in zip(x.status, x.cursor, strict=True)]
+        words = _pack_words(entries, _entry_layout(store.size)[0], split=True)
         return PackedTreeState(words=tuple(words), count=count), ticked
     status, cursor = store.join_status_cursor(
         (x.status, status0, base[0], jnp.int8),
