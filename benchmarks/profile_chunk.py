@@ -10,7 +10,8 @@ program's own HLO text gives that instruction's part of the step, by the named s
 ``evaluation``, ``rest``). Per part: kernel time, its share of all kernel time, and kernels per
 env step; for the chunk: wall-clock, kernel time, and the busy fraction (the union of kernel
 intervals over the wall-clock: well below 1, the device waits on launches, i.e. the chunk is
-latency-bound). The 15 longest instructions are listed with their part and op name, and the time
+latency-bound). The ``--top`` longest instructions are listed with their part, op name, output
+shape, kernel count and the source lines of what they fuse, and the time
 of all the trace's device events (``device_events_s``: what the parts leave out shows as the
 difference to ``kernel_s``).
 
@@ -28,7 +29,9 @@ from __future__ import annotations
 
 import dataclasses
 import glob
+import gzip
 import os
+import re
 import sys
 import time
 from collections import defaultdict
@@ -69,6 +72,11 @@ class ProfileConfig:
     results_dir: str | None = None
     # where the trace is written
     trace_dir: str = "/tmp/profile_chunk"
+    # also write the compiled program's HLO text here, gzipped (e.g. OUT/run_chunk.hlo.gz), to
+    # read a listed instruction's fused computation
+    hlo_out: str | None = None
+    # instructions listed by kernel time
+    top: int = 15
 
     def validate(self) -> None:
         if self.seeds < 1 or self.chunk_steps < 1:
@@ -137,7 +145,54 @@ def busy_us(events: list[dict]) -> float:
     return total
 
 
-def summarise(kernels: list[dict], parts: dict, wall_s: float, env_steps: int) -> dict:
+_SOURCE = re.compile(r'source_file="([^"]*)" source_line=(\d+)')
+_FRAME = re.compile(r"stack_frame_id=(\d+)")
+_SHAPE = re.compile(r"=\s*(\S+)\s")
+
+
+def stack_frames(hlo_text: str) -> dict[str, str]:
+    """``stack_frame_id`` -> ``file:line`` (file name only) of the innermost frame, from the
+    module's ``FileNames`` / ``FileLocations`` / ``StackFrames`` tables (newer XLA's metadata)."""
+    tables: dict[str, dict[str, str]] = defaultdict(dict)
+    current = None
+    for line in hlo_text.splitlines():
+        if line in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
+            current = line
+        elif current and line and line[0].isdigit():
+            ident, rest = line.split(" ", 1)
+            tables[current][ident] = rest
+        elif current and (not line or line.startswith(("%", "ENTRY"))):
+            current = None if line else current
+    files = {k: os.path.basename(v.strip('"')) for k, v in tables["FileNames"].items()}
+    where = {}
+    for k, v in tables["FileLocations"].items():
+        f = re.search(r"file_name_id=(\d+)", v)
+        n = re.search(r"\bline=(\d+)", v)
+        if f and n:
+            where[k] = f"{files.get(f.group(1), '?')}:{n.group(1)}"
+    frames = {}
+    for k, v in tables["StackFrames"].items():
+        loc = re.search(r"file_location_id=(\d+)", v)
+        if loc and loc.group(1) in where:
+            frames[k] = where[loc.group(1)]
+    return frames
+
+
+def sources(instrs, frames: dict[str, str] | None = None) -> list[str]:
+    """The distinct ``file:line`` of the instructions' metadata (a source line, or a stack frame
+    of ``frames``), in order."""
+    found = []
+    for i in instrs:
+        if m := _SOURCE.search(i.line):
+            found.append(f"{os.path.basename(m.group(1))}:{m.group(2)}")
+        elif (m := _FRAME.search(i.line)) and frames and m.group(1) in frames:
+            found.append(frames[m.group(1)])
+    return list(dict.fromkeys(found))
+
+
+def summarise(
+    kernels: list[dict], parts: dict, wall_s: float, env_steps: int, top_n: int = 15
+) -> dict:
     """Per part and overall (see the module docstring)."""
     time_us: dict[str, float] = defaultdict(float)
     count: dict[str, int] = defaultdict(int)
@@ -148,7 +203,7 @@ def summarise(kernels: list[dict], parts: dict, wall_s: float, env_steps: int) -
         count[parts[op][0]] += 1
         by_op[op] += e["dur"]
     total = sum(time_us.values())
-    top = sorted(by_op.items(), key=lambda kv: -kv[1])[:15]
+    top = sorted(by_op.items(), key=lambda kv: -kv[1])[:top_n]
     return {
         "wall_s": wall_s,
         "kernel_s": total / 1e6,
@@ -170,6 +225,8 @@ def summarise(kernels: list[dict], parts: dict, wall_s: float, env_steps: int) -
                 "opcode": parts[op][1].opcode,
                 "op_name": parts[op][1].op_name,
                 "kernel_s": us / 1e6,
+                "calls": sum(1 for e in kernels if e["op"] == op),
+                "shape": m.group(1) if (m := _SHAPE.search(parts[op][1].line)) else "",
             }
             for op, us in top
         ],  # fmt: skip
@@ -207,11 +264,19 @@ def profile(cfg: ProfileConfig) -> dict:
     kernels = kernel_events(events, module, parts)
     if not kernels:
         raise RuntimeError(f"the trace under {cfg.trace_dir} has no kernels of module {module}")
-    report = summarise(kernels, parts, wall, tcfg.eval_every_steps)
-    for t in report["top"]:  # a fusion without an op name: the op names of what it fuses
-        if not t["op_name"]:
-            fused = counter.comps.get(parts[t["hlo_op"]][1].attr("calls"), ())
+    if cfg.hlo_out:
+        os.makedirs(os.path.dirname(os.path.abspath(cfg.hlo_out)), exist_ok=True)
+        with gzip.open(cfg.hlo_out, "wt") as f:
+            f.write(text)
+    report = summarise(kernels, parts, wall, tcfg.eval_every_steps, cfg.top)
+    frames = stack_frames(text)
+    for t in report["top"]:
+        ins = parts[t["hlo_op"]][1]
+        fused = counter.comps.get(ins.attr("calls"), ())
+        if not t["op_name"]:  # a fusion without an op name: the op names of what it fuses
             t["op_name"] = " | ".join(dict.fromkeys(i.op_name for i in fused if i.op_name))[:400]
+        # the source lines of the instruction and of what it fuses (the code to look at)
+        t["sources"] = sources([ins, *fused], frames)[:12]
     # device events no instruction of the chunk accounts for (copies, graphs, other modules)
     device = [e for e in events if e["process"].startswith("/device:")]
     report["device_events_s"] = sum(e["dur"] for e in device) / 1e6

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import sys
@@ -43,7 +44,8 @@ def test_every_instruction_gets_the_part_of_its_scope_or_its_loop():
 
 def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
     report = profile_chunk.main(["--preset", "tiny", "--seeds", "1", "--chunk-steps", "200",
-                                 "--results-dir", str(tmp_path),
+                                 "--results-dir", str(tmp_path), "--top", "6",
+                                 "--hlo-out", str(tmp_path / "hlo" / "chunk.hlo.gz"),
                                  "--trace-dir", str(tmp_path / "trace")])  # fmt: skip
     shares = [v["share"] for v in report["parts"].values()]
     assert sum(shares) == pytest.approx(1.0)
@@ -51,11 +53,40 @@ def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
     assert report["parts"]["env_actor"]["kernels_per_env_step"] > 0
     assert 0 < report["busy_fraction"] and report["kernel_s"] > 0
     tops = [t["kernel_s"] for t in report["top"]]
-    assert tops == sorted(tops, reverse=True)
+    assert tops == sorted(tops, reverse=True) and len(tops) == 6
+    # each listed instruction: its kernels, its output shape and the project lines it computes
+    assert all(t["calls"] >= 1 and t["shape"] for t in report["top"])
+    lines = [s for t in report["top"] for s in t["sources"]]
+    assert lines and all(s.rsplit(":", 1)[1].isdigit() for s in lines)
+    assert any(s.split(":")[0].endswith(".py") for s in lines)
+    with gzip.open(tmp_path / "hlo" / "chunk.hlo.gz", "rt") as f:
+        assert f.readline().startswith(f"HloModule {report['module']}")
     written = json.loads((tmp_path / "profile_chunk.json").read_text())
     names = {r["name"] for r in written["rows"]}
     assert f"profile_chunk/{report['agent']}_kinematic/planner/share" in names
     assert written["profile"]["module"] == report["module"]
+
+
+def test_stack_frames_name_the_innermost_file_and_line():
+    text = "\n".join([
+        "HloModule m", "", "FileNames", '1 "/a/program.py"', '2 "/b/point_physics.py"', "",
+        "FunctionNames", '1 "f"', "", "FileLocations",
+        "1 {file_name_id=1 function_name_id=1 line=148 end_line=148 column=1 end_column=2}",
+        "2 {file_name_id=2 function_name_id=1 line=147 end_line=147 column=1 end_column=2}", "",
+        "StackFrames", "1 {file_location_id=1 parent_frame_id=1}",
+        "2 {file_location_id=2 parent_frame_id=1}", "",
+        "ENTRY %main {", "}"])  # fmt: skip
+    frames = profile_chunk.stack_frames(text)
+    assert frames == {"1": "program.py:148", "2": "point_physics.py:147"}
+
+    class Ins:
+        def __init__(self, line):
+            self.line = line
+
+    ins = [Ins("%a = f32[] add() metadata={op_name=\"x\" stack_frame_id=2}"),
+           Ins('%b = f32[] add() metadata={source_file="/c/td3.py" source_line=9}'),
+           Ins("%c = f32[] add() metadata={stack_frame_id=2}")]  # fmt: skip
+    assert profile_chunk.sources(ins, frames) == ["point_physics.py:147", "td3.py:9"]
 
 
 def test_a_kernel_inside_a_command_buffer_is_known_by_its_own_name():
