@@ -20,6 +20,7 @@ XLA's thunks of the host's executor (control flow thunks, which contain others, 
 
     python -m benchmarks.profile_chunk              # paper preset, HIGL, 8 seeds, 500 steps
     python -m benchmarks.profile_chunk --preset tiny --seeds 2 --chunk-steps 200 --results-dir /tmp
+    python -m benchmarks.profile_chunk --agent higl --one-program-with higl_safe   # the protocol's program
 
 Writes ``benchmarks/results/profile_chunk.json`` (docs/design.md#benchmarks format; the detailed
 report under ``"profile"``); the trace stays in ``--trace-dir``.
@@ -33,6 +34,7 @@ import gzip
 import os
 import re
 import sys
+import tempfile
 import time
 from collections import defaultdict
 from typing import Literal
@@ -58,7 +60,10 @@ class ProfileConfig:
     preset: PresetName = "paper"
     # the agent trained (default: the registry's default agent)
     agent: AgentName = default_agent()
-    # seeds vmapped in the program (the protocol's: 8 per agent)
+    # further agents trained in one program with ``agent`` (ebt_jax.train.joint, seed ids
+    # shared); the protocol's program: --agent higl --one-program-with higl_safe
+    one_program_with: tuple[AgentName, ...] = ()
+    # seeds vmapped in the program per agent (the protocol's: 8 per agent)
     seeds: int = 8
     # env steps per seed of the profiled chunk
     # (one evaluation per chunk whatever its length: a short chunk keeps the trace small and
@@ -241,23 +246,36 @@ def profile(cfg: ProfileConfig) -> dict:
     from ebt_jax.train import Trainer
 
     cfg.validate()
-    tcfg = chunk_config(cfg.preset, cfg.agent, cfg.seeds, 1, cfg.backend, cfg.chunk_steps)
-    trainer = Trainer(tcfg, log=lambda s: None)
+    agents = (cfg.agent, *cfg.one_program_with)
+    tcfgs = [
+        chunk_config(cfg.preset, a, cfg.seeds, 1, cfg.backend, cfg.chunk_steps) for a in agents
+    ]
+    tcfg = tcfgs[0]
     chunk = steady_chunk(tcfg)
-    state = trainer.init_state()
     t0 = time.perf_counter()
+    if len(agents) == 1:
+        trainer = Trainer(tcfg, log=lambda s: None)
+        state, args, fn = trainer.init_state(), (), trainer._run_chunk
+    else:  # the joint program of the runs (as ebt-jax sweep --one-program compiles it)
+        from ebt_jax.train import HostConfig
+        from ebt_jax.train.joint import JointTrainer
+
+        host = HostConfig(out_dir=tempfile.mkdtemp(prefix="profile_chunk_"), checkpoint=False)
+        joint = JointTrainer([(c, host) for c in tcfgs], log=lambda s: None)
+        state = joint._joint_state([t.init_state() for t in joint.trainers])
+        args, fn = (joint.values,), joint._run_chunk
     with op_names_in_cache_key():
-        compiled = trainer._run_chunk.lower(state, jnp.int32(chunk)).compile()
+        compiled = fn.lower(*args, state, jnp.int32(chunk)).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
     module = module_name(text)
     counter = Counter(text)
     parts = counter.part_by_instruction()
-    state, _ = compiled(state, jnp.int32(chunk))
+    state, _ = compiled(*args, state, jnp.int32(chunk))
     jax.block_until_ready(state)
     with jax.profiler.trace(cfg.trace_dir):
         t0 = time.perf_counter()
-        state, _ = compiled(state, jnp.int32(chunk + 1))
+        state, _ = compiled(*args, state, jnp.int32(chunk + 1))
         jax.block_until_ready(state)
         wall = time.perf_counter() - t0
     events = trace_events(cfg.trace_dir)
@@ -281,14 +299,14 @@ def profile(cfg: ProfileConfig) -> dict:
     device = [e for e in events if e["process"].startswith("/device:")]
     report["device_events_s"] = sum(e["dur"] for e in device) / 1e6
     report.update(compile_s=compile_s, module=module, preset=cfg.preset, agent=cfg.agent,
-                  seeds=cfg.seeds, backend=tcfg.env.backend)  # fmt: skip
+                  agents=list(agents), seeds=cfg.seeds, backend=tcfg.env.backend)  # fmt: skip
     return report
 
 
 def main(argv=None) -> dict:
     cfg = tyro.cli(ProfileConfig, args=argv, description=__doc__)
     report = profile(cfg)
-    tag, n = f"profile_chunk/{cfg.agent}_{report['backend']}", cfg.seeds
+    tag, n = f"profile_chunk/{'+'.join(report['agents'])}_{report['backend']}", cfg.seeds
     rows = [
         row(f"{tag}/wall_s", n, report["wall_s"], f"s per {cfg.chunk_steps}-step chunk"),
         row(f"{tag}/kernel_s", n, report["kernel_s"], "s of kernels per chunk"),

@@ -12,8 +12,9 @@
 #            time-costed evolved tree) on MJX (chosen physics), 500 episodes per goal
 #   physics  physics_fidelity of the chosen variant with the GPU's numerics
 #   profile  where one steady paper-preset training chunk's time goes, by part (benchmarks.profile_chunk;
-#            PROFILE_SEEDS seeds, default 8), its 30 longest instructions with their source lines,
-#            and the compiled program's HLO (profile_chunk_N.hlo.gz)
+#            PROFILE_SEEDS seeds, default 8; PROFILE_WITH: agents trained in one program with HIGL,
+#            e.g. higl_safe for the protocol's program), its 30 longest instructions with their
+#            source lines, and the compiled program's HLO (profile_chunk_N.hlo.gz)
 #   sps      training env steps/s of 1 and 24 seeds (SPS_SEEDS) in one run (benchmarks.train_sps);
 #            SPS_PRECISION: JAX's default matmul precision for the run (e.g. tensorfloat32);
 #            SPS_XLA_FLAGS: XLA_FLAGS for the run, SPS_TAG: a suffix naming them in the results file
@@ -52,9 +53,10 @@ for step in ${STEPS:-physics evolve shield}; do
       --episodes-per-goal "${EPISODES:-500}" --out-dir "$OUT" --device "$card" ;;
     physics) run physics "${PHYSICS_S:-60}" python3 -m benchmarks.physics_fidelity --push-steps "${FIDELITY_STEPS:-10000}" \
       --policy-steps "${FIDELITY_STEPS:-10000}" --variants rk4_shared_contacts --results-dir "$OUT" ;;
-    profile) run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
-      --seeds "${PROFILE_SEEDS:-8}" --name "profile_chunk_${PROFILE_SEEDS:-8}" --trace-dir /tmp/profile_chunk \
-      --top 30 --hlo-out "$OUT/profile_chunk_${PROFILE_SEEDS:-8}.hlo.gz" ;;
+    profile) pname="profile_chunk_${PROFILE_SEEDS:-8}${PROFILE_WITH:+_with_${PROFILE_WITH// /_}}"
+      run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
+      --agent higl ${PROFILE_WITH:+--one-program-with $PROFILE_WITH} --seeds "${PROFILE_SEEDS:-8}" --name "$pname" \
+      --trace-dir /tmp/profile_chunk --top 30 --hlo-out "$OUT/$pname.hlo.gz" ;;
     sps) seeds=${SPS_SEEDS:-1 24}; run sps "${SPS_S:-280}" env ${SPS_PRECISION:+JAX_DEFAULT_MATMUL_PRECISION=$SPS_PRECISION} \
       ${SPS_XLA_FLAGS:+XLA_FLAGS="$SPS_XLA_FLAGS"} python3 -m benchmarks.train_sps --seeds $seeds --envs 1 --chunk-steps 5000 \
       --name "train_sps_${seeds// /_}${SPS_PRECISION:+_$SPS_PRECISION}${SPS_TAG:+_$SPS_TAG}" --results-dir "$OUT" ;;

@@ -42,8 +42,10 @@ def test_every_instruction_gets_the_part_of_its_scope_or_its_loop():
     assert any(part == "env_actor" for part, _ in parts.values())
 
 
-def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
+def test_profile_of_a_tiny_joint_chunk_writes_every_part(tmp_path):
+    """The protocol's program: two agents' runs trained as one (ebt_jax.train.joint)."""
     report = profile_chunk.main(["--preset", "tiny", "--seeds", "1", "--chunk-steps", "200",
+                                 "--agent", "higl", "--one-program-with", "higl_safe",
                                  "--results-dir", str(tmp_path), "--top", "6",
                                  "--hlo-out", str(tmp_path / "hlo" / "chunk.hlo.gz"),
                                  "--trace-dir", str(tmp_path / "trace")])  # fmt: skip
@@ -63,7 +65,8 @@ def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
         assert f.readline().startswith(f"HloModule {report['module']}")
     written = json.loads((tmp_path / "profile_chunk.json").read_text())
     names = {r["name"] for r in written["rows"]}
-    assert f"profile_chunk/{report['agent']}_kinematic/planner/share" in names
+    assert report["agents"] == ["higl", "higl_safe"]
+    assert "profile_chunk/higl+higl_safe_kinematic/planner/share" in names
     assert written["profile"]["module"] == report["module"]
 
 
