@@ -71,6 +71,63 @@ def chunk_config(
     )
 
 
+class JointChunk:
+    """The joint program of several runs (``ebt_jax.train.joint``, as ``ebt-jax sweep
+    --one-program`` compiles it) behind a ``Trainer``'s members the benchmarks use: ``cfg`` (the
+    first run's), ``runs``, ``init_state()`` and ``_run_chunk(state, chunk)`` (with ``lower``)."""
+
+    def __init__(self, cfgs):
+        import tempfile
+
+        from ebt_jax.train import HostConfig
+        from ebt_jax.train.joint import JointTrainer
+
+        # nothing is fitted: the host options only satisfy the per-run trainers
+        host = HostConfig(out_dir=tempfile.mkdtemp(prefix="bench_joint_"), checkpoint=False)
+        self.joint = JointTrainer([(c, host) for c in cfgs], log=lambda s: None)
+        self.cfg, self.runs = cfgs[0], len(cfgs)
+        self._run_chunk = _BoundChunk(self.joint._run_chunk, self.joint.values)
+
+    def init_state(self):
+        return self.joint._joint_state([t.init_state() for t in self.joint.trainers])
+
+
+class _BoundChunk:
+    """A jitted ``run_chunk(values, state, chunk)`` with its run values bound (still lowerable)."""
+
+    def __init__(self, fn, values):
+        self.fn, self.values = fn, values
+
+    def __call__(self, state, chunk):
+        return self.fn(self.values, state, chunk)
+
+    def lower(self, state, chunk):
+        return self.fn.lower(self.values, state, chunk)
+
+
+def chunk_trainer(
+    preset_name: str,
+    agents: Iterable[str],
+    seeds: int,
+    envs: int,
+    backend: str | None,
+    chunk_steps: int,
+):
+    """The program whose steady chunks the training benchmarks time (:func:`chunk_config` per
+    agent): one agent's ``Trainer``, or several agents' runs as one program (:class:`JointChunk`).
+    Either has ``cfg``, ``init_state()`` and ``_run_chunk``; ``runs`` counts the runs."""
+    from ebt_jax.train import Trainer
+
+    cfgs = [chunk_config(preset_name, a, seeds, envs, backend, chunk_steps) for a in agents]
+    if not cfgs:
+        raise ValueError("chunk_trainer: no agent given")
+    if len(cfgs) > 1:
+        return JointChunk(cfgs)
+    trainer = Trainer(cfgs[0], log=lambda s: None)
+    trainer.runs = 1
+    return trainer
+
+
 def time_steady_chunk(trainer, repeats: int = 1) -> tuple[float, float]:
     """(seconds of one steady-state training chunk, seconds of the first call incl. compile).
 

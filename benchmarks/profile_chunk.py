@@ -34,7 +34,6 @@ import gzip
 import os
 import re
 import sys
-import tempfile
 import time
 from collections import defaultdict
 from typing import Literal
@@ -43,7 +42,7 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._common import chunk_config, row, write_results  # noqa: E402
+from benchmarks._common import chunk_trainer, row, write_results  # noqa: E402
 from benchmarks.train_ops import PARTS, Counter, op_names_in_cache_key, steady_chunk  # noqa: E402
 from ebt_jax.agents.registry import default_agent  # noqa: E402
 from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
@@ -243,39 +242,25 @@ def profile(cfg: ProfileConfig) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from ebt_jax.train import Trainer
-
     cfg.validate()
     agents = (cfg.agent, *cfg.one_program_with)
-    tcfgs = [
-        chunk_config(cfg.preset, a, cfg.seeds, 1, cfg.backend, cfg.chunk_steps) for a in agents
-    ]
-    tcfg = tcfgs[0]
+    trainer = chunk_trainer(cfg.preset, agents, cfg.seeds, 1, cfg.backend, cfg.chunk_steps)
+    tcfg, fn = trainer.cfg, trainer._run_chunk
     chunk = steady_chunk(tcfg)
+    state = trainer.init_state()
     t0 = time.perf_counter()
-    if len(agents) == 1:
-        trainer = Trainer(tcfg, log=lambda s: None)
-        state, args, fn = trainer.init_state(), (), trainer._run_chunk
-    else:  # the joint program of the runs (as ebt-jax sweep --one-program compiles it)
-        from ebt_jax.train import HostConfig
-        from ebt_jax.train.joint import JointTrainer
-
-        host = HostConfig(out_dir=tempfile.mkdtemp(prefix="profile_chunk_"), checkpoint=False)
-        joint = JointTrainer([(c, host) for c in tcfgs], log=lambda s: None)
-        state = joint._joint_state([t.init_state() for t in joint.trainers])
-        args, fn = (joint.values,), joint._run_chunk
     with op_names_in_cache_key():
-        compiled = fn.lower(*args, state, jnp.int32(chunk)).compile()
+        compiled = fn.lower(state, jnp.int32(chunk)).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
     module = module_name(text)
     counter = Counter(text)
     parts = counter.part_by_instruction()
-    state, _ = compiled(*args, state, jnp.int32(chunk))
+    state, _ = compiled(state, jnp.int32(chunk))
     jax.block_until_ready(state)
     with jax.profiler.trace(cfg.trace_dir):
         t0 = time.perf_counter()
-        state, _ = compiled(*args, state, jnp.int32(chunk + 1))
+        state, _ = compiled(state, jnp.int32(chunk + 1))
         jax.block_until_ready(state)
         wall = time.perf_counter() - t0
     events = trace_events(cfg.trace_dir)

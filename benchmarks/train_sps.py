@@ -11,6 +11,7 @@ Adjacency retraining (every 50k steps) is outside the timed chunk. Results go to
     python benchmarks/train_sps.py --seeds 1 2 --envs 1 --chunk-steps 1000 --backend kinematic  # CPU
     python benchmarks/train_sps.py --preset cpu --agent higl_safe --seeds 1 --envs 1 \
         --name train_sps_cpu_preset                        # the cpu preset's speed
+    python benchmarks/train_sps.py --seeds 8 --envs 1 --one-program-with higl_safe   # the protocol's program
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._common import chunk_config, row, time_steady_chunk, write_results  # noqa: E402
+from benchmarks._common import chunk_trainer, row, time_steady_chunk, write_results  # noqa: E402
 from ebt_jax.agents.registry import default_agent  # noqa: E402
 from ebt_jax.results.experiments import AgentName, PresetName  # noqa: E402
-from ebt_jax.train import Trainer, preset  # noqa: E402
+from ebt_jax.train import preset  # noqa: E402
 
 
 def measure(
@@ -35,25 +36,29 @@ def measure(
     envs: int,
     backend: str,
     chunk_steps: int,
-    agent: str,
+    agent: str | tuple[str, ...],
     name: str,
     preset_name: str = "paper",
 ) -> list[dict]:
-    cfg = chunk_config(preset_name, agent, seeds, envs, backend, chunk_steps)
-    dt, compile_s = time_steady_chunk(Trainer(cfg, log=lambda s: None))
+    """Rows of one program: ``agent``'s ``seeds`` runs, or (a tuple) each agent's ``seeds`` runs
+    trained as one program; env steps and updates count every run's."""
+    agents = (agent,) if isinstance(agent, str) else tuple(agent)
+    trainer = chunk_trainer(preset_name, agents, seeds, envs, backend, chunk_steps)
+    cfg, runs = trainer.cfg, trainer.runs * seeds
+    dt, compile_s = time_steady_chunk(trainer)
     ep = cfg.chunk_episodes
     n_low = round(cfg.low_updates_per_step * cfg.steps_per_episode) * ep
     n_high = -(-cfg.steps_per_episode // cfg.agent.k) * ep
     tag = f"{name}/envs{envs}"
-    print(f"seeds {seeds:3d} envs {envs:3d}: {seeds * chunk_steps / dt:10.0f} env-steps/s  "
-          f"{seeds * (n_low + n_high) / dt:10.0f} updates/s  (chunk {dt:.2f}s, first call {compile_s:.1f}s)", flush=True)  # fmt: skip
+    print(f"runs {runs:3d} envs {envs:3d}: {runs * chunk_steps / dt:10.0f} env-steps/s  "
+          f"{runs * (n_low + n_high) / dt:10.0f} updates/s  (chunk {dt:.2f}s, first call {compile_s:.1f}s)", flush=True)  # fmt: skip
     return [
-        row(f"{tag}/env_steps_per_s", seeds, seeds * chunk_steps / dt, "env steps/s (all seeds)"),
+        row(f"{tag}/env_steps_per_s", seeds, runs * chunk_steps / dt, "env steps/s (all runs)"),
         row(
             f"{tag}/updates_per_s",
             seeds,
-            seeds * (n_low + n_high) / dt,
-            "TD3 updates/s (both levels, all seeds)",
+            runs * (n_low + n_high) / dt,
+            "TD3 updates/s (both levels, all runs)",
         ),
         row(f"{tag}/chunk_seconds", seeds, dt, f"s per {chunk_steps}-step chunk"),
         row(f"{tag}/first_call_seconds", seeds, compile_s, "s (compile + first chunk)"),
@@ -74,6 +79,9 @@ class TrainSpsConfig:
     chunk_steps: int = 5000
     # the agent trained (default: the registry's default agent)
     agent: AgentName = default_agent()
+    # further agents trained in one program with ``agent``, each with the same seeds
+    # (ebt_jax.train.joint; the protocol's program: --agent higl --one-program-with higl_safe)
+    one_program_with: tuple[AgentName, ...] = ()
     # the training preset
     preset: PresetName = "paper"
     # results file benchmarks/results/NAME.json
@@ -85,9 +93,10 @@ class TrainSpsConfig:
 def main(argv=None) -> None:
     args = tyro.cli(TrainSpsConfig, args=argv, description=__doc__)
     backend = args.backend or preset(args.preset, args.agent).env.backend
-    tag = f"train_{args.agent}_{backend}"
+    agents = (args.agent, *args.one_program_with)
+    tag = f"train_{'+'.join(agents)}_{backend}"
     if args.preset != TrainSpsConfig.preset:
-        tag = f"train_{args.agent}_{args.preset}_{backend}"
+        tag = f"train_{'+'.join(agents)}_{args.preset}_{backend}"
     rows = []
     for envs in args.envs:
         for seeds in args.seeds:
@@ -96,7 +105,7 @@ def main(argv=None) -> None:
                 envs,
                 backend,
                 args.chunk_steps,
-                args.agent,
+                agents,
                 tag,
                 args.preset,
             )
