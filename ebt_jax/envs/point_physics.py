@@ -124,7 +124,7 @@ class SharedContactRK4:
         aref [R] (R = 4 per contact)."""
         edges, normal, depth, iw, solref, solimp = rows
         # the stage's depth: stage 0's moved along the normal (rows inactive at stage 0 are 0)
-        pos = depth + normal @ dq
+        pos = depth + _dot3(normal, dq)
         pos = jnp.where(depth < 0, pos, 0.0)
         k, b, imp = jax.vmap(lambda sr, si, p: constraint._kbi(self.mx, sr, si, p))(
             solref, solimp, pos
@@ -132,19 +132,32 @@ class SharedContactRK4:
         r = jnp.maximum(iw * (1.0 - imp) / imp, mujoco.mjMINVAL)
         jrow = edges.reshape(-1, 3)
         rep = lambda x: jnp.repeat(x, 4)  # noqa: E731 (one value per edge of a contact)
-        aref = -rep(b) * (jrow @ qvel) - rep(k * imp * pos)
+        aref = -rep(b) * _dot3(jrow, qvel) - rep(k * imp * pos)
         return jrow, 1.0 / rep(r), aref
 
     def _solve(self, jrow, dd, aref, mass, qacc_smooth):
-        """MuJoCo's primal constraint problem by dense Newton steps from the smooth acceleration
-        (element-wise sums and a closed-form 3 × 3 solve: a few fused kernels per step)."""
+        """MuJoCo's primal constraint problem by dense Newton steps from the smooth acceleration.
+
+        A step is one reduction over the rows (the gradient's ``Jᵀ (w · (J a − aref))`` and the
+        Hessian's ``Jᵀ diag(w) J``, its six distinct entries, summed together) and closed-form
+        3 × 3 algebra; the sums over the three DOFs are written out, so everything else fuses
+        into that reduction (on a GPU about two kernels a step, where a reduction per sum took
+        four to five)."""
+        # each row's J_rᵀ J_r (upper triangle: xx, xy, xθ, yy, yθ, θθ), the same at every step
+        j = (jrow[:, 0], jrow[:, 1], jrow[:, 2])
+        outer = jnp.stack([j[0] * j[0], j[0] * j[1], j[0] * j[2],
+                           j[1] * j[1], j[1] * j[2], j[2] * j[2]], axis=1)  # fmt: skip
 
         def newton(a, _):
-            jar = jnp.sum(jrow * a, axis=1) - aref
+            jar = _dot3(jrow, a) - aref
             w = jnp.where(jar < 0, dd, 0.0)
-            grad = jnp.sum(mass * (a - qacc_smooth)[None, :], axis=1)
-            grad = grad + jnp.sum(jrow * (w * jar)[:, None], axis=0)
-            hess = mass + jnp.sum(jrow[:, :, None] * jrow[:, None, :] * w[:, None, None], axis=0)
+            sums = jnp.sum(jnp.concatenate([jrow * (w * jar)[:, None], outer * w[:, None]], 1), 0)
+            grad = _dot3(mass, a - qacc_smooth) + sums[:3]
+            h = sums[3:]
+            hess = mass + jnp.stack(
+                [jnp.stack([h[0], h[1], h[2]]), jnp.stack([h[1], h[3], h[4]]),
+                 jnp.stack([h[2], h[4], h[5]])]
+            )  # fmt: skip
             return a - _solve3(hess, grad), None
 
         return jax.lax.scan(newton, qacc_smooth, None, length=self.iterations, unroll=True)[0]
@@ -191,7 +204,13 @@ def _solve3(a: jax.Array, b: jax.Array) -> jax.Array:
     adj = jnp.stack(
         [jnp.stack([c00, c10, c20]), jnp.stack([c01, c11, c21]), jnp.stack([c02, c12, c22])]
     )
-    return jnp.sum(adj * b[None, :], axis=1) / det
+    return _dot3(adj, b) / det
+
+
+def _dot3(x: jax.Array, v: jax.Array) -> jax.Array:
+    """``x @ v`` for a vector ``v`` [3], the three products summed explicitly (element-wise
+    ops fuse with their neighbours where a reduction or a dot would be a kernel of its own)."""
+    return x[..., 0] * v[0] + x[..., 1] * v[1] + x[..., 2] * v[2]
 
 
 def check_matches_model(mj_model: mujoco.MjModel, body: int) -> None:

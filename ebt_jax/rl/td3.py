@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import flax.struct
 import jax
@@ -375,14 +375,24 @@ def update_flat(
     noise = config.policy_noise * noise_unit * jax.random.normal(key, batch.action.shape)
     noise = jnp.clip(noise, -config.noise_clip * noise_unit, config.noise_clip * noise_unit)
     if paired:
-        # pi(obs) for the actor loss and the target pi'(next_obs) in one pass; the actor's
-        # gradient later runs back through it (pi_vjp)
-        def pi_pair(actor_flat: Array) -> Array:
-            params = pair(actor_flat, jax.lax.stop_gradient(state.target_actor))
-            obs = pair(batch.obs, batch.next_obs)
-            return jax.vmap(pi)(params, obs, pair(batch.goal, batch.next_goal))
+        # pi(obs) for the actor loss and the target pi'(next_obs) in one pass, over the two
+        # parameter trees stacked leaf by leaf; the actor's gradient later runs back through it
+        # (pi_vjp) and is materialised as a tree before it is raveled: fused into the ravel's
+        # concatenation, XLA's GPU code computed the output layer's bias gradient serially
+        # per element (54 µs of an H100 per update at 8 seeds, benchmarks/README.md)
+        target_tree = state.unravel_actor(jax.lax.stop_gradient(state.target_actor))
 
-        pi_both, pi_vjp = jax.vjp(pi_pair, state.actor)
+        def pi_pair(actor_tree: Any) -> Array:
+            params = jax.tree.map(pair, actor_tree, target_tree)
+            obs = pair(_mask_obs(config, batch.obs), _mask_obs(config, batch.next_obs))
+            return jax.vmap(actor_net.apply)(params, obs, pair(batch.goal, batch.next_goal))
+
+        pi_both, pi_tree_vjp = jax.vjp(pi_pair, state.unravel_actor(state.actor))
+
+        def pi_vjp(cotangent: Array) -> tuple[Array]:
+            (grads,) = pi_tree_vjp(cotangent)
+            return (ravel_pytree(jax.lax.optimization_barrier(grads))[0],)
+
         next_action = pi_both[1]
     else:
         next_action = pi(state.target_actor, batch.next_obs, batch.next_goal)
