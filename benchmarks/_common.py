@@ -102,7 +102,24 @@ class _BoundChunk:
         return self.fn(self.values, state, chunk)
 
     def lower(self, state, chunk):
-        return self.fn.lower(self.values, state, chunk)
+        return _Bound(self.fn.lower(self.values, state, chunk), self.values)
+
+
+class _Bound:
+    """A lowered or compiled stage of a :class:`_BoundChunk`: ``compile()`` and calls keep the
+    values bound; ``as_text()`` and the rest are the stage's own."""
+
+    def __init__(self, stage, values):
+        self.stage, self.values = stage, values
+
+    def compile(self):
+        return _Bound(self.stage.compile(), self.values)
+
+    def __call__(self, state, chunk):
+        return self.stage(self.values, state, chunk)
+
+    def __getattr__(self, name):
+        return getattr(self.stage, name)
 
 
 def chunk_trainer(
