@@ -18,7 +18,9 @@
 #   sps      training env steps/s of 1 and 24 seeds (SPS_SEEDS) in one run (benchmarks.train_sps);
 #            SPS_PRECISION: JAX's default matmul precision for the run (e.g. tensorfloat32);
 #            SPS_XLA_FLAGS: XLA_FLAGS for the run, SPS_TAG: a suffix naming them in the results file;
-#            SPS_WITH: agents trained in one program with HIGL (higl_safe: the protocol's program)
+#            SPS_WITH: agents trained in one program with HIGL (higl_safe: the protocol's program);
+#            SPS_BASELINE: a baseline tree's ebt_jax/ and benchmarks/ (e.g. `git archive C ebt_jax
+#            benchmarks | tar -x -C .baseline`, carried along), timed after this tree's, same call
 #   run_all  benchmarks/run_all.py (RUN_ALL_ARGS: further flags, e.g. "--skip train,train_ops")
 #   precision  benchmarks.matmul_precision: the trainer's layer shapes at 24 seeds under each dot algorithm
 #   bt_tick  benchmarks.bt_tick with every join mode, the compiled ops per tick (--ops), a
@@ -58,9 +60,16 @@ for step in ${STEPS:-physics evolve shield}; do
       run profile "${PROFILE_S:-200}" python3 -m benchmarks.profile_chunk --results-dir "$OUT" \
       --agent higl ${PROFILE_WITH:+--one-program-with $PROFILE_WITH} --seeds "${PROFILE_SEEDS:-8}" --name "$pname" \
       --trace-dir /tmp/profile_chunk --top 30 --hlo-out "$OUT/$pname.hlo.gz" ;;
-    sps) seeds=${SPS_SEEDS:-1 24}; run sps "${SPS_S:-280}" env ${SPS_PRECISION:+JAX_DEFAULT_MATMUL_PRECISION=$SPS_PRECISION} \
-      ${SPS_XLA_FLAGS:+XLA_FLAGS="$SPS_XLA_FLAGS"} python3 -m benchmarks.train_sps --seeds $seeds --envs 1 --chunk-steps 5000 \
-      --agent higl ${SPS_WITH:+--one-program-with $SPS_WITH} --name "train_sps_${seeds// /_}${SPS_WITH:+_with_${SPS_WITH// /_}}${SPS_PRECISION:+_$SPS_PRECISION}${SPS_TAG:+_$SPS_TAG}" --results-dir "$OUT" ;;
+    sps) seeds=${SPS_SEEDS:-1 24}
+      sps_name="train_sps_${seeds// /_}${SPS_WITH:+_with_${SPS_WITH// /_}}${SPS_PRECISION:+_$SPS_PRECISION}${SPS_TAG:+_$SPS_TAG}"
+      # this tree, then (SPS_BASELINE) the baseline tree's ebt_jax/ and benchmarks/ on the same machine
+      for tree in . ${SPS_BASELINE:-}; do
+        run "sps ($tree)" "${SPS_S:-280}" env ${SPS_PRECISION:+JAX_DEFAULT_MATMUL_PRECISION=$SPS_PRECISION} \
+          ${SPS_XLA_FLAGS:+XLA_FLAGS="$SPS_XLA_FLAGS"} PYTHONPATH="$(realpath "$tree"):$PYTHONPATH" \
+          python3 "$tree/benchmarks/train_sps.py" --seeds $seeds --envs 1 --chunk-steps 5000 --agent higl \
+          ${SPS_WITH:+--one-program-with $SPS_WITH} --results-dir "$OUT" \
+          --name "$sps_name$([ "$tree" = . ] || echo _baseline)"
+      done ;;
     precision) run precision "${PRECISION_S:-90}" python3 -m benchmarks.matmul_precision --results-dir "$OUT" ;;
     bt_tick) run bt_tick "${BT_TICK_S:-90}" python3 -m benchmarks.bt_tick --batches 1,1024,65536,262144 \
       --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT"
