@@ -42,10 +42,8 @@ def test_every_instruction_gets_the_part_of_its_scope_or_its_loop():
     assert any(part == "env_actor" for part, _ in parts.values())
 
 
-def test_profile_of_a_tiny_joint_chunk_writes_every_part(tmp_path):
-    """The protocol's program: two agents' runs trained as one (ebt_jax.train.joint)."""
+def test_profile_of_a_tiny_chunk_writes_every_part(tmp_path):
     report = profile_chunk.main(["--preset", "tiny", "--seeds", "1", "--chunk-steps", "200",
-                                 "--agent", "higl", "--one-program-with", "higl_safe",
                                  "--results-dir", str(tmp_path), "--top", "6",
                                  "--hlo-out", str(tmp_path / "hlo" / "chunk.hlo.gz"),
                                  "--trace-dir", str(tmp_path / "trace")])  # fmt: skip
@@ -65,9 +63,34 @@ def test_profile_of_a_tiny_joint_chunk_writes_every_part(tmp_path):
         assert f.readline().startswith(f"HloModule {report['module']}")
     written = json.loads((tmp_path / "profile_chunk.json").read_text())
     names = {r["name"] for r in written["rows"]}
-    assert report["agents"] == ["higl", "higl_safe"]
-    assert "profile_chunk/higl+higl_safe_kinematic/planner/share" in names
+    assert report["agents"] == [report["agent"]]
+    assert f"profile_chunk/{report['agent']}_kinematic/planner/share" in names
     assert written["profile"]["module"] == report["module"]
+
+
+def test_a_joint_chunk_is_lowered_compiled_and_called_with_its_run_values_bound():
+    """benchmarks._common.JointChunk's stages: the joint program takes (values, state, chunk);
+    lowered, compiled and called through the binding, it takes (state, chunk) alone."""
+    from benchmarks._common import _BoundChunk
+
+    fn = jax.jit(lambda values, state, chunk: (state * values["scale"] + chunk, chunk))
+    bound = _BoundChunk(fn, {"scale": jnp.float32(3.0)})
+    state = jnp.ones(4)
+    compiled = bound.lower(state, jnp.int32(2)).compile()
+    assert "HloModule" in compiled.as_text()
+    for out in (compiled(state, jnp.int32(2)), bound(state, jnp.int32(2))):
+        assert out[0].tolist() == [5.0] * 4 and int(out[1]) == 2
+
+
+def test_the_joint_chunk_of_two_agents_builds_one_state_for_all_runs():
+    from benchmarks._common import chunk_trainer
+
+    joint = chunk_trainer("tiny", ("higl", "higl_safe"), 2, 1, None, 200)
+    assert joint.runs == 2 and joint.cfg.agent.name == "higl"
+    state = jax.eval_shape(joint.init_state)
+    # the runs' seeds are rows of one state: 2 runs x 2 seeds
+    assert {x.shape[0] for x in jax.tree.leaves(state)} == {4}
+    assert chunk_trainer("tiny", ("higl",), 2, 1, None, 200).runs == 1
 
 
 def test_stack_frames_name_the_innermost_file_and_line():
