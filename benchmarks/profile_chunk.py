@@ -151,7 +151,6 @@ def busy_us(events: list[dict]) -> float:
 
 _SOURCE = re.compile(r'source_file="([^"]*)" source_line=(\d+)')
 _FRAME = re.compile(r"stack_frame_id=(\d+)")
-_SHAPE = re.compile(r"=\s*(\S+)\s")
 
 
 def stack_frames(hlo_text: str) -> dict[str, str]:
@@ -162,11 +161,11 @@ def stack_frames(hlo_text: str) -> dict[str, str]:
     for line in hlo_text.splitlines():
         if line in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
             current = line
-        elif current and line and line[0].isdigit():
+        elif line.startswith(("%", "ENTRY")):  # the tables precede the computations
+            break
+        elif current and line[:1].isdigit():
             ident, rest = line.split(" ", 1)
             tables[current][ident] = rest
-        elif current and (not line or line.startswith(("%", "ENTRY"))):
-            current = None if line else current
     files = {k: os.path.basename(v.strip('"')) for k, v in tables["FileNames"].items()}
     where = {}
     for k, v in tables["FileLocations"].items():
@@ -180,6 +179,11 @@ def stack_frames(hlo_text: str) -> dict[str, str]:
         if loc and loc.group(1) in where:
             frames[k] = where[loc.group(1)]
     return frames
+
+
+def output_shape(ins) -> str:
+    """The instruction's result shape as its HLO line writes it (a tuple's in full)."""
+    return ins.line.split(" = ", 1)[1].rsplit(f" {ins.opcode}(", 1)[0]
 
 
 def sources(instrs, frames: dict[str, str] | None = None) -> list[str]:
@@ -201,11 +205,13 @@ def summarise(
     time_us: dict[str, float] = defaultdict(float)
     count: dict[str, int] = defaultdict(int)
     by_op: dict[str, float] = defaultdict(float)
+    calls: dict[str, int] = defaultdict(int)
     for e in kernels:
         op = e["op"]
         time_us[parts[op][0]] += e["dur"]
         count[parts[op][0]] += 1
         by_op[op] += e["dur"]
+        calls[op] += 1
     total = sum(time_us.values())
     top = sorted(by_op.items(), key=lambda kv: -kv[1])[:top_n]
     return {
@@ -229,8 +235,8 @@ def summarise(
                 "opcode": parts[op][1].opcode,
                 "op_name": parts[op][1].op_name,
                 "kernel_s": us / 1e6,
-                "calls": sum(1 for e in kernels if e["op"] == op),
-                "shape": m.group(1) if (m := _SHAPE.search(parts[op][1].line)) else "",
+                "calls": calls[op],
+                "shape": output_shape(parts[op][1]),
             }
             for op, us in top
         ],  # fmt: skip

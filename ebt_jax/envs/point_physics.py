@@ -141,8 +141,7 @@ class SharedContactRK4:
         A step is one reduction over the rows (the gradient's ``Jᵀ (w · (J a − aref))`` and the
         Hessian's ``Jᵀ diag(w) J``, its six distinct entries, summed together) and closed-form
         3 × 3 algebra; the sums over the three DOFs are written out, so the rest can fuse into
-        that reduction (a reduction per sum was about four kernels a step on an H100,
-        benchmarks/README.md, "profile_chunk.py")."""
+        that reduction instead of a reduction per sum (benchmarks/README.md, "profile_chunk.py")."""
         # each row's J_rᵀ J_r (upper triangle: xx, xy, xθ, yy, yθ, θθ), the same at every step
         j = (jrow[:, 0], jrow[:, 1], jrow[:, 2])
         outer = jnp.stack([j[0] * j[0], j[0] * j[1], j[0] * j[2],

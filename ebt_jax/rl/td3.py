@@ -379,7 +379,7 @@ def update_flat(
         # parameter trees stacked leaf by leaf; the actor's gradient later runs back through it
         # (pi_vjp) and is materialised as a tree before it is raveled: fused into the ravel's
         # concatenation, XLA's GPU code computed the output layer's bias gradient serially
-        # per element (54 µs of an H100 per update at 8 seeds, benchmarks/README.md)
+        # per element (benchmarks/README.md, "profile_chunk.py")
         target_tree = state.unravel_actor(jax.lax.stop_gradient(state.target_actor))
 
         def pi_pair(actor_tree: Any) -> Array:
