@@ -53,7 +53,7 @@ from ebt_jax.envs.maze import (
     _np_sdf,
     readings_from_distance,
 )
-from ebt_jax.envs.point_physics import SharedContactRK4
+from ebt_jax.envs.point_physics import SharedContactRK4, broadphase_pairs
 from ebt_jax.validation import check_choice, check_int, check_real, fail
 
 BACKENDS = ("mjx", "kinematic")
@@ -203,7 +203,14 @@ class PointMaze(brax_envs.Env):
             # The rangefinder sensors stay in mj_model (MuJoCo C reads them); MJX's step would
             # evaluate them at the pre-step pose, so the MJX copy disables them and the
             # readings come from mjx.ray at the post-step pose instead.
-            m = mujoco.MjModel.from_xml_string(xml)
+            # MJX's broad phase keeps, per agent geom, the wall pairs nearest by bounding
+            # sphere: as many as can overlap at once (point_physics.broadphase_pairs), so the
+            # pairs it drops could not touch and the step is the same as without it
+            spec = mujoco.MjSpec.from_string(xml)
+            pairs = spec.add_numeric()
+            pairs.name = "max_geom_pairs"
+            pairs.data = [broadphase_pairs(self.mj_model, self._agent_body)]
+            m = spec.compile()
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
             d = mujoco.MjData(m)
             mujoco.mj_forward(m, d)

@@ -228,4 +228,49 @@ def check_matches_model(mj_model: mujoco.MjModel, body: int) -> None:
             raise AssertionError("closed-form bias force differs from MuJoCo's")
 
 
-__all__ = ["SharedContactRK4", "check_matches_model"]
+def broadphase_pairs(mj_model: mujoco.MjModel, body: int, spacing: float = 0.05) -> int:
+    """An upper bound on the geom pairs of one agent geom whose bounding spheres can overlap.
+
+    MJX's optional broad phase (the model's numeric ``max_geom_pairs``) keeps, per group of geom
+    pairs (one per agent geom here), the ``max_geom_pairs`` pairs whose bounding spheres
+    (``geom_rbound``, margins added) are nearest. A pair it drops has disjoint bounding spheres,
+    so no contact and no constraint row, as long as no more than that many pairs can overlap at
+    once. This bound holds anywhere in the static geoms' bounding rectangle, whatever the
+    heading: for each agent geom, the static geoms whose centres lie within ``rbound + rbound_g
+    + margins + reach_g`` of the body's position (``reach_g``: the geom centre's largest
+    distance from the body's position over headings), counted at every point of a grid of the
+    given spacing with half its diagonal added to the radius, and the largest count taken.
+    The 3-D distance MJX compares is at least the 2-D one counted here.
+
+    The point's slides keep the body inside that rectangle when the maze's border is walls
+    (``envs.maze.parse_grid``). Returns the number of static geoms when no bound is smaller."""
+    m = mj_model
+    data = mujoco.MjData(m)
+    static = np.flatnonzero((m.geom_bodyid == 0) & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE))
+    agent = np.flatnonzero(m.geom_bodyid == body)
+    if static.size == 0 or agent.size == 0:
+        raise ValueError("broadphase_pairs: the model needs static geoms and agent geoms")
+    reach = np.zeros(agent.size)
+    for theta in np.linspace(-np.pi, np.pi, 73):
+        data.qpos[:] = 0.0
+        data.qpos[2] = theta
+        mujoco.mj_kinematics(m, data)
+        rel = data.geom_xpos[agent, :2] - data.xpos[body, :2]
+        reach = np.maximum(reach, np.linalg.norm(rel, axis=1))
+    mujoco.mj_kinematics(m, data)
+    centre = data.geom_xpos[static, :2]
+    lo = (centre - m.geom_rbound[static, None]).min(0)
+    hi = (centre + m.geom_rbound[static, None]).max(0)
+    xs, ys = (np.arange(lo[i], hi[i] + spacing, spacing) for i in range(2))
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 1, 2)
+    dist = np.linalg.norm(grid - centre[None], axis=-1)  # [points, static]
+    slack = spacing / np.sqrt(2.0) + 1e-6
+    bound = 0
+    for g, r in zip(agent, reach, strict=True):
+        radius = m.geom_rbound[static] + m.geom_margin[static] + m.geom_rbound[g] + m.geom_margin[g]
+        count = (dist < radius[None] + r + slack).sum(1).max()
+        bound = max(bound, int(count))
+    return min(bound, int(static.size))
+
+
+__all__ = ["SharedContactRK4", "broadphase_pairs", "check_matches_model"]

@@ -12,7 +12,7 @@ from mujoco import mjx
 
 from ebt_jax.envs import PointMaze
 from ebt_jax.envs.maze import PHYSICS
-from ebt_jax.envs.point_physics import SharedContactRK4, check_matches_model
+from ebt_jax.envs.point_physics import SharedContactRK4, broadphase_pairs, check_matches_model
 
 RESULTS = pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
@@ -46,13 +46,16 @@ def _targets(q, a):
 
 
 def _mjx_step(env, iterations=10):
-    """mjx.step on the env's own MJCF with a converging solver (up to ``iterations``)."""
+    """mjx.step on the env's own MJCF with a converging solver (up to ``iterations``), every
+    wall pair collided (no broad phase)."""
     m = mujoco.MjModel.from_xml_string(
         env.maze.to_mjcf(walls="higl", physics=env.config.physics, iterations=iterations)
     )
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
     mm = mjx.put_model(m, impl="jax")
-    tmpl = env._mjx_template
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    tmpl = mjx.put_data(m, d, impl="jax")  # the full model's contacts (no broad phase)
 
     def one(q, v):
         d = mjx.step(mm, tmpl.replace(qpos=q, qvel=v))
@@ -111,3 +114,60 @@ def test_the_paper_preset_uses_the_fidelity_reports_choice():
     assert chosen in PHYSICS and report["variants"][chosen]["passes_all"]
     assert preset("paper", "higl").env.physics == chosen
     assert preset("cpu", "higl").env.physics == chosen
+
+
+def test_broadphase_bound_holds_at_every_pose_and_culls(shared_env):
+    """No pose in the maze has more wall pairs of one agent geom with overlapping bounding
+    spheres (MJX's broad-phase distance) than the bound the MJX model keeps, and the bound is
+    below the maze's 18 walls, so the broad phase drops pairs."""
+    m, body = shared_env.mj_model, shared_env._agent_body
+    bound = broadphase_pairs(m, body)
+    assert shared_env.mjx_model.numeric_data.tolist() == [bound]
+    walls = np.flatnonzero(m.geom_bodyid == 0)
+    assert bound < walls.size
+    rng = np.random.default_rng(1)
+    (x0, y0), (x1, y1) = shared_env.maze.bounds
+    data = mujoco.MjData(m)
+    worst = 0
+    for _ in range(3000):
+        data.qpos[:] = [*rng.uniform((x0, y0), (x1, y1)), rng.uniform(-np.pi, np.pi)]
+        mujoco.mj_kinematics(m, data)
+        for g in np.flatnonzero(m.geom_bodyid == body):
+            gap = np.linalg.norm(data.geom_xpos[walls] - data.geom_xpos[g], axis=1)
+            overlap = gap - m.geom_rbound[walls] - m.geom_rbound[g] < 0
+            worst = max(worst, int(overlap.sum()))
+    assert 0 < worst <= bound
+
+
+def test_broadphase_keeps_every_active_contact(shared_env, pushes):
+    """The culled model's active contacts are the full model's, pair by pair, on wall-pressing
+    poses (each agent geom's pairs nearest by bounding sphere are kept)."""
+    q, v, a = pushes
+    m = mujoco.MjModel.from_xml_string(
+        shared_env.maze.to_mjcf(walls="higl", physics=shared_env.config.physics)
+    )
+    assert m.nnumeric == 0
+    full = SharedContactRK4(m, mjx.put_model(m, impl="jax"), shared_env._agent_body)
+    culled = shared_env._shared_rk4
+    d_full = mjx.put_data(m, mujoco.MjData(m), impl="jax")
+    tmpl = shared_env._mjx_template
+
+    def active(phys, data, q):
+        con = phys.contacts(data, q)[1]
+        return con.geom, con.dist
+
+    targets = _targets(q, a)
+    gf, df = jax.jit(jax.vmap(lambda q: active(full, d_full, q)))(targets)
+    gc, dc = jax.jit(jax.vmap(lambda q: active(culled, tmpl, q)))(targets)
+    assert gc.shape[1] < gf.shape[1]
+    pressing = 0
+    for i in range(targets.shape[0]):
+        want = sorted(
+            (tuple(g), round(float(d), 5)) for g, d in zip(gf[i], df[i], strict=True) if d < 0
+        )
+        got = sorted(
+            (tuple(g), round(float(d), 5)) for g, d in zip(gc[i], dc[i], strict=True) if d < 0
+        )
+        assert got == want, (i, got, want)
+        pressing += bool(want)
+    assert pressing > 100
