@@ -14,7 +14,8 @@ Parts (each shrinkable by its flags, each reusing its own benchmark's functions)
    a `bt.PackedTreeState`), ratios `tree_vs_lax` and `tree_packed_vs_lax` at the largest batch.
 3. **Table I workload**: `--goals` of the paper's five execution goals × `--episodes-per-goal`
    (paper 5 × 500 = 2,500 episodes of 500 steps), executed by the Fig. 3 tree (`ebt.run`'s
-   jitted executor, one compile, then every goal timed) on MJX and on the kinematic twin.
+   jitted executor, every goal's episodes in one batch as Table I runs a seed; one compile,
+   then the whole batch timed) on MJX and on the kinematic twin.
    Components: HIGL-sized (300-300) higl_safe networks, freshly initialised, with 20 coverage
    landmarks (`benchmarks.ebt.components_for`: no checkpoint needed; the networks do not reach
    the goal, so every episode runs its full length, the most work per episode). Rows
@@ -117,7 +118,8 @@ def part_bt_tick(args) -> tuple[list[dict], dict]:
 
 
 def table1_runner(env: PointMaze, episodes: int):
-    """The tree executor's jitted run (`ebt.run` without its host checks, done once up front)."""
+    """The tree executor's jitted run (`ebt.run` without its host checks, done once up front)
+    of ``episodes`` episodes, each to its own goal (goal [episodes, 2], keys [episodes, 2])."""
 
     def fn(comp, goal, key):
         return execute._run_jit(
@@ -135,31 +137,39 @@ def table1_runner(env: PointMaze, episodes: int):
 
 
 def part_table1(args, goals, hidden) -> tuple[list[dict], dict]:
-    """Rows and, per backend, {"stats": [per-goal stats], "comp", "env"} (reused by the reference)."""
+    """Rows and, per backend, {"stats": [per-goal stats], "comp", "env"} (reused by the reference).
+
+    The goals' episodes run as one batch, as Table I runs a seed (`agents.ebt.evaluate`): goal
+    g's episodes start from `split(key, episodes_per_goal)`, the starts the reference replays."""
     rows, out = [], {}
     key = jax.random.PRNGKey(args.seed)
+    E = args.episodes_per_goal
+    n = len(goals) * E
+    per_episode_goal = jnp.asarray(np.repeat(np.asarray(goals, np.float32), E, axis=0))
+    keys = jnp.tile(jax.random.split(key, E), (len(goals), 1))
     for backend in args.table1_backends.split(","):
         env = PointMaze(backend=backend, sensors=True, episode_length=args.episode_length)
         env.check_goals(np.asarray(goals, np.float32))
         comp = components_for(env, hidden)
-        fn = table1_runner(env, args.episodes_per_goal)
-        g = [jnp.asarray(x, jnp.float32) for x in goals]
+        fn = table1_runner(env, n)
         t0 = time.perf_counter()
-        jax.block_until_ready(fn(comp, g[0], key))
+        jax.block_until_ready(fn(comp, per_episode_goal, keys))
         compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        stats = [jax.device_get(fn(comp, x, key).stats) for x in g]
+        stats = jax.device_get(fn(comp, per_episode_goal, keys).stats)
         secs = time.perf_counter() - t0
+        stats = [{k: np.asarray(v)[g * E : (g + 1) * E] for k, v in stats.items()}
+                 for g in range(len(goals))]  # fmt: skip
         steps = float(sum(np.sum(s["steps"]) for s in stats))
         sps = steps / secs
-        n = len(goals) * args.episodes_per_goal
         name = "table1_agent_steps_per_s" + ("" if backend == "mjx" else f"/{backend}")
-        print(f"table1 {backend}: {n} episodes, {steps:.0f} agent steps in {secs:.2f}s = "
-              f"{sps:,.0f} agent steps/s (first call {compile_s:.1f}s)", flush=True)  # fmt: skip
+        print(f"table1 {backend}: {n} episodes in one batch, {steps:.0f} agent steps in "
+              f"{secs:.2f}s = {sps:,.0f} agent steps/s (first call {compile_s:.1f}s)",
+              flush=True)  # fmt: skip
         rows += [
             row(name, n, sps, "agent steps/s (Fig. 3 tree + policies + env, all episodes)"),
             row(f"table1/{backend}/seconds", n, secs, "s for the whole workload (compiled)"),
-            row(f"table1/{backend}/first_call_seconds", n, compile_s, "s (compile + one goal)"),
+            row(f"table1/{backend}/first_call_seconds", n, compile_s, "s (compile + one run)"),
             row(
                 f"table1/{backend}/success",
                 n,
@@ -171,15 +181,13 @@ def part_table1(args, goals, hidden) -> tuple[list[dict], dict]:
         if backend == "mjx":
             # The physics alone at the same batch, the agents standing still (the least contact
             # work a step can have): a ceiling on this workload's agent steps/s on this device.
-            env_only = env_sps.env_rate(
-                env, args.episodes_per_goal, args.env_only_steps, repeats=2, zero_actions=True
-            )
-            print(f"table1 mjx: env alone (zero actions, batch {args.episodes_per_goal}) "
-                  f"{env_only:,.0f} env steps/s", flush=True)  # fmt: skip
+            env_only = env_sps.env_rate(env, n, args.env_only_steps, repeats=2, zero_actions=True)
+            print(f"table1 mjx: env alone (zero actions, batch {n}) {env_only:,.0f} env steps/s",
+                  flush=True)  # fmt: skip
             rows.append(
                 row(
                     "table1/mjx/env_only_steps_per_s",
-                    args.episodes_per_goal,
+                    n,
                     env_only,
                     "env steps/s, same env and batch, zero actions (physics alone: no tree, no nets)",
                 )

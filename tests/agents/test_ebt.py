@@ -270,6 +270,26 @@ def test_records_agree_with_the_env_trajectory(executor):
         assert violations == ex.stats["violations"][e]
 
 
+@pytest.mark.parametrize("executor", ["tree", "policy"])
+def test_goals_in_one_batch_run_as_each_goal_alone(higl_components, executor):
+    """Episodes of two goals in one batch (one goal per episode, the same starts) give each
+    goal's episodes as its own batch gives them: statistics and records, step by step."""
+    agent, state, env, landmarks = higl_components
+    comp = ebt.from_higl(agent, state, landmarks)
+    goals, E = np.array([[0.0, 8.0], [8.0, 8.0]], np.float32), 3
+    keys = jax.random.split(jax.random.PRNGKey(6), E)
+    alone = [jax.device_get(ebt.run(executor, comp, env, g, keys, E, record=True)) for g in goals]
+    both = jax.device_get(
+        ebt.run(executor, comp, env, np.repeat(goals, E, 0), jnp.tile(keys, (2, 1)), 2 * E,
+                record=True)
+    )  # fmt: skip
+    for g in range(2):
+        part = jax.tree.map(lambda x, g=g: x[g * E : (g + 1) * E], both)
+        for a, b in zip(jax.tree.leaves(alone[g]), jax.tree.leaves(part), strict=True):
+            np.testing.assert_allclose(a, b, atol=1e-5)
+    assert not np.array_equal(alone[0].records.xy, alone[1].records.xy)  # the goals differ
+
+
 # ----- input checks ---------------------------------------------------------------------------
 
 
@@ -286,6 +306,10 @@ def test_bad_goal_is_refused_before_compiling(monkeypatch, goal, message):
     monkeypatch.setattr(execute, "_run_jit", no_compile)
     with pytest.raises(ValueError, match=message):
         ebt.run("tree", comp, env, goal, jax.random.PRNGKey(0), 2)
+    with pytest.raises(ValueError, match=message):  # one bad goal among per-episode goals
+        ebt.run("policy", comp, env, [(0.0, 8.0), goal], jax.random.PRNGKey(0), 2)
+    with pytest.raises(ValueError, match="one per episode"):
+        ebt.run("tree", comp, env, [(0.0, 8.0)] * 3, jax.random.PRNGKey(0), 2)
     with pytest.raises(ValueError, match="unknown executor"):
         ebt.run("trees", comp, env, (0.0, 8.0), jax.random.PRNGKey(0), 2)
 

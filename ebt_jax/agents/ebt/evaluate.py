@@ -4,7 +4,8 @@
 `ebt_jax.evaluate.evaluate_trainer` (the policy executor), so Table I and `ebt-jax eval` treat the
 two executors alike. Per seed of the run, the components are the seed's trained policies with the
 paper's landmarks (`from_higl_replay`: 20 coverage landmarks by FPS over replay states keeping
-delta clearance); per goal, `run("tree", ...)` executes `episodes` episodes in lockstep.
+delta clearance); `run("tree", ...)` executes the goals' episodes in lockstep, one batch of
+goals × `episodes` per seed.
 `explain_trained` explains one episode of one seed (`ebt-jax explain`).
 
 Keys: the episodes of seed column s start from `split(PRNGKey(seed), S)[s]`, the key
@@ -19,6 +20,7 @@ import os
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax import bt
@@ -132,19 +134,23 @@ def _execute_seeds(
     config, names, program=None,
 ) -> dict:  # fmt: skip
     """Every seed s of ``state`` executed by ``executor`` on each goal from ``episode_keys[s]``
-    (its Components' landmarks drawn with ``landmark_keys[s]``): ``{name: [G, S, E]}`` + goals."""
-    S = len(episode_keys)
-    out = {n: np.zeros((len(goals), S, episodes), np.float32) for n in names}
+    (its Components' landmarks drawn with ``landmark_keys[s]``): ``{name: [G, S, E]}`` + goals.
+
+    A seed's G goals run as one batch of G × E episodes (goal g's episodes start from the same
+    ``split(episode_keys[s], E)`` starts as when each goal runs alone)."""
+    S, G = len(episode_keys), len(goals)
+    out = {n: np.zeros((G, S, episodes), np.float32) for n in names}
+    per_episode_goal = np.repeat(np.asarray(goals, np.float32), episodes, axis=0)  # [G * E, 2]
     for s in range(S):
         components = seed_components(trainer, state, s, landmark_keys[s], num_landmarks)
-        for g, goal in enumerate(goals):
-            ex = run(
-                executor, components, trainer.env, goal, episode_keys[s], episodes, config,
-                program=program,
-            )  # fmt: skip
-            stats = jax.device_get(ex.stats)
-            for n in names:
-                out[n][g, s] = np.asarray(stats[n])
+        keys = jnp.tile(jax.random.split(episode_keys[s], episodes), (G, 1))
+        ex = run(
+            executor, components, trainer.env, per_episode_goal, keys, G * episodes, config,
+            program=program,
+        )  # fmt: skip
+        stats = jax.device_get(ex.stats)
+        for n in names:
+            out[n][:, s] = np.asarray(stats[n]).reshape(G, episodes)
     out["goals"] = goals
     return out
 

@@ -1,6 +1,6 @@
 """Batched execution of trained components: by the Fig. 3 tree, or by the policies alone (docs/design.md#agents).
 
-Both executors run `num_episodes` episodes of one goal in lockstep under jit and return the
+Both executors run `num_episodes` episodes (of one goal, or each of its own) in lockstep under jit and return the
 trainer's per-episode statistics (`success`, `violations`, `steps`, float32 [E]) and, when
 `record`, per-step records `[E, T, ...]` for explanations (`ebt_jax.explain`).
 
@@ -194,12 +194,25 @@ def _over(program: bt.Program, table: bt.LeafTable) -> bt.Program:
     return bt.Program.tree_unflatten((table, max_nodes, names), children)
 
 
+def _goals(goal: Any, num_episodes: int) -> jax.Array:
+    """The goal [2] of every episode, or one per episode [num_episodes, 2], as float32."""
+    goal = jnp.asarray(goal, jnp.float32)
+    if goal.shape not in ((2,), (num_episodes, 2)):
+        raise ValueError(
+            f"goal must be one (x, y) point or one per episode ({num_episodes}, 2), "
+            f"got shape {goal.shape}"
+        )
+    return goal
+
+
 def _reset(env: Any, goal: jax.Array, key: jax.Array, num_episodes: int):
-    """Episode starts from one key (split), or from per-episode keys [num_episodes, 2]."""
+    """Episode starts from one key (split), or from per-episode keys [num_episodes, 2], to the
+    goal [2] of all or each episode's [num_episodes, 2]."""
     keys = key if jnp.ndim(key) == 2 else jax.random.split(key, num_episodes)
     if keys.shape[0] != num_episodes:
         raise ValueError(f"{keys.shape[0]} episode keys for {num_episodes} episodes")
-    return jax.vmap(lambda kk: env.reset(kk, goal=goal))(keys)
+    goals = jnp.broadcast_to(goal, (num_episodes, 2))
+    return jax.vmap(lambda kk, g: env.reset(kk, goal=g))(keys, goals)
 
 
 def execute_tree(
@@ -214,6 +227,9 @@ def execute_tree(
 ) -> Execution:
     """Execute `num_episodes` episodes to `goal` [2] by the Fig. 3 tree, batched (jit-able).
 
+    goal: [2] for every episode, or one per episode [E, 2] (e.g. several goals' episodes in one
+    batch; each episode's landmark graph then has its own goal node, while the one goal of a
+    shared-goal batch gets a single graph for the batch).
     key: one key (split into the episodes' starts) or per-episode keys [E, 2].
     program: another structure over `structure_table()` (compiled or assembled; arrays [N],
     or [E, N] for one structure per episode, traced or not) executed with the same leaves;
@@ -223,16 +239,17 @@ def execute_tree(
     """
     config = ExecConfig() if config is None else config
     E, T = num_episodes, env.episode_length
-    goal = jnp.asarray(goal, jnp.float32)
+    goal = _goals(goal, E)
+    shared = goal if goal.ndim == 1 else None  # per-episode goals: the blackboard's
     env0 = _reset(env, goal, key, E)
     bb0 = jax.vmap(lambda s: init_blackboard(components, s))(env0)
     example = jax.tree.map(lambda x: x[0], bb0)
     if program is None:
         program = bt.compile(
-            execution_tree(components, env, config, shared_goal=goal), example_blackboard=example
+            execution_tree(components, env, config, shared_goal=shared), example_blackboard=example
         )
     else:
-        table = leaf_table(fig3_leaves(components, env, config, shared_goal=goal))
+        table = leaf_table(fig3_leaves(components, env, config, shared_goal=shared))
         bt.validate_leaves(table, example)
         program = _bind(program, table)
     # SafeMoveTo's move at the end of the slot (ExecConfig.defer_move): the leaf only counts it
@@ -374,11 +391,11 @@ def execute_policy(
     record: bool = False,
     shield: ShieldConfig | None = None,
 ) -> Execution:
-    """Execute `num_episodes` episodes to `goal` [2] as HIGL evaluates (jit-able): the subgoal
-    policy conditioned on the final goal every k steps, no landmarks; `shield`: its actions
-    pass the safety `Shield` first (None: off)."""
+    """Execute `num_episodes` episodes to `goal` [2] (or one per episode, [E, 2]) as HIGL
+    evaluates (jit-able): the subgoal policy conditioned on the final goal every k steps, no
+    landmarks; `shield`: its actions pass the safety `Shield` first (None: off)."""
     E, T, k = num_episodes, env.episode_length, components.k
-    goal = jnp.asarray(goal, jnp.float32)
+    goal = _goals(goal, E)
     env0 = _reset(env, goal, key, E)
     goals = jnp.broadcast_to(goal, (E, 2))
 
@@ -501,7 +518,8 @@ def run(
     program: bt.Program | None = None,
 ) -> Execution:
     """`execute_tree` or `execute_policy` (`executor` in "tree" | "policy"), jitted, after host
-    checks: an unknown executor, a goal of the wrong shape, inside a wall or out of bounds raise
+    checks. goal: [2] for every episode or one per episode [num_episodes, 2]; an unknown
+    executor, a goal of the wrong shape, inside a wall or out of bounds raise
     ValueError before anything compiles. program: the tree executor's structure (one program
     over `structure_table()`, e.g. `read_tree`'s; None: Fig. 3), compiled specialised to it."""
     config = ExecConfig() if config is None else config
@@ -509,12 +527,15 @@ def run(
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
     if program is not None and executor != "tree":
         raise ValueError(f"a tree structure is executed by the tree executor, not {executor!r}")
-    g = np.asarray(goal, np.float32)
-    if g.shape != (2,):
-        raise ValueError(f"goal must be one (x, y) point, got shape {g.shape}")
-    env.check_goals(g[None])
     if not isinstance(num_episodes, int) or num_episodes < 1:
         raise ValueError(f"num_episodes must be a positive int, got {num_episodes!r}")
+    g = np.asarray(goal, np.float32)
+    if g.shape not in ((2,), (num_episodes, 2)):
+        raise ValueError(
+            f"goal must be one (x, y) point or one per episode ({num_episodes}, 2), "
+            f"got shape {g.shape}"
+        )
+    env.check_goals(np.unique(g.reshape(-1, 2), axis=0))
     return _run_jit(
         components,
         jnp.asarray(g),
