@@ -243,7 +243,8 @@ def broadphase_pairs(mj_model: mujoco.MjModel, body: int, spacing: float = 0.05)
     The 3-D distance MJX compares is at least the 2-D one counted here.
 
     The point's slides keep the body inside that rectangle when the maze's border is walls
-    (``envs.maze.parse_grid``). Returns the number of static geoms when no bound is smaller."""
+    (``envs.maze.parse_grid``). Returns the number of static geoms when no bound is smaller, and
+    at least 1 (MJX sizes its contact arrays by it)."""
     m = mj_model
     data = mujoco.MjData(m)
     static = np.flatnonzero((m.geom_bodyid == 0) & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE))
@@ -270,7 +271,7 @@ def broadphase_pairs(mj_model: mujoco.MjModel, body: int, spacing: float = 0.05)
         radius = m.geom_rbound[static] + m.geom_margin[static] + m.geom_rbound[g] + m.geom_margin[g]
         count = (dist < radius[None] + r + slack).sum(1).max()
         bound = max(bound, int(count))
-    return min(bound, int(static.size))
+    return max(1, min(bound, int(static.size)))
 
 
 __all__ = ["SharedContactRK4", "broadphase_pairs", "check_matches_model"]
