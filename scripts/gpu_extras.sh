@@ -75,7 +75,7 @@ for step in ${STEPS:-physics evolve shield}; do
       --compare-join --ops --profile --repeats 3 --dump-dir "$OUT/bt_tick_dump" --results-dir "$OUT"
       bundle bt_tick_dump ;;
     run_all) run run_all "${RUN_ALL_S:-280}" python3 benchmarks/run_all.py --results-dir "$OUT" ${RUN_ALL_ARGS:-} ;;
-    ebt) run ebt "${EBT_S:-200}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
+    ebt) run ebt "${EBT_S:-290}" python3 -m benchmarks.ebt --sections execution --batch "${EBT_BATCH:-65535}" \
       --components "${EBT_COMPONENTS:-shipped:ebt,fresh}" --backends "${EBT_BACKENDS:-kinematic,mjx}" --repeats 2 --results-dir "$OUT" \
       ${EBT_PROFILE:+--profile-dir "$OUT/ebt_profile"}
       bundle ebt_profile ;;
