@@ -57,7 +57,6 @@ from typing import Literal
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
@@ -145,8 +144,7 @@ def part_table1(args, goals, hidden) -> tuple[list[dict], dict]:
     key = jax.random.PRNGKey(args.seed)
     E = args.episodes_per_goal
     n = len(goals) * E
-    per_episode_goal = jnp.asarray(np.repeat(np.asarray(goals, np.float32), E, axis=0))
-    keys = jnp.tile(jax.random.split(key, E), (len(goals), 1))
+    per_episode_goal, keys = execute.goal_batch(goals, key, E)
     for backend in args.table1_backends.split(","):
         env = PointMaze(backend=backend, sensors=True, episode_length=args.episode_length)
         env.check_goals(np.asarray(goals, np.float32))

@@ -258,7 +258,6 @@ def broadphase_pairs(mj_model: mujoco.MjModel, body: int, spacing: float = 0.05)
         mujoco.mj_kinematics(m, data)
         rel = data.geom_xpos[agent, :2] - data.xpos[body, :2]
         reach = np.maximum(reach, np.linalg.norm(rel, axis=1))
-    mujoco.mj_kinematics(m, data)
     centre = data.geom_xpos[static, :2]
     lo = (centre - m.geom_rbound[static, None]).min(0)
     hi = (centre + m.geom_rbound[static, None]).max(0)

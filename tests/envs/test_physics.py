@@ -45,17 +45,22 @@ def _targets(q, a):
     )
 
 
-def _mjx_step(env, iterations=10):
-    """mjx.step on the env's own MJCF with a converging solver (up to ``iterations``), every
-    wall pair collided (no broad phase)."""
+def _full_model(env, iterations=None):
+    """The env's own MJCF without the broad phase (every wall pair collided): (MjModel, its MJX
+    model, MJX data of it)."""
     m = mujoco.MjModel.from_xml_string(
         env.maze.to_mjcf(walls="higl", physics=env.config.physics, iterations=iterations)
     )
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
-    mm = mjx.put_model(m, impl="jax")
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    tmpl = mjx.put_data(m, d, impl="jax")  # the full model's contacts (no broad phase)
+    return m, mjx.put_model(m, impl="jax"), mjx.put_data(m, d, impl="jax")
+
+
+def _mjx_step(env, iterations=10):
+    """mjx.step on the env's own MJCF with a converging solver (up to ``iterations``), every
+    wall pair collided (no broad phase)."""
+    _, mm, tmpl = _full_model(env, iterations)
 
     def one(q, v):
         d = mjx.step(mm, tmpl.replace(qpos=q, qvel=v))
@@ -143,13 +148,10 @@ def test_broadphase_keeps_every_active_contact(shared_env, pushes):
     """The culled model's active contacts are the full model's, pair by pair, on wall-pressing
     poses (each agent geom's pairs nearest by bounding sphere are kept)."""
     q, v, a = pushes
-    m = mujoco.MjModel.from_xml_string(
-        shared_env.maze.to_mjcf(walls="higl", physics=shared_env.config.physics)
-    )
+    m, mx, d_full = _full_model(shared_env)
     assert m.nnumeric == 0
-    full = SharedContactRK4(m, mjx.put_model(m, impl="jax"), shared_env._agent_body)
+    full = SharedContactRK4(m, mx, shared_env._agent_body)
     culled = shared_env._shared_rk4
-    d_full = mjx.put_data(m, mujoco.MjData(m), impl="jax")
     tmpl = shared_env._mjx_template
 
     def active(phys, data, q):
@@ -161,13 +163,14 @@ def test_broadphase_keeps_every_active_contact(shared_env, pushes):
     gc, dc = jax.jit(jax.vmap(lambda q: active(culled, tmpl, q)))(targets)
     assert gc.shape[1] < gf.shape[1]
     pressing = 0
+
+    def pairs(geoms, dists):  # the active contacts as sorted (geom pair, depth)
+        return sorted(
+            (tuple(g), round(float(d), 5)) for g, d in zip(geoms, dists, strict=True) if d < 0
+        )
+
     for i in range(targets.shape[0]):
-        want = sorted(
-            (tuple(g), round(float(d), 5)) for g, d in zip(gf[i], df[i], strict=True) if d < 0
-        )
-        got = sorted(
-            (tuple(g), round(float(d), 5)) for g, d in zip(gc[i], dc[i], strict=True) if d < 0
-        )
+        want, got = pairs(gf[i], df[i]), pairs(gc[i], dc[i])
         assert got == want, (i, got, want)
         pressing += bool(want)
     assert pressing > 100

@@ -20,13 +20,12 @@ import os
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ebt_jax import bt
 from ebt_jax.agents.ebt import explain
 from ebt_jax.agents.ebt.components import Components, from_higl_replay
-from ebt_jax.agents.ebt.execute import run
+from ebt_jax.agents.ebt.execute import goal_batch, run
 from ebt_jax.agents.ebt.shield import ShieldConfig
 from ebt_jax.agents.ebt.tree import ExecConfig
 from ebt_jax.agents.higl import HIGLAgent
@@ -140,10 +139,9 @@ def _execute_seeds(
     ``split(episode_keys[s], E)`` starts as when each goal runs alone)."""
     S, G = len(episode_keys), len(goals)
     out = {n: np.zeros((G, S, episodes), np.float32) for n in names}
-    per_episode_goal = np.repeat(np.asarray(goals, np.float32), episodes, axis=0)  # [G * E, 2]
     for s in range(S):
         components = seed_components(trainer, state, s, landmark_keys[s], num_landmarks)
-        keys = jnp.tile(jax.random.split(episode_keys[s], episodes), (G, 1))
+        per_episode_goal, keys = goal_batch(goals, episode_keys[s], episodes)
         ex = run(
             executor, components, trainer.env, per_episode_goal, keys, G * episodes, config,
             program=program,

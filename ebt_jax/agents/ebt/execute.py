@@ -205,6 +205,15 @@ def _goals(goal: Any, num_episodes: int) -> jax.Array:
     return goal
 
 
+def goal_batch(goals: Any, key: jax.Array, episodes: int) -> tuple[jax.Array, jax.Array]:
+    """Several goals' episodes as one batch: (goal per episode [G * episodes, 2], episode keys
+    [G * episodes, 2]), goal g's episodes starting from ``split(key, episodes)``, the starts a
+    run of that goal alone gives them."""
+    goals = np.asarray(goals, np.float32).reshape(-1, 2)
+    per_episode = jnp.asarray(np.repeat(goals, episodes, axis=0))
+    return per_episode, jnp.tile(jax.random.split(key, episodes), (len(goals), 1))
+
+
 def _reset(env: Any, goal: jax.Array, key: jax.Array, num_episodes: int):
     """Episode starts from one key (split), or from per-episode keys [num_episodes, 2], to the
     goal [2] of all or each episode's [num_episodes, 2]."""
@@ -529,16 +538,11 @@ def run(
         raise ValueError(f"a tree structure is executed by the tree executor, not {executor!r}")
     if not isinstance(num_episodes, int) or num_episodes < 1:
         raise ValueError(f"num_episodes must be a positive int, got {num_episodes!r}")
-    g = np.asarray(goal, np.float32)
-    if g.shape not in ((2,), (num_episodes, 2)):
-        raise ValueError(
-            f"goal must be one (x, y) point or one per episode ({num_episodes}, 2), "
-            f"got shape {g.shape}"
-        )
-    env.check_goals(np.unique(g.reshape(-1, 2), axis=0))
+    g = _goals(goal, num_episodes)
+    env.check_goals(np.unique(np.asarray(g).reshape(-1, 2), axis=0))
     return _run_jit(
         components,
-        jnp.asarray(g),
+        g,
         key,
         executor=executor,
         env=env,
